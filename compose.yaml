@@ -1,0 +1,63 @@
+# The mechalab fleet as containers (`docker compose up`).  `lab up` runs the very same services as
+# local processes: it reads this file, interpolates ${VAR:-default} with its own values (loopback
+# endpoints, a free router port, the run id) and runs each `command` with `python` = its own
+# interpreter.  tests/console/test_compose.py keeps the two in step.
+name: mechalab
+
+x-lab-env: &lab-env
+  LAB_FLEET: ${LAB_FLEET:-lab}
+  LAB_ZENOH_MODE: ${LAB_ZENOH_MODE:-peer}
+  LAB_ZENOH_CONNECT: ${LAB_ZENOH_CONNECT:-tcp/router:7447}
+  LAB_ZENOH_LISTEN: ${LAB_ZENOH_LISTEN:-tcp/0.0.0.0:0}
+  LAB_ZENOH_CONFIG: ${LAB_ZENOH_CONFIG:-}
+  LAB_TIME_SCALE: ${LAB_TIME_SCALE:-1}
+  LAB_EPOCH: ${LAB_EPOCH:-0}
+  LAB_RUN_ID: ${LAB_RUN_ID:-compose}
+  LAB_RERUN: ${LAB_RERUN:-save}
+  LAB_RECORDINGS: ${LAB_RECORDINGS:-/data/recordings}
+  LAB_SCENARIO: ${LAB_SCENARIO:-}
+  LAB_FAULTS: ${LAB_FAULTS:-}
+  LAB_LOG: ${LAB_LOG:-INFO}
+
+x-lab-service: &lab-service
+  image: mechalab:latest
+  build: .
+  init: true
+  stop_grace_period: 5s
+  volumes:
+    - ./recordings:/data/recordings
+    - ./scenarios:/app/scenarios:ro
+
+services:
+  router:
+    <<: *lab-service
+    command: ["python", "-m", "protocol.router"]
+    environment:
+      <<: *lab-env
+      LAB_ROUTER_LISTEN: ${LAB_ROUTER_LISTEN:-tcp/0.0.0.0:7447}
+    ports:
+      - "7447:7447"
+
+  localizer:
+    <<: *lab-service
+    command: ["python", "-m", "services.localizer"]
+    environment: *lab-env
+    depends_on: [router]
+
+  robots:
+    <<: *lab-service
+    command: ["python", "-m", "services.robot_agent", "--robots", "${LAB_ROBOTS:-1-4}"]
+    environment: *lab-env
+    depends_on: [router]
+
+  heli:
+    <<: *lab-service
+    command: ["python", "-m", "services.heli"]
+    environment: *lab-env
+    depends_on: [router]
+
+  pkm:
+    <<: *lab-service
+    command: ["python", "-m", "services.pkm"]
+    environment: *lab-env
+    depends_on: [router]

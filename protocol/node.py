@@ -1,0 +1,196 @@
+"""The runtime a service stands on: session, presence token, heartbeat, counters, shutdown.
+
+A :class:`ServiceNode` owns one Zenoh session (one identity on the bus).  It declares the
+liveliness token ``lab/<fleet>/alive/<service>/<instance>`` so ``lab status`` and the launcher see it,
+publishes a :class:`~protocol.messages.ServiceStats` heartbeat every second (RSS, CPU, the rates
+of its loops, its counters) and stops on SIGTERM/SIGINT with a bounded close.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any, TypeVar
+
+from protocol import keys
+from protocol.bus import (
+    BusSettings,
+    Counters,
+    Publisher,
+    Subscriber,
+    close_session,
+    declare_token,
+    open_session,
+)
+from protocol.clock import LabClock, RateLoop, RateMeter, clock_from_env
+from protocol.faults import FaultSpec, faults_from_env
+from protocol.messages import Event, LoopStats, Message, ServiceStats
+from protocol.procstats import cpu_percent, rss_mb
+
+__all__ = ["ServiceNode", "setup_logging"]
+
+M = TypeVar("M", bound=Message)
+log = logging.getLogger("mechalab.node")
+
+
+def setup_logging(service: str, level: str | None = None) -> None:
+    """One line per record on stderr; the launcher prefixes it with the service name."""
+    logging.basicConfig(
+        level=(level or os.environ.get("LAB_LOG", "INFO")).upper(),
+        format="%(asctime)s.%(msecs)03d %(levelname)-7s %(name)s: %(message)s",
+        datefmt="%H:%M:%S",
+        stream=sys.stderr,
+        force=True,
+    )
+
+
+class ServiceNode:
+    """Session + presence + heartbeat for one service instance.
+
+    >>> with ServiceNode("localizer") as node:                       # doctest: +SKIP
+    ...     pub = node.publisher(keys.poses(node.fleet), PoseFrame)
+    """
+
+    HEARTBEAT_S = 1.0  # [s wall]
+
+    def __init__(
+        self,
+        service: str,
+        instance: str = "0",
+        *,
+        settings: BusSettings | None = None,
+        clock: LabClock | None = None,
+        faults: FaultSpec | None = None,
+        heartbeat: bool = True,
+    ) -> None:
+        self.service = keys.chunk(service, "service")
+        self.instance = keys.chunk(instance, "instance")
+        self.settings = settings or BusSettings.from_env()
+        self.fleet = self.settings.fleet
+        self.clock = clock or clock_from_env()
+        self.faults = faults if faults is not None else faults_from_env()
+        self.sender = f"{self.service}.{self.instance}"
+        self.stop_event = threading.Event()
+        self.counters = Counters()
+        self.info: dict[str, str] = {}
+        self.started = time.monotonic()
+        self._loops: list[RateLoop | RateMeter] = []
+        self._subs: list[Subscriber[Any]] = []
+        self._pubs: list[Publisher[Any]] = []
+        self._stats_hooks: list[Callable[[], dict[str, int]]] = []
+        self.session = open_session(self.settings)
+        self._token = declare_token(self.session, keys.alive(self.fleet, self.service, self.instance))
+        self._stats_pub = self.publisher(keys.stats(self.fleet, self.service, self.instance), ServiceStats)
+        self._event_pub = self.publisher(keys.events(self.fleet, self.service, self.instance), Event)
+        self._hb: threading.Thread | None = None
+        if heartbeat:
+            self._hb = threading.Thread(target=self._heartbeat, name=f"hb-{self.sender}", daemon=True)
+            self._hb.start()
+
+    # --- bus helpers -------------------------------------------------------------------------
+    def publisher(self, key: str, msg_type: type[M], **kw: Any) -> Publisher[M]:
+        pub = Publisher(self.session, key, msg_type, sender=self.sender, clock=self.clock, **kw)
+        self._pubs.append(pub)
+        return pub
+
+    def subscriber(self, key: str, msg_type: type[M] | tuple[type[M], ...], **kw: Any) -> Subscriber[M]:
+        kw.setdefault("faults", self.faults)
+        sub = Subscriber(self.session, key, msg_type, receiver=self.sender, clock=self.clock,
+                         counters=self.counters, **kw)
+        self._subs.append(sub)
+        return sub
+
+    def rate_loop(self, name: str, rate_hz: float) -> RateLoop:
+        loop = RateLoop(name, rate_hz, self.clock, self.stop_event)
+        self._loops.append(loop)
+        return loop
+
+    def meter(self, name: str, nominal_hz: float) -> RateMeter:
+        m = RateMeter(name, nominal_hz)
+        self._loops.append(m)
+        return m
+
+    def add_stats_hook(self, hook: Callable[[], dict[str, int]]) -> None:
+        """Extra counters merged into every heartbeat (e.g. link statistics)."""
+        self._stats_hooks.append(hook)
+
+    def event(self, level: str, text: str, **fields: Any) -> None:
+        getattr(log, level if level != "warning" else "warning")("%s: %s", self.sender, text)
+        try:
+            self._event_pub.put(Event(level=level, text=text[:500], fields=fields))  # type: ignore[arg-type]
+        except Exception as exc:  # an event must never take a service down
+            log.debug("event publish failed: %s", exc)
+
+    # --- heartbeat -----------------------------------------------------------------------------
+    def stats(self) -> ServiceStats:
+        loops = []
+        for lp in self._loops:
+            r = lp.report()
+            loops.append(LoopStats(name=r.name, nominal_hz=r.nominal_hz, achieved_hz=r.achieved_hz,
+                                   jitter_ms=r.jitter_ms, missed=r.missed))
+        counters = self.counters.snapshot()
+        for sub in self._subs:
+            counters.update(sub.fault_counts())
+        for hook in self._stats_hooks:
+            counters.update(hook())
+        return ServiceStats(
+            service=self.service,
+            instance=self.instance,
+            pid=os.getpid(),
+            host=socket.gethostname()[:128],
+            rss_mb=rss_mb(),
+            cpu_percent=min(cpu_percent(), 1.0e4),
+            uptime_s=time.monotonic() - self.started,
+            loops=loops[:32],
+            counters=dict(list(counters.items())[:256]),
+            info=dict(list(self.info.items())[:64]),
+        )
+
+    def _heartbeat(self) -> None:
+        while not self.stop_event.is_set():
+            try:
+                self._stats_pub.put(self.stats())
+            except Exception:
+                log.exception("%s: heartbeat failed", self.sender)
+            self.stop_event.wait(self.HEARTBEAT_S)
+
+    # --- lifecycle ------------------------------------------------------------------------------
+    def install_signal_handlers(self) -> None:
+        """SIGTERM and SIGINT set the stop event (main thread only)."""
+
+        def _stop(signum: int, _frame: Any) -> None:
+            log.info("%s: %s received, stopping", self.sender, signal.Signals(signum).name)
+            self.stop_event.set()
+
+        signal.signal(signal.SIGTERM, _stop)
+        signal.signal(signal.SIGINT, _stop)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until stopped (or ``timeout``); True if stopped."""
+        return self.stop_event.wait(timeout)
+
+    def close(self, timeout: float = 3.0) -> bool:
+        self.stop_event.set()
+        if self._hb is not None and self._hb is not threading.current_thread():
+            self._hb.join(timeout=2.0)
+        for sub in self._subs:
+            sub.undeclare()
+        for pub in self._pubs:
+            pub.undeclare()
+        try:
+            self._token.undeclare()
+        except Exception as exc:
+            log.debug("token undeclare: %s", exc)
+        return close_session(self.session, timeout)
+
+    def __enter__(self) -> ServiceNode:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

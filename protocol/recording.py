@@ -1,0 +1,79 @@
+"""Start Rerun logging for a service, one recording id for the whole run.
+
+Environment (set by the launcher for every service of a run):
+
+* ``LAB_RUN_ID`` — the recording id shared by all services (default: a new ``run-<utc time>``);
+* ``LAB_RERUN`` — ``save`` (default: ``recordings/<run>/<service>.rrd``, headless), ``connect``
+  (stream to a viewer at ``LAB_RERUN_URL``, default rerun's local gRPC address), ``spawn`` (start a
+  viewer), ``off``;
+* ``LAB_RECORDINGS`` — the directory of runs (default ``recordings``).
+
+``rerun`` is imported only here and only when recording is on: it costs ~60 MB of RSS (pyarrow and
+the native SDK), which services that do not record should not pay.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Literal
+
+from protocol.errors import ConfigError
+from protocol.keys import chunk
+
+if TYPE_CHECKING:
+    import rerun as rr
+
+__all__ = ["RecordingSettings", "new_run_id", "start_recording"]
+
+APPLICATION_ID = "mechalab"
+
+
+def new_run_id() -> str:
+    return time.strftime("run-%Y%m%d-%H%M%S", time.gmtime())
+
+
+@dataclass(frozen=True)
+class RecordingSettings:
+    mode: Literal["save", "connect", "spawn", "off"]
+    run_id: str
+    directory: Path
+    url: str | None = None
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> RecordingSettings:
+        env = dict(os.environ) if env is None else env
+        mode = env.get("LAB_RERUN", "save").strip().lower() or "save"
+        if mode not in ("save", "connect", "spawn", "off"):
+            raise ConfigError(f"LAB_RERUN={mode!r} must be save, connect, spawn or off")
+        run_id = chunk(env.get("LAB_RUN_ID") or new_run_id(), "LAB_RUN_ID")
+        return cls(mode, run_id, Path(env.get("LAB_RECORDINGS", "recordings")), env.get("LAB_RERUN_URL"))  # type: ignore[arg-type]
+
+    def path_for(self, service: str) -> Path:
+        return self.directory / self.run_id / f"{chunk(service, 'service')}.rrd"
+
+
+def start_recording(
+    service: str, settings: RecordingSettings | None = None, blueprint: Any = None
+) -> rr.RecordingStream | None:
+    """A :class:`rerun.RecordingStream` for ``service`` (None when ``LAB_RERUN=off``)."""
+    settings = settings or RecordingSettings.from_env()
+    if settings.mode == "off":
+        return None
+    import rerun as rr
+
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=settings.run_id)
+    if settings.mode == "save":
+        path = settings.path_for(service)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(path, default_blueprint=blueprint)
+    elif settings.mode == "connect":
+        rec.connect_grpc(settings.url, default_blueprint=blueprint) if settings.url else rec.connect_grpc(
+            default_blueprint=blueprint
+        )
+    else:
+        rec.spawn(default_blueprint=blueprint)
+    rec.log(f"services/{service}", rr.TextLog(f"{service} started", level=rr.TextLogLevel.INFO))
+    return rec

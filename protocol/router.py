@@ -1,0 +1,55 @@
+"""The lab's Zenoh router: ``python -m protocol.router``.
+
+A Python Zenoh session in router mode, so no separate binary is needed.  It listens on
+``LAB_ROUTER_LISTEN`` (default ``tcp/127.0.0.1:7447``; comma-separated for several), connects to
+other routers in ``LAB_ROUTER_CONNECT`` (none by default), declares its own liveliness token and
+publishes a heartbeat like every service.  An access-control config (``LAB_ZENOH_CONFIG``, a
+json5 file) is applied here, where every peer's traffic passes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+from dataclasses import replace
+
+from protocol.bus import BusSettings, _endpoints
+from protocol.errors import ConfigError
+from protocol.node import ServiceNode, setup_logging
+
+log = logging.getLogger("mechalab.router")
+
+
+def router_settings(env: dict[str, str] | None = None, listen: str | None = None) -> BusSettings:
+    env = dict(os.environ) if env is None else env
+    base = BusSettings.from_env({k: v for k, v in env.items() if k not in ("LAB_ZENOH_MODE", "LAB_ZENOH_CONNECT",
+                                                                             "LAB_ZENOH_LISTEN")})
+    listen_eps = _endpoints(listen or env.get("LAB_ROUTER_LISTEN", "tcp/127.0.0.1:7447"), "LAB_ROUTER_LISTEN")
+    connect_eps = _endpoints(env.get("LAB_ROUTER_CONNECT", ""), "LAB_ROUTER_CONNECT")
+    return replace(base, mode="router", listen=listen_eps, connect=connect_eps)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m protocol.router", description=__doc__.splitlines()[0])
+    parser.add_argument("--listen", help="endpoints, comma-separated (default: $LAB_ROUTER_LISTEN or "
+                                         "tcp/127.0.0.1:7447)")
+    args = parser.parse_args(argv)
+    setup_logging("router")
+    try:
+        settings = router_settings(listen=args.listen)
+        node = ServiceNode("router", "0", settings=settings)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    node.install_signal_handlers()
+    node.info["listen"] = ",".join(settings.listen)
+    log.info("router %s listening on %s", node.session.zid(), ", ".join(settings.listen))
+    node.wait()
+    node.close()
+    log.info("router stopped")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

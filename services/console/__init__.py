@@ -1,0 +1,1 @@
+"""The operator console: the ``lab`` CLI, fleet launcher, tasks, storage and reports."""

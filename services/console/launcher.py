@@ -1,0 +1,339 @@
+"""``lab up``: the fleet of ``compose.yaml`` as local processes.
+
+Starts the router, waits until it accepts connections, starts every other service with the
+command and environment of ``compose.yaml`` (interpolated with loopback endpoints, a shared run id
+and epoch), waits until each one's liveliness token appears, prefixes and keeps its log lines, and
+stops them all within a bounded time (SIGTERM, then SIGKILL of each process group), leaving no
+process behind.  A service that exits on its own is reported with its exit status and last lines.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from protocol import keys
+from protocol.bus import BusSettings, Presence, close_session, open_session
+from protocol.errors import ConfigError
+from protocol.keys import parse_id_ranges
+from protocol.recording import new_run_id
+from services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
+
+__all__ = ["Fleet", "LaunchError", "LaunchOptions", "free_port"]
+
+ROUTER = "router"
+
+
+class LaunchError(RuntimeError):
+    """A service failed to start or become live."""
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _describe_status(code: int | None) -> str:
+    if code is None:
+        return "running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+@dataclass
+class LaunchOptions:
+    robots: int | str = 4  # a count (1..N) or a range spec "1-4,7"
+    scenario: Path | None = None
+    port: int = 7447  # router port; 0 picks a free one
+    fleet: str = "lab"
+    run_id: str | None = None
+    only: tuple[str, ...] = ()  # services to run (router always); empty = all
+    without: tuple[str, ...] = ()
+    time_scale: float = 1.0
+    rerun: str = "save"
+    recordings: Path = Path("recordings")
+    ready_timeout: float = 30.0  # [s] per fleet start
+    stop_timeout: float = 5.0  # [s] everything gone within this
+    extra_env: dict[str, str] = field(default_factory=dict)
+    echo_logs: bool = True
+    compose_file: Path = COMPOSE_FILE
+
+    def robot_spec(self) -> str:
+        if isinstance(self.robots, int):
+            if not 1 <= self.robots <= 254:
+                raise ConfigError(f"--robots {self.robots} must be in [1, 254]")
+            return f"1-{self.robots}"
+        parse_id_ranges(self.robots)  # validates
+        return self.robots
+
+
+@dataclass
+class Child:
+    spec: ServiceSpec
+    proc: subprocess.Popen[str]
+    log_path: Path
+    lines: deque[str] = field(default_factory=lambda: deque(maxlen=40))
+    pump: threading.Thread | None = None
+    reported: bool = False
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+class Fleet:
+    """Start, watch and stop the services of one run."""
+
+    def __init__(self, opts: LaunchOptions, out: Callable[[str], None] = print) -> None:
+        self.opts = opts
+        self.out = out
+        self.run_id = opts.run_id or new_run_id()
+        self.port = opts.port or free_port()
+        self.children: dict[str, Child] = {}
+        self.crashed: dict[str, int] = {}
+        self.run_dir = opts.recordings / self.run_id
+        self.log_dir = self.run_dir / "logs"
+        self._session = None
+        self.presence: Presence | None = None
+        self._lock = threading.Lock()
+        self._stopping = False
+
+    # --- configuration ------------------------------------------------------------------------
+    def variables(self) -> dict[str, str]:
+        """What ``${...}`` in compose.yaml resolves to for a local run."""
+        v = dict(os.environ)
+        v.update(
+            {
+                "LAB_FLEET": self.opts.fleet,
+                "LAB_ZENOH_MODE": "peer",
+                "LAB_ZENOH_CONNECT": f"tcp/127.0.0.1:{self.port}",
+                "LAB_ZENOH_LISTEN": "tcp/127.0.0.1:0",
+                "LAB_ROUTER_LISTEN": f"tcp/127.0.0.1:{self.port}",
+                "LAB_TIME_SCALE": repr(float(self.opts.time_scale)),
+                "LAB_EPOCH": repr(time.time()),
+                "LAB_RUN_ID": self.run_id,
+                "LAB_RERUN": self.opts.rerun,
+                "LAB_RECORDINGS": str(self.opts.recordings.resolve()),
+                "LAB_ROBOTS": self.opts.robot_spec(),
+                "LAB_SCENARIO": str(self.opts.scenario.resolve()) if self.opts.scenario else "",
+                "PYTHONUNBUFFERED": "1",
+            }
+        )
+        v.update(self.opts.extra_env)
+        return v
+
+    def specs(self) -> list[ServiceSpec]:
+        """Services to run, router first, dependencies before dependents."""
+        all_specs = load_compose(self.opts.compose_file, self._vars)
+        if ROUTER not in all_specs:
+            raise ConfigError(f"{self.opts.compose_file}: no '{ROUTER}' service")
+        unknown = [s for s in (*self.opts.only, *self.opts.without) if s not in all_specs]
+        if unknown:
+            raise ConfigError(f"unknown service(s) {unknown}; compose.yaml has {sorted(all_specs)}")
+        chosen = [n for n in all_specs if n == ROUTER or ((not self.opts.only or n in self.opts.only)
+                                                          and n not in self.opts.without)]
+        ordered: list[str] = []
+
+        def visit(n: str, path: tuple[str, ...]) -> None:
+            if n in ordered:
+                return
+            if n in path:
+                raise ConfigError(f"compose.yaml: dependency cycle {' -> '.join((*path, n))}")
+            for d in all_specs[n].depends_on:
+                if d in all_specs and d in chosen:
+                    visit(d, (*path, n))
+            ordered.append(n)
+
+        for n in chosen:
+            visit(n, ())
+        return [all_specs[n] for n in ordered]
+
+    # --- start ----------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._vars = self.variables()
+        specs = self.specs()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self._spawn(specs[0])
+            self._wait_port(specs[0])
+            for spec in specs[1:]:
+                self._spawn(spec)
+            settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{self.port}",), fleet=self.opts.fleet)
+            self._session = open_session(settings)
+            self.presence = Presence(self._session, keys.alive(self.opts.fleet, "*", "*"),
+                                     on_change=self._on_presence)
+            self._wait_live([s.name for s in specs])
+        except BaseException:
+            self.stop()
+            raise
+
+    def _spawn(self, spec: ServiceSpec) -> None:
+        env = dict(self._vars)
+        env.update(spec.environment)
+        cmd = local_command(spec)
+        log_path = self.log_dir / f"{spec.name}.log"
+        proc = subprocess.Popen(
+            cmd,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            start_new_session=True,  # its own process group: we stop the whole group
+        )
+        child = Child(spec, proc, log_path)
+        child.pump = threading.Thread(target=self._pump, args=(child,), name=f"log-{spec.name}", daemon=True)
+        child.pump.start()
+        self.children[spec.name] = child
+        self.out(f"[lab] started {spec.name} (pid {proc.pid}): {' '.join(spec.command)}")
+
+    def _pump(self, child: Child) -> None:
+        stream: IO[str] | None = child.proc.stdout
+        assert stream is not None
+        with child.log_path.open("a") as f:
+            for line in stream:
+                line = line.rstrip("\n")
+                child.lines.append(line)
+                f.write(line + "\n")
+                f.flush()
+                if self.opts.echo_logs:
+                    self.out(f"[{child.name}] {line}")
+
+    def _wait_port(self, spec: ServiceSpec) -> None:
+        """Readiness probe of the router: its TCP port accepts a connection."""
+        child = self.children[spec.name]
+        deadline = time.monotonic() + self.opts.ready_timeout
+        delay = 0.01
+        while time.monotonic() < deadline:
+            if child.proc.poll() is not None:
+                raise LaunchError(self._crash_text(child))
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
+                    return
+            except OSError:
+                time.sleep(delay)  # probe back-off, not synchronisation: the port is the signal
+                delay = min(delay * 2, 0.2)
+        raise LaunchError(f"router did not listen on 127.0.0.1:{self.port} within {self.opts.ready_timeout} s")
+
+    def _live_services(self) -> set[str]:
+        assert self.presence is not None
+        return {keys.parse_alive(k)[0] for k in self.presence.alive()}
+
+    def _wait_live(self, names: list[str]) -> None:
+        assert self.presence is not None
+        deadline = time.monotonic() + self.opts.ready_timeout
+        pending = set(names)
+        while pending:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                detail = "; ".join(f"{n}: {_describe_status(self.children[n].proc.poll())}" for n in sorted(pending))
+                raise LaunchError(f"not live after {self.opts.ready_timeout:.0f} s: {detail}")
+            waiting = frozenset(pending)
+            self.presence.wait_until(lambda alive, w=waiting: bool(w & {keys.parse_alive(k)[0] for k in alive}),
+                                     min(remaining, 0.25))
+            pending -= self._live_services()
+            for n in list(pending):
+                if self.children[n].proc.poll() is not None:
+                    raise LaunchError(self._crash_text(self.children[n]))
+        self.out(f"[lab] all {len(names)} services live (run {self.run_id}, router tcp/127.0.0.1:{self.port})")
+
+    def _on_presence(self, key: str, up: bool) -> None:
+        if not up and not self._stopping:
+            self.out(f"[lab] liveliness lost: {key}")
+
+    # --- watch ----------------------------------------------------------------------------------
+    def _crash_text(self, child: Child) -> str:
+        last = "\n    ".join(list(child.lines)[-10:]) or "(no output)"
+        return (f"service {child.name} (pid {child.proc.pid}) {_describe_status(child.proc.poll())}; "
+                f"last lines:\n    {last}")
+
+    def check(self) -> list[str]:
+        """Report services that exited on their own since the last call."""
+        out = []
+        for child in self.children.values():
+            code = child.proc.poll()
+            if code is not None and not child.reported and not self._stopping:
+                child.reported = True
+                self.crashed[child.name] = code
+                if child.pump is not None:
+                    child.pump.join(timeout=1.0)  # let its last lines arrive
+                text = self._crash_text(child)
+                self.out(f"[lab] {text}")
+                out.append(text)
+        return out
+
+    def run(self, duration: float | None, stop: threading.Event) -> None:
+        """Watch the fleet until ``duration`` wall seconds passed or ``stop`` is set."""
+        deadline = None if duration is None else time.monotonic() + duration
+        while not stop.is_set():
+            self.check()
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return
+            stop.wait(0.2 if remaining is None else min(0.2, remaining))
+
+    def pids(self) -> dict[str, int]:
+        return {n: c.proc.pid for n, c in self.children.items()}
+
+    # --- stop -----------------------------------------------------------------------------------
+    def stop(self) -> dict[str, int | None]:
+        """SIGTERM everything (services first, router last), SIGKILL what is left at the deadline."""
+        with self._lock:
+            if self._stopping:
+                return {n: c.proc.returncode for n, c in self.children.items()}
+            self._stopping = True
+        t_end = time.monotonic() + self.opts.stop_timeout
+        if self.presence is not None:
+            self.presence.undeclare()
+        if self._session is not None:
+            close_session(self._session, timeout=1.0)
+        services = [c for n, c in self.children.items() if n != ROUTER]
+        router = self.children.get(ROUTER)
+        for c in services:
+            _signal_group(c.proc, signal.SIGTERM)
+        _wait_all(services, t_end - 1.5)
+        if router is not None:
+            _signal_group(router.proc, signal.SIGTERM)
+            _wait_all([router], t_end - 0.5)
+        leftovers = [c for c in self.children.values() if c.proc.poll() is None]
+        for c in self.children.values():  # the whole group: helpers a service may have started
+            _signal_group(c.proc, signal.SIGKILL)
+        _wait_all(leftovers, t_end + 1.0)
+        for c in leftovers:
+            self.out(f"[lab] {c.name} did not stop on SIGTERM; killed")
+        for c in self.children.values():
+            if c.pump is not None:
+                c.pump.join(timeout=1.0)
+            if c.proc.stdout is not None:
+                c.proc.stdout.close()
+        return {n: c.proc.returncode for n, c in self.children.items()}
+
+
+def _signal_group(proc: subprocess.Popen[str], sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, sig)
+
+
+def _wait_all(children: list[Child], until: float) -> None:
+    for c in children:
+        remaining = until - time.monotonic()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.proc.wait(timeout=max(0.0, remaining))
+

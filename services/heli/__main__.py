@@ -1,0 +1,3 @@
+from services.heli.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,26 @@
+"""Service process of the 3-DOF helicopter rig: bus wiring only (skeleton: heartbeat and its nominal loop)."""
+
+from __future__ import annotations
+
+import logging
+
+from protocol.errors import ConfigError
+from protocol.node import ServiceNode, setup_logging
+
+log = logging.getLogger("mechalab.heli")
+RATE_HZ = 1000.0  # [Hz] nominal loop rate
+
+
+def main(argv: list[str] | None = None) -> int:
+    setup_logging("heli")
+    try:
+        node = ServiceNode("heli")
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    node.install_signal_handlers()
+    log.info("heli up")
+    for _k, _t in node.rate_loop("main", RATE_HZ):
+        pass
+    node.close()
+    return 0

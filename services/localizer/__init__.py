@@ -1,0 +1,1 @@
+"""The overhead camera localizer service."""

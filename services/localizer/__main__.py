@@ -1,0 +1,3 @@
+from services.localizer.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,26 @@
+"""Service process of the overhead camera localizer: bus wiring only (skeleton: heartbeat and its nominal loop)."""
+
+from __future__ import annotations
+
+import logging
+
+from protocol.errors import ConfigError
+from protocol.node import ServiceNode, setup_logging
+
+log = logging.getLogger("mechalab.localizer")
+RATE_HZ = 25.0  # [Hz] nominal loop rate
+
+
+def main(argv: list[str] | None = None) -> int:
+    setup_logging("localizer")
+    try:
+        node = ServiceNode("localizer")
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
+    node.install_signal_handlers()
+    log.info("localizer up")
+    for _k, _t in node.rate_loop("main", RATE_HZ):
+        pass
+    node.close()
+    return 0

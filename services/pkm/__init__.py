@@ -1,0 +1,1 @@
+"""The Robotenis parallel robot rig service."""

@@ -1,0 +1,3 @@
+from services.pkm.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""One mobile robot of the fleet (or several hosted in one process)."""

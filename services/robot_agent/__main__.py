@@ -1,0 +1,3 @@
+from services.robot_agent.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,111 @@
+"""Shared fixtures: a router on a free port, and child processes that tests always stop."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def wait_port(port: int, proc: subprocess.Popen[bytes] | None = None, timeout: float = 15.0) -> None:
+    """Readiness probe: returns once 127.0.0.1:port accepts a TCP connection."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise RuntimeError(f"process exited with {proc.returncode} before listening on {port}")
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return
+        except OSError:
+            time.sleep(0.02)
+    raise TimeoutError(f"nothing listens on 127.0.0.1:{port} after {timeout} s")
+
+
+class Procs:
+    """Child processes of one test; all are stopped (their process groups killed) at teardown."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen[bytes]] = []
+
+    def start(self, args: list[str], env: dict[str, str] | None = None, **kw) -> subprocess.Popen[bytes]:  # noqa: ANN003
+        full_env = dict(os.environ)
+        full_env.update(env or {})
+        full_env.setdefault("LAB_RERUN", "off")
+        p = subprocess.Popen(args, env=full_env, start_new_session=True, cwd=kw.pop("cwd", REPO), **kw)
+        self.procs.append(p)
+        return p
+
+    def python(self, *args: str, env: dict[str, str] | None = None, **kw) -> subprocess.Popen[bytes]:  # noqa: ANN003
+        return self.start([sys.executable, *args], env=env, **kw)
+
+    def stop_all(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 5
+        for p in self.procs:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+@pytest.fixture
+def procs() -> Iterator[Procs]:
+    ps = Procs()
+    try:
+        yield ps
+    finally:
+        ps.stop_all()
+
+
+@dataclass
+class Router:
+    port: int
+    proc: subprocess.Popen[bytes]
+    fleet: str
+
+    @property
+    def endpoint(self) -> str:
+        return f"tcp/127.0.0.1:{self.port}"
+
+    def env(self, **extra: str) -> dict[str, str]:
+        env = {"LAB_ZENOH_CONNECT": self.endpoint, "LAB_ZENOH_LISTEN": "tcp/127.0.0.1:0",
+               "LAB_FLEET": self.fleet, "LAB_RERUN": "off"}
+        env.update(extra)
+        return env
+
+
+def start_router(procs: Procs, port: int | None = None, fleet: str | None = None, **env: str) -> Router:
+    port = port or free_port()
+    fleet = fleet or f"t{uuid.uuid4().hex[:8]}"
+    p = procs.python("-m", "protocol.router", env={"LAB_ROUTER_LISTEN": f"tcp/127.0.0.1:{port}", "LAB_FLEET": fleet,
+                                                   **env},
+                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wait_port(port, p)
+    return Router(port, p, fleet)
+
+
+@pytest.fixture
+def router(procs: Procs) -> Router:
+    return start_router(procs)

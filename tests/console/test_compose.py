@@ -1,0 +1,121 @@
+"""compose.yaml and the Dockerfile describe the same fleet that ``lab up`` runs."""
+
+from __future__ import annotations
+
+import importlib.util
+import re
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from protocol.errors import ConfigError
+from services.console.compose import COMPOSE_FILE, interpolate, load_compose, local_command
+from services.console.launcher import Fleet, LaunchOptions
+
+REPO = Path(__file__).resolve().parents[2]
+RAW = yaml.safe_load(COMPOSE_FILE.read_text())
+
+
+def _module_of(cmd: tuple[str, ...]) -> str:
+    assert cmd[0] == "python" and cmd[1] == "-m", f"command {cmd} must be 'python -m <module>'"
+    return cmd[2]
+
+
+@pytest.mark.parametrize("name", list(RAW["services"]))
+def test_every_command_resolves_to_a_runnable_module_of_this_project(name: str) -> None:
+    spec = load_compose()[name]
+    module = _module_of(spec.command)
+    assert module.split(".")[0] in ("protocol", "services")
+    found = importlib.util.find_spec(module)
+    assert found is not None, f"{name}: module {module} not found"
+    origin = Path(found.origin or "")
+    if origin.name == "__init__.py":  # a package: must have __main__
+        assert (origin.parent / "__main__.py").is_file(), f"{module} has no __main__.py"
+    assert REPO in origin.resolve().parents
+
+
+def test_launcher_runs_exactly_the_compose_commands_and_environment(tmp_path: Path) -> None:
+    fleet = Fleet(LaunchOptions(port=17447, robots=3, recordings=tmp_path, run_id="r1"))
+    fleet._vars = fleet.variables()
+    specs = {s.name: s for s in fleet.specs()}
+    raw = load_compose(COMPOSE_FILE, fleet._vars)
+    assert list(specs) == list(raw)  # all of them, router first
+    assert next(iter(specs)) == "router"
+    for name, spec in specs.items():
+        cmd = local_command(spec)
+        assert cmd[0] == sys.executable
+        assert tuple(cmd[1:]) == raw[name].command[1:]
+        assert spec.environment == raw[name].environment
+    assert specs["robots"].command[-1] == "1-3"
+    env = specs["localizer"].environment
+    assert env["LAB_ZENOH_CONNECT"] == "tcp/127.0.0.1:17447"
+    assert env["LAB_ZENOH_LISTEN"] == "tcp/127.0.0.1:0"
+    assert env["LAB_RUN_ID"] == "r1"
+    assert specs["router"].environment["LAB_ROUTER_LISTEN"] == "tcp/127.0.0.1:17447"
+
+
+def test_compose_defaults_are_the_container_network() -> None:
+    specs = load_compose(COMPOSE_FILE, {})
+    assert specs["localizer"].environment["LAB_ZENOH_CONNECT"] == "tcp/router:7447"
+    assert specs["router"].environment["LAB_ROUTER_LISTEN"] == "tcp/0.0.0.0:7447"
+    assert "7447:7447" in RAW["services"]["router"]["ports"]
+    for name, svc in RAW["services"].items():
+        assert svc["image"] == "mechalab:latest", name
+        assert svc["build"] == ".", name
+        if name != "router":
+            assert "router" in svc["depends_on"], name
+
+
+def test_every_variable_compose_uses_is_one_the_launcher_sets() -> None:
+    def strings(node: object) -> list[str]:
+        if isinstance(node, str):
+            return [node]
+        if isinstance(node, dict):
+            return [s for v in node.values() for s in strings(v)]
+        if isinstance(node, list):
+            return [s for v in node for s in strings(v)]
+        return []
+
+    used = {v for s in strings(RAW) for v in re.findall(r"\$\{([A-Z_]+)", s)}
+    assert "LAB_ZENOH_CONNECT" in used
+    fleet = Fleet(LaunchOptions(port=1))
+    set_by_launcher = set(fleet.variables())
+    optional = {"LAB_ZENOH_CONFIG", "LAB_FAULTS", "LAB_LOG"}  # passed through when the user sets them
+    assert used - optional <= set_by_launcher, used - optional - set_by_launcher
+
+
+def test_dockerfile_installs_this_project_for_every_service() -> None:
+    text = (REPO / "Dockerfile").read_text()
+    m = re.search(r"^FROM python:(\d+)\.(\d+)", text, re.M)
+    assert m and (int(m.group(1)), int(m.group(2))) >= (3, 11)
+    for pkg in ("protocol", "services", "pyproject.toml"):
+        assert re.search(rf"^COPY {pkg}\b", text, re.M), pkg
+    assert re.search(r"^RUN pip install \.", text, re.M)
+    assert "EXPOSE 7447" in text
+
+
+def test_interpolation_semantics() -> None:
+    v = {"SET": "x", "EMPTY": ""}
+    assert interpolate("${SET:-d}/${EMPTY:-d}/${UNSET:-d}", v) == "x/d/d"
+    assert interpolate("${SET-d}/${EMPTY-d}/${UNSET-d}", v) == "x//d"
+    assert interpolate("${SET:+alt}/${UNSET:+alt}", v) == "alt/"
+    assert interpolate("$SET $$SET", v) == "x $SET"
+    assert interpolate("${UNSET:-${SET}}", v) == "x"
+    with pytest.raises(ConfigError, match="required variable UNSET"):
+        interpolate("${UNSET:?give it}", v, "here")
+    with pytest.raises(ConfigError, match="unsupported interpolation"):
+        interpolate("${a b}", v, "here")
+
+
+def test_bad_compose_files(tmp_path: Path) -> None:
+    f = tmp_path / "c.yaml"
+    f.write_text("services:\n  a:\n    command: []\n")
+    with pytest.raises(ConfigError, match="command"):
+        load_compose(f)
+    f.write_text("nothing: here\n")
+    with pytest.raises(ConfigError, match="services"):
+        load_compose(f)
+    with pytest.raises(ConfigError, match="not found"):
+        load_compose(tmp_path / "missing.yaml")

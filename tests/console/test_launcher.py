@@ -1,0 +1,125 @@
+"""``lab up``: start, liveliness, crash reports, and stop within 5 s without orphans."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from services.console.launcher import Fleet, LaunchError, LaunchOptions
+
+pytestmark = pytest.mark.live
+
+
+def _pgids_alive(pgids: set[int]) -> list[int]:
+    """PIDs of live (non-zombie) processes in any of these process groups."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(")", 1)[1].split()
+        state, pgrp = fields[0], int(fields[2])
+        if pgrp in pgids and state != "Z":
+            out.append(int(d.name))
+    return out
+
+
+def _opts(tmp_path: Path, **kw) -> LaunchOptions:  # noqa: ANN003
+    base = dict(port=0, robots=2, rerun="off", recordings=tmp_path, echo_logs=False, fleet=f"l{os.getpid()}")
+    base.update(kw)
+    return LaunchOptions(**base)
+
+
+def test_start_live_stop_leaves_no_process(tmp_path: Path) -> None:
+    lines: list[str] = []
+    fleet = Fleet(_opts(tmp_path), out=lines.append)
+    try:
+        fleet.start()
+        pids = fleet.pids()
+        assert set(pids) == {"router", "localizer", "robots", "heli", "pkm"}
+        live = {k.split("/")[3] for k in fleet.presence.alive()}
+        assert {"router", "localizer", "robots", "heli", "pkm", "robot_agent"} <= live
+    finally:
+        t = time.monotonic()
+        codes = fleet.stop()
+        took = time.monotonic() - t
+    assert took < 5.0, took
+    assert all(c == 0 for c in codes.values()), codes
+    assert _pgids_alive(set(pids.values())) == []
+    assert (tmp_path / fleet.run_id / "logs" / "router.log").read_text()
+
+
+def test_a_crashed_service_is_reported_with_status_and_last_lines(tmp_path: Path) -> None:
+    lines: list[str] = []
+    fleet = Fleet(_opts(tmp_path, only=("heli",)), out=lines.append)
+    try:
+        fleet.start()
+        os.kill(fleet.pids()["heli"], signal.SIGKILL)
+        fleet.children["heli"].proc.wait(timeout=5)
+        reports = fleet.check()
+        assert len(reports) == 1
+        assert "heli" in reports[0] and "killed by SIGKILL" in reports[0]
+        assert "heli up" in reports[0]  # its last log lines
+        assert fleet.crashed == {"heli": -signal.SIGKILL}
+    finally:
+        fleet.stop()
+
+
+def test_a_service_that_fails_at_start_is_a_launch_error(tmp_path: Path) -> None:
+    compose = tmp_path / "compose.yaml"
+    compose.write_text(
+        "services:\n"
+        "  router:\n    command: [python, -m, protocol.router]\n"
+        "    environment: {LAB_ROUTER_LISTEN: '${LAB_ROUTER_LISTEN}'}\n"
+        "  broken:\n    command: [python, -c, \"print('cannot find the camera'); raise SystemExit(3)\"]\n"
+        "    depends_on: [router]\n"
+    )
+    fleet = Fleet(_opts(tmp_path, compose_file=compose, ready_timeout=20), out=lambda s: None)
+    with pytest.raises(LaunchError) as ei:
+        fleet.start()
+    assert "broken" in str(ei.value) and "exit status 3" in str(ei.value)
+    assert "cannot find the camera" in str(ei.value)
+    assert _pgids_alive(set(fleet.pids().values())) == []
+
+
+def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:
+    p = subprocess.Popen(
+        [sys.executable, "-m", "services.console.cli", "up", "--port", "0", "--robots", "2", "--rerun", "off",
+         "--quiet", "--fleet", f"c{os.getpid()}"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )
+    pids: list[int] = []
+    try:
+        assert p.stdout is not None
+        for line in p.stdout:
+            m = re.search(r"started \S+ \(pid (\d+)\)", line)
+            if m:
+                pids.append(int(m.group(1)))
+            if "services live" in line:
+                break
+        assert len(pids) == 5
+        t = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        rest, _ = p.communicate(timeout=10)
+        assert time.monotonic() - t < 5.0
+        assert "stopped:" in rest
+        assert p.returncode == 0
+        assert _pgids_alive(set(pids)) == []
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+        for pid in pids:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGKILL)

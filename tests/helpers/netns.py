@@ -1,0 +1,71 @@
+"""Two network namespaces joined by a veth pair: test hosts on one machine (root only)."""
+
+from __future__ import annotations
+
+import os
+import random
+import shutil
+import subprocess
+from dataclasses import dataclass
+
+
+def _ip(*args: str) -> None:
+    subprocess.run(["ip", *args], check=True, capture_output=True, text=True)
+
+
+def netns_unavailable() -> str | None:
+    """A reason to skip, or None when namespaces can be made here."""
+    if shutil.which("ip") is None:
+        return "iproute2 'ip' not installed"
+    if os.geteuid() != 0:
+        return "network namespaces need root"
+    name = f"mlprobe{os.getpid()}"
+    try:
+        _ip("netns", "add", name)
+    except subprocess.CalledProcessError as exc:
+        return f"ip netns add not permitted here: {exc.stderr.strip()}"
+    _ip("netns", "del", name)
+    return None
+
+
+@dataclass
+class HostPair:
+    """Namespaces ``a`` and ``b`` with addresses ``addr_a``/``addr_b`` on one /24, link up."""
+
+    a: str
+    b: str
+    veth_a: str
+    veth_b: str
+    addr_a: str
+    addr_b: str
+
+    @classmethod
+    def create(cls) -> HostPair:
+        tag = f"{os.getpid() % 10000}{random.randrange(100):02d}"
+        net = f"10.{random.randrange(64, 250)}.{random.randrange(1, 250)}"
+        hp = cls(f"mlA{tag}", f"mlB{tag}", f"vA{tag}", f"vB{tag}", f"{net}.1", f"{net}.2")
+        _ip("netns", "add", hp.a)
+        _ip("netns", "add", hp.b)
+        try:
+            _ip("link", "add", hp.veth_a, "type", "veth", "peer", "name", hp.veth_b)
+            _ip("link", "set", hp.veth_a, "netns", hp.a)
+            _ip("link", "set", hp.veth_b, "netns", hp.b)
+            for ns, dev, addr in ((hp.a, hp.veth_a, hp.addr_a), (hp.b, hp.veth_b, hp.addr_b)):
+                _ip("-n", ns, "addr", "add", f"{addr}/24", "dev", dev)
+                _ip("-n", ns, "link", "set", dev, "up")
+                _ip("-n", ns, "link", "set", "lo", "up")
+        except subprocess.CalledProcessError:
+            hp.destroy()
+            raise
+        return hp
+
+    def exec_prefix(self, ns: str) -> list[str]:
+        return ["ip", "netns", "exec", ns]
+
+    def set_link(self, up: bool) -> None:
+        """Cut or restore the wire (the kernel here has no netem; link down works)."""
+        _ip("-n", self.a, "link", "set", self.veth_a, "up" if up else "down")
+
+    def destroy(self) -> None:
+        for ns in (self.a, self.b):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True)

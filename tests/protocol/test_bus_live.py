@@ -1,0 +1,118 @@
+"""The bus between separate processes through the router on loopback."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import time
+
+import pytest
+
+from protocol import keys
+from protocol.bus import BusSettings, Presence, Subscriber, close_session, open_session
+from protocol.clock import LabClock
+from protocol.messages import ServiceStats
+from tests.conftest import Procs, Router, start_router
+
+pytestmark = pytest.mark.live
+
+
+def _exchange(procs: Procs, router: Router, kind: str, count: int, period: float, **env: str) -> dict:
+    sub = procs.python("-m", "tests.helpers.bus_peer", "sub", kind, str(count), "30", env=router.env(**env),
+                       stdout=subprocess.PIPE)
+    pub = procs.python("-m", "tests.helpers.bus_peer", "pub", kind, str(count), str(period),
+                       env=router.env(**{k: v for k, v in env.items() if k != "LAB_FAULTS"}))
+    out, _ = sub.communicate(timeout=60)
+    assert pub.wait(timeout=30) == 0
+    return json.loads(out.decode().strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("kind", ["small", "1k"])
+@pytest.mark.parametrize("mode", ["peer", "client"])
+def test_pub_sub_between_two_processes(procs: Procs, router: Router, kind: str, mode: str) -> None:
+    res = _exchange(procs, router, kind, 300, 0.002, LAB_ZENOH_MODE=mode)
+    assert res == {**res, "received": 300, "in_order": True, "intact": True}
+    assert res["counters"].get("rx.small.rejected", 0) == 0
+
+
+@pytest.mark.parametrize("shm", ["0", "1"])
+def test_payloads_above_the_shm_threshold_arrive_intact(procs: Procs, router: Router, shm: str) -> None:
+    """~10 kB pose frames (254 robots), far above Zenoh's 3 kB SHM threshold, every 2 ms."""
+    res = _exchange(procs, router, "big", 400, 0.002, LAB_ZENOH_SHM=shm)
+    assert res["received"] == 400 and res["intact"] and res["in_order"]
+
+
+def test_fault_layer_on_the_receive_side(procs: Procs, router: Router) -> None:
+    faults = "seed: 3\nrules: [{key: 'lab/*/test/*', loss: 30%}]"
+    res = _exchange(procs, router, "small", 2000, 0.0005, LAB_FAULTS=faults)
+    frac = res["received"] / 2000
+    assert 0.65 < frac < 0.75, frac
+    assert res["faults"]["rx.*.fault.loss.dropped"] == 2000 - res["received"]
+
+
+def test_liveliness_appears_and_disappears_when_killed(procs: Procs, router: Router) -> None:
+    session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
+    try:
+        presence = Presence(session, keys.alive(router.fleet))
+        p = procs.python("-m", "tests.helpers.bus_peer", "token", "probe", env=router.env())
+        key = keys.alive(router.fleet, "probe", "0")
+        assert presence.wait_until(lambda alive: key in alive, 15.0)
+        t = time.monotonic()
+        p.send_signal(signal.SIGKILL)
+        assert presence.wait_until(lambda alive: key not in alive, 5.0)
+        gone_after = time.monotonic() - t
+        assert gone_after < 2.5, gone_after  # the socket closes at once; the lease bounds it otherwise
+        assert [e[2] for e in presence.events if e[1] == key] == [True, False]
+    finally:
+        close_session(session)
+
+
+def _heartbeat(router: Router, service: str, timeout: float = 20.0) -> ServiceStats:
+    session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
+    try:
+        sub: Subscriber[ServiceStats] = Subscriber(session, keys.stats(router.fleet, service), ServiceStats,
+                                                   receiver="test", clock=LabClock(), mode="latest")
+        deadline = time.monotonic() + timeout
+        v = 0
+        while time.monotonic() < deadline:
+            v = sub.wait_newer(v, 1.0)
+            env = sub.latest()
+            if env is not None and env.body.uptime_s > 2.0:  # settled
+                return env.body
+        raise AssertionError(f"no heartbeat from {service}")
+    finally:
+        close_session(session)
+
+
+def test_heartbeat_reports_memory_and_loops(procs: Procs, router: Router) -> None:
+    procs.python("-m", "services.localizer", env=router.env())
+    stats = _heartbeat(router, "localizer")
+    assert stats.service == "localizer" and stats.pid > 0 and stats.rss_mb > 10
+    assert stats.loops and stats.loops[0].achieved_hz > 0
+
+
+def test_router_and_an_idle_service_stay_under_120_mb(procs: Procs, router: Router) -> None:
+    """Measured: ~70 MB each; numpy (~20 MB), the pydantic message models (~16 MB), the interpreter
+    (~13 MB) and the Zenoh library + session (~16 MB) dominate."""
+    procs.python("-m", "tests.helpers.bus_peer", "idle", "skeleton", env=router.env())
+    assert _heartbeat(router, "router").rss_mb < 120
+    assert _heartbeat(router, "skeleton").rss_mb < 120
+
+
+def test_close_is_bounded_when_the_router_is_gone(procs: Procs) -> None:
+    r = start_router(procs)
+    session = open_session(BusSettings(mode="peer", connect=(r.endpoint,), fleet=r.fleet))
+    r.proc.send_signal(signal.SIGKILL)
+    r.proc.wait()
+    t = time.monotonic()
+    close_session(session, timeout=3.0)
+    assert time.monotonic() - t < 3.5
+
+
+def test_router_port_in_use_is_a_clear_error(procs: Procs, router: Router) -> None:
+    p = procs.python("-m", "protocol.router", env={"LAB_ROUTER_LISTEN": router.endpoint},
+                     stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
+    _, err = p.communicate(timeout=20)
+    assert p.returncode == 2
+    assert b"cannot open a Zenoh router session" in err
