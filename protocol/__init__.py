@@ -3,6 +3,6 @@
 Services depend on this package and on nothing of each other (see DESIGN.md).
 """
 
-from protocol.errors import ConfigError, LinkError, ProtocolError
+from protocol.errors import ConfigError, LinkError, ProtocolError, ScenarioError
 
-__all__ = ["ConfigError", "LinkError", "ProtocolError"]
+__all__ = ["ConfigError", "LinkError", "ProtocolError", "ScenarioError"]

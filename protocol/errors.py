@@ -17,3 +17,7 @@ class ConfigError(ValueError):
 
 class LinkError(RuntimeError):
     """A serial or radio link failure that the link layer cannot hide (port gone, frame too big)."""
+
+
+class ScenarioError(ConfigError):
+    """A scenario file that does not follow the scenario contract (see protocol.scenario)."""

@@ -1,0 +1,190 @@
+"""Scenario files: the YAML contract shared by ``lab sim`` (offline) and ``lab up`` (distributed).
+
+    name: crossing
+    duration: 40            # [s] simulated
+    seed: 1
+    arena: [-2.0, -1.6, 2.0, 1.6]   # [m] xmin, ymin, xmax, ymax (the 4 x 3.2 m scene)
+    camera: ideal           # ideal | noisy | rendered
+    robots:
+      - {id: 1, pose: [-1.5, 0.0, 0.0], controller: vfo_apf, gains: {kp: 1.0}}
+    reference:
+      kind: setpoint        # setpoint | circle | lemniscate | sinusoid | line
+      targets: {1: [1.5, 0.0]}      # setpoint only
+      offsets: {1: [0.0, 0.0]}      # formation offsets l_xi, l_yi (trajectories)
+      # ...the kind's parameters (protocol/references.py), e.g. center: [0, 0], radius: 1, period: 30
+    obstacles:
+      - {center: [0.0, 0.8], radius: 0.15}
+    faults: {...}           # optional, protocol/faults/spec.py
+
+Optional extensions (defaults keep old files valid): ``description``, ``limits`` (v_max, w_max),
+``link`` (rs232 | cc2500 | ideal, the high/low-level link of every robot), ``pose_noise``
+(noisy camera: position σ [m], heading σ [rad]), ``start_time`` (s of the reference at t = 0).
+Unknown keys and bad values raise :class:`ScenarioError` naming the key.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from protocol.errors import ConfigError, ScenarioError
+from protocol.faults import FaultSpec
+from protocol.gains import validate_gains, validate_limits
+from protocol.references import validate_reference_params
+
+__all__ = ["ROBOT_RADIUS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "load_scenario"]
+
+ROBOT_RADIUS = 0.085  # [m] MTV3 body, Ø170 mm
+
+Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class RobotSpec(_Strict):
+    id: Annotated[int, Field(ge=0, le=254, strict=True)]
+    pose: Annotated[list[float], Field(min_length=3, max_length=3)]
+    controller: Literal["vfo", "vfo_apf", "vfo_dyn", "do"] = "vfo"
+    gains: dict[str, float] = {}
+
+    @model_validator(mode="after")
+    def _gains(self) -> RobotSpec:
+        try:
+            validate_gains(self.controller, self.gains, f"robot {self.id} gains")
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+
+class ObstacleSpec(_Strict):
+    center: Vec2
+    radius: Annotated[float, Field(gt=0.0, le=5.0)]
+
+
+class ReferenceSpec(BaseModel):
+    """``kind`` plus its parameters; ``offsets`` and ``targets`` per robot id."""
+
+    model_config = ConfigDict(extra="allow", frozen=True, allow_inf_nan=False)
+    kind: Literal["setpoint", "circle", "lemniscate", "sinusoid", "line"]
+    offsets: dict[int, Vec2] = {}
+    targets: dict[int, Vec2] = {}
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The kind's parameters, validated, defaults filled in."""
+        return validate_reference_params(self.kind, dict(self.model_extra or {}), "reference")
+
+    @model_validator(mode="after")
+    def _check(self) -> ReferenceSpec:
+        try:
+            self.params  # noqa: B018  (validates the extra keys)
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        if self.kind != "setpoint" and self.targets:
+            raise ValueError("'targets' is for kind: setpoint only (use 'offsets' for a formation)")
+        return self
+
+
+class Scenario(_Strict):
+    name: Annotated[str, Field(min_length=1, max_length=64)]
+    duration: Annotated[float, Field(gt=0.0, le=3600.0)]
+    seed: Annotated[int, Field(ge=0, strict=True)] = 0
+    arena: Annotated[list[float], Field(min_length=4, max_length=4)] = [-2.0, -1.6, 2.0, 1.6]
+    camera: Literal["ideal", "noisy", "rendered"] = "ideal"
+    robots: Annotated[list[RobotSpec], Field(min_length=1, max_length=254)]
+    reference: ReferenceSpec
+    obstacles: list[ObstacleSpec] = []
+    faults: dict[str, Any] | None = None
+    description: str = ""
+    limits: dict[str, float] = {}
+    link: Literal["rs232", "cc2500", "ideal"] = "rs232"
+    pose_noise: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.002, 0.005]
+    start_time: float = 0.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Scenario:
+        xmin, ymin, xmax, ymax = self.arena
+        if not (xmin < xmax and ymin < ymax):
+            raise ValueError(f"arena {self.arena}: need xmin < xmax and ymin < ymax")
+        ids = [r.id for r in self.robots]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"robots: ids must be unique, got {ids}")
+        for r in self.robots:
+            x, y, th = r.pose
+            inside_x = xmin + ROBOT_RADIUS <= x <= xmax - ROBOT_RADIUS
+            if not (inside_x and ymin + ROBOT_RADIUS <= y <= ymax - ROBOT_RADIUS):
+                raise ValueError(f"robot {r.id}: pose ({x}, {y}) is not inside the arena {self.arena}")
+            if not math.isfinite(th):
+                raise ValueError(f"robot {r.id}: heading {th} is not finite")
+        for i, a in enumerate(self.robots):
+            for b in self.robots[i + 1 :]:
+                d = math.dist(a.pose[:2], b.pose[:2])
+                if d < 2 * ROBOT_RADIUS:
+                    raise ValueError(f"robots {a.id} and {b.id} start {d:.3f} m apart: closer than "
+                                     f"{2 * ROBOT_RADIUS} m, they overlap")
+            for k, o in enumerate(self.obstacles):
+                if math.dist(a.pose[:2], o.center) < o.radius + ROBOT_RADIUS:
+                    raise ValueError(f"robot {a.id} starts inside obstacle {k}")
+        for key, what in ((self.reference.offsets, "offsets"), (self.reference.targets, "targets")):
+            unknown = set(key) - set(ids)
+            if unknown:
+                raise ValueError(f"reference.{what}: robot id(s) {sorted(unknown)} not in robots")
+        if self.reference.kind == "setpoint":
+            missing = set(ids) - set(self.reference.targets)
+            if missing:
+                raise ValueError(f"reference.targets: kind setpoint needs a target for robot(s) {sorted(missing)}")
+        try:
+            validate_limits(self.limits, "limits")
+            if self.faults is not None:
+                FaultSpec.from_dict(self.faults, "faults")
+        except ConfigError as exc:
+            raise ValueError(str(exc)) from None
+        return self
+
+    @property
+    def fault_spec(self) -> FaultSpec:
+        return FaultSpec.from_dict(self.faults, "faults") if self.faults else FaultSpec()
+
+    def offset(self, robot: int) -> tuple[float, float]:
+        lx, ly = self.reference.offsets.get(robot, [0.0, 0.0])
+        return float(lx), float(ly)
+
+
+def _describe(exc: ValidationError, where: str) -> str:
+    parts = []
+    for err in exc.errors(include_url=False)[:3]:
+        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".") or "<top>"
+        msg = err["msg"].removeprefix("Value error, ")
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        parts.append(f"{where}: {loc}: {msg}")
+    return "; ".join(parts)
+
+
+def parse_scenario(data: Any, where: str = "scenario") -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{where}: a scenario is a mapping, got {type(data).__name__}")
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(_describe(exc, where)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ScenarioError(f"{p}: no such scenario file") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f"{p}: not valid YAML ({exc})") from None
+    return parse_scenario(data, str(p))

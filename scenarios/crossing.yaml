@@ -1,0 +1,14 @@
+name: crossing
+description: >
+  Two robots swap places head-on (set-point regulation with VFO + APF): on the exact line the
+  repulsion points straight back along the error, a saddle point; the seed's perturbation makes
+  them pass each other on their right.
+duration: 30
+seed: 1
+camera: ideal
+robots:
+  - {id: 1, pose: [-1.4, 0.0, 0.0], controller: vfo_apf}
+  - {id: 2, pose: [1.4, 0.0, 3.14159], controller: vfo_apf}
+reference:
+  kind: setpoint
+  targets: {1: [1.4, 0.0], 2: [-1.4, 0.0]}

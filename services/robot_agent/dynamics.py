@@ -1,0 +1,132 @@
+"""Wheel-level dynamics of a differentially driven robot (REFERENCE §A).
+
+    M̄ ω̇ + C̄(θ̇) ω + D ω + F_c(ω) = τ,      ω = [ω_L, ω_R] wheel speeds, τ wheel torques,
+
+derived from the body dynamics with the centre of mass a distance d ahead of the axle
+(Dhaouadi & Hatab 2013, Fierro & Lewis 1997):
+
+    m v̇ − m_c d θ̇² = F,        I θ̈ + m_c d v θ̇ = N,        [v, θ̇] = T ω,   τ = Tᵀ[F, N]
+
+so that M̄ = Tᵀ diag(m, I) T + I_w·1, C̄(θ̇) = Tᵀ [[0, −m_c d θ̇], [m_c d θ̇, 0]] T (skew-symmetric:
+C̄ does no work), D viscous friction, F_c a tanh-smoothed Coulomb friction; G = 0 on the flat floor.
+
+State per robot (7): x, y, θ, φ_L, φ_R (wheel angles, for the encoders), ω_L, ω_R.
+
+The right-hand side and the RK4 step are scalar functions compiled with numba: the 1 kHz plant
+of a whole fleet runs in one compiled loop (``services/robot_agent/firmware.py``); their
+``.py_func`` is the same model as plain Python, the per-robot baseline of ``bench/fleet_step.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from services.robot_agent.params import RobotParams
+
+__all__ = ["NX", "WheelDynamics", "pack", "rhs", "rk4_step"]
+
+NX = 7
+X, Y, TH, PHL, PHR, WL, WR = range(NX)
+
+# indices into the packed parameter vector P
+(P_R, P_B, P_MI00, P_MI01, P_MI10, P_MI11, P_MCD, P_VISC, P_COUL, P_COULW, P_KT, P_KE, P_RA, P_IMAX,
+ P_IEL, P_VFULL, P_VEMPTY, P_CAP, P_RINT, P_NP) = range(20)
+
+
+def pack(p: RobotParams) -> np.ndarray:
+    """The parameters the compiled kernels need, as one float64 vector."""
+    T = p.T()
+    M = T.T @ np.diag([p.mass, p.inertia]) @ T + p.wheel_inertia * np.eye(2)
+    Mi = np.linalg.inv(M)
+    P = np.zeros(P_NP)
+    P[P_R], P[P_B] = p.wheel_radius, p.half_track
+    P[P_MI00], P[P_MI01], P[P_MI10], P[P_MI11] = Mi[0, 0], Mi[0, 1], Mi[1, 0], Mi[1, 1]
+    P[P_MCD] = p.body_mass * p.com_offset
+    P[P_VISC], P[P_COUL], P[P_COULW] = p.viscous, p.coulomb, p.coulomb_speed
+    P[P_KT], P[P_KE], P[P_RA], P[P_IMAX] = p.k_torque, p.k_emf, p.motor_resistance, p.current_limit
+    P[P_IEL] = p.electronics_current
+    P[P_VFULL], P[P_VEMPTY], P[P_CAP], P[P_RINT] = p.battery_full, p.battery_empty, p.battery_capacity, \
+        p.battery_resistance
+    return P
+
+
+@njit(cache=True)
+def rhs(x: np.ndarray, tau_l: float, tau_r: float, P: np.ndarray, out: np.ndarray) -> None:
+    """ẋ of one robot (7 states) under wheel torques ``tau_l``, ``tau_r``; written into ``out``."""
+    r, b = P[P_R], P[P_B]
+    wl, wr = x[WL], x[WR]
+    v = r * (wl + wr) * 0.5
+    w = r * (wr - wl) / (2.0 * b)
+    th = x[TH]
+    out[X] = v * np.cos(th)
+    out[Y] = v * np.sin(th)
+    out[TH] = w
+    out[PHL] = wl
+    out[PHR] = wr
+    # C̄ω = Tᵀ [−m_c d θ̇², m_c d v θ̇]
+    mcd = P[P_MCD]
+    cf = -mcd * w * w
+    cn = mcd * v * w
+    c_l = r * 0.5 * cf - r / (2.0 * b) * cn
+    c_r = r * 0.5 * cf + r / (2.0 * b) * cn
+    f_l = P[P_VISC] * wl + P[P_COUL] * np.tanh(wl / P[P_COULW])
+    f_r = P[P_VISC] * wr + P[P_COUL] * np.tanh(wr / P[P_COULW])
+    a_l = tau_l - c_l - f_l
+    a_r = tau_r - c_r - f_r
+    out[WL] = P[P_MI00] * a_l + P[P_MI01] * a_r
+    out[WR] = P[P_MI10] * a_l + P[P_MI11] * a_r
+
+
+@njit(cache=True)
+def rk4_step(x: np.ndarray, tau_l: float, tau_r: float, dt: float, P: np.ndarray, work: np.ndarray) -> None:
+    """One RK4 step of one robot in place, torques held over ``dt``; ``work`` is (5, 7) scratch."""
+    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
+    rhs(x, tau_l, tau_r, P, k1)
+    for j in range(NX):
+        xs[j] = x[j] + 0.5 * dt * k1[j]
+    rhs(xs, tau_l, tau_r, P, k2)
+    for j in range(NX):
+        xs[j] = x[j] + 0.5 * dt * k2[j]
+    rhs(xs, tau_l, tau_r, P, k3)
+    for j in range(NX):
+        xs[j] = x[j] + dt * k3[j]
+    rhs(xs, tau_l, tau_r, P, k4)
+    for j in range(NX):
+        x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+class WheelDynamics:
+    """The model's matrices and a vectorized ``f`` / ``rk4`` for tests and analysis."""
+
+    def __init__(self, p: RobotParams) -> None:
+        self.p = p
+        self.T = p.T()
+        self.M = self.T.T @ np.diag([p.mass, p.inertia]) @ self.T + p.wheel_inertia * np.eye(2)
+        self.P = pack(p)
+
+    def coriolis_matrix(self, theta_dot: float) -> np.ndarray:
+        """C̄(θ̇), skew-symmetric."""
+        a = self.p.body_mass * self.p.com_offset * theta_dot
+        return self.T.T @ np.array([[0.0, -a], [a, 0.0]]) @ self.T
+
+    def f(self, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """ẋ for states (N, 7) and wheel torques (N, 2)."""
+        x = np.atleast_2d(x)
+        tau = np.atleast_2d(tau)
+        out = np.empty_like(x)
+        for i in range(x.shape[0]):
+            rhs(x[i], tau[i, 0], tau[i, 1], self.P, out[i])
+        return out
+
+    def rk4(self, x: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
+        x = np.array(np.atleast_2d(x), dtype=float)
+        tau = np.atleast_2d(tau)
+        work = np.empty((5, NX))
+        for i in range(x.shape[0]):
+            rk4_step(x[i], tau[i, 0], tau[i, 1], dt, self.P, work)
+        return x
+
+    def kinetic_energy(self, x: np.ndarray) -> np.ndarray:
+        om = np.atleast_2d(x)[:, WL:WR + 1]
+        return 0.5 * np.einsum("ni,ij,nj->n", om, self.M, om)

@@ -1,0 +1,194 @@
+"""The low-level controller (TMS320F28335 firmware) of N robots at 1 kHz, and their bodies.
+
+Per 1 ms substep and robot: encoder counts -> wheel speeds (difference over a 10 ms window),
+command watchdog, IR proximity stop, wheel-velocity PI (or torque pass-through) -> current command
+-> driver -> RK4 step of the plant -> battery.  :func:`board_substeps` runs any number of substeps
+for the whole fleet in one compiled loop; :class:`Firmware` holds its state and accepts commands.
+
+* **Watchdog**: a command counts only if its frame was valid and its 16-bit sequence number
+  advances (modulo 2¹⁶, by less than 2¹⁵).  No such command for ``watchdog`` seconds -> brake and
+  report WATCHDOG until a fresh command arrives.
+* **Proximity**: an IR reading below ``ir_stop`` in the half-plane the robot is commanded to move
+  towards removes the linear part of a velocity command (rotation stays allowed) or brakes a
+  torque command, and reports PROXIMITY — a safety layer independent of the high-level controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum, IntFlag
+
+import numpy as np
+from numba import njit
+
+from services.robot_agent.dynamics import NX, P_B, P_IEL, P_KT, P_R, PHL, WL, WR, pack, rk4_step
+from services.robot_agent.motor import battery_voltage, brake_current, driver_current
+from services.robot_agent.params import RobotParams
+
+__all__ = ["Firmware", "FirmwareParams", "Mode", "Status", "board_substeps"]
+
+
+class Mode(IntEnum):
+    BRAKE = 0  # windings shorted
+    VELOCITY = 1  # a, b = wheel speed set-points [rad/s] left, right
+    TORQUE = 2  # a, b = wheel torques [N·m] left, right
+
+
+class Status(IntFlag):
+    OK = 0
+    WATCHDOG = 1
+    PROXIMITY = 2
+    NEVER_COMMANDED = 4
+
+
+@dataclass(frozen=True)
+class FirmwareParams:
+    dt: float = 1e-3  # [s] loop period
+    kp: float = 0.04  # [N·m·s/rad] wheel-velocity PI, proportional
+    ki: float = 0.60  # [N·m/rad] integral
+    watchdog: float = 0.200  # [s]
+    speed_window: int = 10  # [samples] encoder differencing window
+
+
+@njit(cache=True)
+def board_substeps(
+    n_sub: int, t0: float, dt: float, x: np.ndarray, mode: np.ndarray, setpoint: np.ndarray, t_valid: np.ndarray,
+    integ: np.ndarray, hist: np.ndarray, kk: np.ndarray, speed: np.ndarray, status: np.ndarray, ir: np.ndarray,
+    ir_cos: np.ndarray, tau_out: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray, gyro_acc: np.ndarray,
+    wd_trips: np.ndarray, P: np.ndarray, F: np.ndarray,
+) -> float:
+    """Run ``n_sub`` substeps of every robot from time ``t0``; returns the new time.
+
+    ``F`` = [kp, ki, watchdog, cpr, torque_limit, ir_stop]; ``hist`` is the
+    (window+1, N, 2) ring of encoder counts, ``kk[0]`` its write index.
+    """
+    kp, ki, wd, cpr, tmax, ir_stop = F[0], F[1], F[2], F[3], F[4], F[5]
+    n = x.shape[0]
+    w = hist.shape[0] - 1
+    work = np.empty((5, NX))
+    t = t0
+    two_pi = 2.0 * np.pi
+    for _ in range(n_sub):
+        kk[0] += 1
+        slot = kk[0] % (w + 1)
+        old = (kk[0] - w) % (w + 1) if kk[0] >= w else 0
+        span = min(kk[0], w) * dt
+        for i in range(n):
+            # encoders and speed estimate
+            for s in range(2):
+                c = np.floor(x[i, PHL + s] * (cpr / two_pi))
+                hist[slot, i, s] = np.int64(c)
+                speed[i, s] = (hist[slot, i, s] - hist[old, i, s]) * (two_pi / cpr) / span
+            # watchdog
+            expired = (t - t_valid[i]) > wd
+            st = 0
+            if expired:
+                if (status[i] & 1) == 0 and np.isfinite(t_valid[i]):
+                    wd_trips[i] += 1
+                st |= 1
+            if not np.isfinite(t_valid[i]):
+                st |= 4
+            m = mode[i]
+            a, b = setpoint[i, 0], setpoint[i, 1]
+            # proximity
+            blocked = False
+            if m != 0 and not expired:
+                lin = a + b
+                sgn = 1.0 if lin > 0 else (-1.0 if lin < 0 else 0.0)
+                for k in range(ir.shape[1]):
+                    if ir_cos[k] * sgn > 0.3 and ir[i, k] < ir_stop:
+                        blocked = True
+                if blocked:
+                    st |= 2
+                    half = 0.5 * (b - a)
+                    a, b = -half, half
+            brake = m == 0 or expired or (blocked and m == 2)
+            cur_total = P[P_IEL]
+            if brake:
+                il = brake_current(x[i, WL], P)
+                ir_ = brake_current(x[i, WR], P)
+                integ[i, 0] = 0.0
+                integ[i, 1] = 0.0
+            else:
+                if m == 1:
+                    el, er = a - speed[i, 0], b - speed[i, 1]
+                    tl = kp * el + ki * integ[i, 0]
+                    tr = kp * er + ki * integ[i, 1]
+                    if abs(tl) < tmax or el * tl < 0:
+                        integ[i, 0] += el * dt
+                    if abs(tr) < tmax or er * tr < 0:
+                        integ[i, 1] += er * dt
+                else:
+                    tl, tr = a, b
+                il = driver_current(tl / P[P_KT], x[i, WL], v_bat[i], P)
+                ir_ = driver_current(tr / P[P_KT], x[i, WR], v_bat[i], P)
+                cur_total += abs(il) + abs(ir_)
+            tau_l, tau_r = P[P_KT] * il, P[P_KT] * ir_
+            tau_out[i, 0] = tau_l
+            tau_out[i, 1] = tau_r
+            status[i] = st
+            rk4_step(x[i], tau_l, tau_r, dt, P, work)
+            used_mah[i] += cur_total * dt / 3.6
+            v_bat[i] = battery_voltage(used_mah[i], cur_total, P)
+            gyro_acc[i] += (x[i, WR] - x[i, WL]) * P[P_R] / (2.0 * P[P_B])
+        t += dt
+    return t
+
+
+class Firmware:
+    """State of the low-level boards of N robots, and command acceptance (sequence numbers)."""
+
+    def __init__(self, n: int, p: RobotParams, fw: FirmwareParams | None = None) -> None:
+        self.n = n
+        self.p = p
+        self.fw = fw or FirmwareParams()
+        self.P = pack(p)
+        self.F = np.array([self.fw.kp, self.fw.ki, self.fw.watchdog, p.encoder_counts, p.torque_limit, p.ir_stop])
+        self.mode = np.zeros(n, dtype=np.int64)
+        self.setpoint = np.zeros((n, 2))
+        self.last_seq = np.full(n, -1, dtype=np.int64)
+        self.t_valid = np.full(n, -np.inf)
+        self.integ = np.zeros((n, 2))
+        self.hist = np.zeros((self.fw.speed_window + 1, n, 2), dtype=np.int64)
+        self.kk = np.zeros(1, dtype=np.int64)
+        self.speed = np.zeros((n, 2))
+        self.status = np.full(n, int(Status.NEVER_COMMANDED), dtype=np.int64)
+        self.ir = np.full((n, len(p.ir_angles)), p.ir_range)
+        self.ir_cos = np.cos(np.asarray(p.ir_angles))
+        self.accepted = np.zeros(n, dtype=np.int64)
+        self.stale = np.zeros(n, dtype=np.int64)
+        self.watchdog_trips = np.zeros(n, dtype=np.int64)
+
+    def command(self, idx: np.ndarray | int, seq: np.ndarray | int, mode: np.ndarray | int, a: np.ndarray | float,
+                b: np.ndarray | float, t: float) -> np.ndarray:
+        """Apply decoded commands to robots ``idx`` where their sequence number advances (modulo 2¹⁶,
+        by less than 2¹⁵) and the values are valid; returns which were taken."""
+        idx = np.atleast_1d(np.asarray(idx))
+        seq = np.broadcast_to(np.asarray(seq, dtype=np.int64), idx.shape)
+        mode = np.broadcast_to(np.asarray(mode, dtype=np.int64), idx.shape)
+        ab = np.column_stack([np.broadcast_to(np.asarray(a, float), idx.shape),
+                              np.broadcast_to(np.asarray(b, float), idx.shape)])
+        last = self.last_seq[idx]
+        ahead = (seq - last) % 65536
+        fresh = (last < 0) | ((ahead != 0) & (ahead < 32768))
+        valid = (mode >= 0) & (mode <= 2) & np.isfinite(ab).all(axis=1)
+        take = fresh & valid
+        self.stale[idx[~take]] += 1
+        j = idx[take]
+        if j.size:
+            m = mode[take]
+            self.integ[j[self.mode[j] != m]] = 0.0
+            self.last_seq[j] = seq[take]
+            self.t_valid[j] = t
+            self.mode[j] = m
+            lim = np.where(m == Mode.VELOCITY, self.p.wheel_speed_max * 1.2, self.p.torque_limit)[:, None]
+            self.setpoint[j] = np.clip(ab[take], -lim, lim)
+            self.accepted[j] += 1
+        return take
+
+    def run(self, n_sub: int, t: float, x: np.ndarray, tau: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray,
+            gyro_acc: np.ndarray) -> float:
+        """``n_sub`` substeps of boards and bodies (compiled); returns the new time."""
+        return board_substeps(n_sub, t, self.fw.dt, x, self.mode, self.setpoint, self.t_valid, self.integ, self.hist,
+                              self.kk, self.speed, self.status, self.ir, self.ir_cos, tau, used_mah, v_bat, gyro_acc,
+                              self.watchdog_trips, self.P, self.F)

@@ -1,0 +1,283 @@
+"""The high-level controller (the Intel Atom board) of N robots: tasks, state machine, control.
+
+Vectorized over robots — in ``lab sim`` over the whole fleet, live over the robots one process
+hosts — but every robot uses only what it receives: its own low-level reports, the pose frames
+its own subscription delivered, the commands addressed to it.
+
+States (reported in telemetry, highest priority first):
+
+* ``ESTOP``     latched by an e-stop command until ``release``; commands zero velocity;
+* ``WATCHDOG``  the low-level board stopped on its command watchdog (a link problem);
+* ``PROXIMITY`` the low-level board's IR safety stop is acting;
+* ``STALE``     the camera pose in use is older than 200 ms: zero velocity until poses return;
+* ``RUN``       executing a task (trajectory, set-point, formation, joystick);
+* ``IDLE``      no task: zero velocity.
+
+Commands are executed once (by ``cmd_id``; a repeated command is acknowledged again, not re-run).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.errors import ConfigError
+from protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults, validate_gains, validate_limits
+from protocol.messages import PoseFrame, RobotCommand
+from services.robot_agent.do import DoLaw, DoState
+from services.robot_agent.estimator import NeighborViews, PoseEstimator
+from services.robot_agent.firmware import Status
+from services.robot_agent.params import MTV3, RobotParams
+from services.robot_agent.references import Reference, make_reference
+from services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState
+
+__all__ = ["HighLevel", "HighLevelOutput"]
+
+JOYSTICK_DEADMAN = 0.5  # [s] a joystick command holds this long
+KINDS = ("vfo", "vfo_apf", "vfo_dyn", "do")
+_STATE_NAMES = ["ESTOP", "WATCHDOG", "PROXIMITY", "STALE", "IDLE"]
+
+
+@dataclass
+class HighLevelOutput:
+    mode: np.ndarray  # (N,) 1 velocity, 2 torque (firmware.Mode values)
+    wheels: np.ndarray  # (N, 2)
+    state: list[str]  # (N,)
+
+
+class HighLevel:
+    def __init__(
+        self,
+        ids: list[int],
+        controllers: list[str] | None = None,
+        gains: list[dict[str, float]] | None = None,
+        limits: dict[str, float] | None = None,
+        obstacles: np.ndarray | None = None,
+        model: RobotParams = MTV3,
+        stale_after: float = 0.2,
+    ) -> None:
+        self.ids = list(ids)
+        self.n = n = len(ids)
+        self.index = {rid: i for i, rid in enumerate(ids)}
+        self.model = model
+        self.obstacles = np.zeros((0, 3)) if obstacles is None else np.atleast_2d(np.asarray(obstacles, float))
+        self.controller = list(controllers or ["vfo"] * n)
+        for c in self.controller:
+            if c not in KINDS:
+                raise ConfigError(f"controller {c!r} unknown; one of {KINDS}")
+        self.gains = {k: np.array([defaults(c).get(k, GAINS[k].default) for c in self.controller]) for k in GAINS}
+        for i, g in enumerate(gains or [{}] * n):
+            for k, v in validate_gains(self.controller[i], g, f"robot {ids[i]} gains").items():
+                self.gains[k][i] = v
+        lim = {k: s.default for k, s in LIMITS.items()}
+        lim.update(validate_limits(limits or {}))
+        self.limits = {k: np.full(n, v) for k, v in lim.items()}
+        self.mode = np.full(n, "idle", dtype="<U10")
+        self.estop = np.zeros(n, dtype=bool)
+        self.refs: list[Reference | None] = [None] * n
+        self.offsets = np.zeros((n, 2))
+        self.t0 = np.zeros(n)
+        self.joystick = np.zeros((n, 2))
+        self.joystick_until = np.full(n, -np.inf)
+        self.cmd_id = np.zeros(n, dtype=np.int64)
+        self._done: list[dict[int, tuple[bool, str]]] = [{} for _ in range(n)]
+        self.vfo_state = VFOState.new(n)
+        self.do_state = DoState.new(n, model)
+        self.laws = {"vfo": VFOLaw(model=model), "vfo_apf": VFOLaw(apf=True, model=model),
+                     "vfo_dyn": VFOLaw(apf=True, dynamic=True, model=model), "do": DoLaw(model)}
+        self.est = PoseEstimator(n, model, stale_after=stale_after)
+        self._t_inv = np.linalg.inv(model.T())
+        self.last_states = np.full(n, "IDLE", dtype="<U10")
+        self.views = NeighborViews(self.ids)
+        self.ll_status = np.full(n, int(Status.NEVER_COMMANDED))
+        self.battery = np.full(n, model.battery_full)
+        self.ir_min = np.full(n, model.ir_range)
+        self.torque = np.zeros((n, 2))
+        self.wheel_speed = np.zeros((n, 2))
+        # last control outputs, for telemetry
+        self.ref = np.zeros((n, 3))
+        self.e_pos = np.zeros(n)
+        self.e_heading = np.zeros(n)
+        self.u = np.zeros((n, 2))
+        self.frozen = np.zeros(n, dtype=bool)
+        self.saddle = np.zeros(n, dtype=bool)
+
+    # --- inputs -------------------------------------------------------------------------------
+    def on_pose_frame(self, i: int, frame: PoseFrame) -> None:
+        """Robot index ``i`` received a pose frame from the localizer."""
+        ids = np.array([p.id for p in frame.poses], dtype=np.int64)
+        poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
+        self.on_poses(np.array([i]), frame.capture_time, ids, poses)
+
+    def on_poses(self, egos: np.ndarray, t_capture: float, ids: np.ndarray, poses: np.ndarray) -> None:
+        """Robots ``egos`` (indices) all received the same frame: robot ``ids`` (K,) at ``poses`` (K, 3)."""
+        egos = np.asarray(egos)
+        own = np.asarray(self.ids)[egos]
+        pos_of = {int(r): k for k, r in enumerate(ids)}
+        have = np.array([int(r) in pos_of for r in own])
+        if have.any():
+            rows = np.array([pos_of[int(r)] for r in own[have]])
+            self.est.on_camera(egos[have], t_capture, poses[rows])
+        self.views.update(egos, t_capture, ids, poses[:, :2])
+
+    def on_lowlevel(self, idx: np.ndarray, t: float, encoders: np.ndarray, gyro: np.ndarray, speed: np.ndarray,
+                    status: np.ndarray, battery: np.ndarray, ir_min: np.ndarray, torque: np.ndarray) -> None:
+        """Low-level reports of robots ``idx`` (K,), each field an array over them."""
+        idx = np.asarray(idx)
+        self.est.on_odometry(idx, t, encoders, gyro, speed)
+        self.ll_status[idx] = status
+        self.battery[idx] = battery
+        self.ir_min[idx] = ir_min
+        self.torque[idx] = torque
+        self.wheel_speed[idx] = speed
+
+    # --- commands -----------------------------------------------------------------------------
+    def on_command(self, i: int, cmd: RobotCommand, t: float) -> tuple[bool, str]:
+        """Execute ``cmd`` for robot index ``i`` once; returns (ok, reason) for the ack."""
+        done = self._done[i]
+        if cmd.cmd_id in done:
+            ok, reason = done[cmd.cmd_id]
+            return ok, (reason + "; " if reason else "") + "duplicate, executed once"
+        try:
+            reason = self._execute(i, cmd, t)
+            ok = True
+        except ConfigError as exc:
+            ok, reason = False, str(exc)
+        done[cmd.cmd_id] = (ok, reason)
+        if len(done) > 256:
+            done.pop(next(iter(done)))
+        if ok:
+            self.cmd_id[i] = cmd.cmd_id
+        return ok, reason
+
+    def _execute(self, i: int, cmd: RobotCommand, t: float) -> str:
+        rid = self.ids[i]
+        if cmd.action == "estop":
+            self.estop[i] = True
+            return ""
+        if cmd.action == "release":
+            self.estop[i] = False
+            return ""
+        if cmd.action == "params":
+            if cmd.gains:
+                for k, v in validate_gains(self.controller[i], cmd.gains, f"robot {rid} gains").items():
+                    self.gains[k][i] = v
+            if cmd.limits:
+                for k, v in validate_limits(cmd.limits, f"robot {rid} limits").items():
+                    self.limits[k][i] = v
+            return ""
+        if self.estop[i]:
+            raise ConfigError(f"robot {rid} is e-stopped: release it first")
+        if cmd.action == "joystick":
+            assert cmd.joystick is not None
+            self.mode[i] = "joystick"
+            self.joystick[i] = cmd.joystick
+            self.joystick_until[i] = t + JOYSTICK_DEADMAN
+            return ""
+        assert cmd.task is not None
+        task = cmd.task
+        if task.mode == "idle":
+            self.mode[i] = "idle"
+            return ""
+        if task.mode == "joystick":
+            self.mode[i] = "joystick"
+            self.joystick[i] = 0.0
+            return ""
+        ctl = task.controller or self.controller[i]
+        ref = task.reference
+        assert ref is not None
+        if ctl == "do" and ref.kind == "setpoint":
+            raise ConfigError("controller 'do' needs a moving reference (Do's method assumes u_d > 0), "
+                              "not a set-point")
+        if ref.kind == "setpoint" and ref.target is None and not (cmd.offsets and str(rid) in cmd.offsets):
+            raise ConfigError(f"set-point task for robot {rid} has no target")
+        trajectory = make_reference(ref.kind, dict(ref.params))
+        if ctl != self.controller[i]:
+            self._switch_controller(i, ctl)
+        offset = ref.offset
+        if cmd.offsets and str(rid) in cmd.offsets:
+            offset = cmd.offsets[str(rid)]
+        if ref.kind == "setpoint":
+            offset = ref.target if ref.target is not None and not (cmd.offsets and str(rid) in cmd.offsets) \
+                else offset
+        self.refs[i] = trajectory
+        self.offsets[i] = offset
+        self.t0[i] = ref.t0 if ref.t0 > 0 else t
+        self.mode[i] = task.mode
+        idx = np.array([i])
+        self.vfo_state.reset(idx)
+        self.do_state.reset(idx, self.model)
+        return ""
+
+    def _switch_controller(self, i: int, ctl: str) -> None:
+        if ctl not in KINDS:
+            raise ConfigError(f"controller {ctl!r} unknown; one of {KINDS}")
+        self.controller[i] = ctl
+        for k, v in defaults(ctl).items():
+            if k in CONTROLLER_GAINS[ctl]:
+                self.gains[k][i] = v
+
+    # --- state --------------------------------------------------------------------------------
+    def states(self, t: float) -> list[str]:
+        return self.state_array(t).tolist()
+
+    def tracking(self) -> np.ndarray:
+        """(N,) robots whose task follows a reference."""
+        return (self.mode == "trajectory") | (self.mode == "setpoint") | (self.mode == "formation")
+
+    def state_array(self, t: float) -> np.ndarray:
+        st = self.ll_status
+        conds = [self.estop, ((st & Status.WATCHDOG) != 0) & ((st & Status.NEVER_COMMANDED) == 0),
+                 (st & Status.PROXIMITY) != 0, self.tracking() & self.est.stale(t), self.mode == "idle"]
+        return np.select(conds, _STATE_NAMES, "RUN")
+
+    # --- control ------------------------------------------------------------------------------
+    def step(self, t: float, dt: float) -> HighLevelOutput:
+        n = self.n
+        pose = self.est.pose()
+        vel = self.est.vel
+        states = self.state_array(t)
+        mode = np.full(n, 1, dtype=np.int64)  # velocity
+        wheels = np.zeros((n, 2))
+        active = (states == "RUN") & self.tracking()
+        others, others_vel, mask = self.views.scene_arrays(t)
+        groups: dict[tuple[str, Reference | None, float], list[int]] = {}
+        for i in np.flatnonzero(active):  # one vectorized call per (controller, reference, start time)
+            groups.setdefault((self.controller[i], self.refs[i], float(self.t0[i])), []).append(int(i))
+        for (kind, ref, t0), members in groups.items():
+            idx = np.array(members)
+            assert ref is not None
+            task = Task(ref, self.offsets[idx], t0)
+            inp = ControlInput(t, pose[idx], vel[idx])
+            scene = Scene(others[idx], others_vel[idx], mask[idx], self.obstacles)
+            gains = {k: v[idx] for k, v in self.gains.items()}
+            limits = {k: v[idx] for k, v in self.limits.items()}
+            if kind == "do":
+                st_do = self.do_state.take(idx)
+                out = self.laws[kind].step(inp, task, scene, dt, gains, limits, st_do)
+                self.do_state.put(idx, st_do)
+            else:
+                st_vfo = self.vfo_state.take(idx)
+                out = self.laws[kind].step(inp, task, scene, dt, gains, limits, st_vfo)
+                self.vfo_state.put(idx, st_vfo)
+            mode[idx] = 2 if out.mode == "torque" else 1
+            wheels[idx] = out.wheels
+            self.ref[idx] = out.ref
+            self.e_pos[idx] = out.e_pos
+            self.e_heading[idx] = out.e_heading
+            self.u[idx] = out.u
+            self.frozen[idx] = out.frozen
+            self.saddle[idx] = out.saddle
+        for i in np.flatnonzero(~active):
+            u = np.zeros(2)
+            if states[i] == "RUN" and self.mode[i] == "joystick" and t <= self.joystick_until[i]:
+                u = np.clip(self.joystick[i], [-self.limits["v_max"][i], -self.limits["w_max"][i]],
+                            [self.limits["v_max"][i], self.limits["w_max"][i]])
+            self.u[i] = u
+            wheels[i] = self._t_inv @ u
+            self.ref[i] = pose[i]
+            self.e_pos[i] = 0.0
+            self.e_heading[i] = 0.0
+        self.last_states = states
+        return HighLevelOutput(mode, wheels, states.tolist())
