@@ -68,7 +68,11 @@ class ServiceNode:
         clock: LabClock | None = None,
         faults: FaultSpec | None = None,
         heartbeat: bool = True,
+        handle_signals: bool = False,
     ) -> None:
+        self.stop_event = threading.Event()
+        if handle_signals:  # before the liveliness token: once live, a SIGTERM must stop us cleanly
+            self.install_signal_handlers()
         self.service = keys.chunk(service, "service")
         self.instance = keys.chunk(instance, "instance")
         self.settings = settings or BusSettings.from_env()
@@ -76,7 +80,6 @@ class ServiceNode:
         self.clock = clock or clock_from_env()
         self.faults = faults if faults is not None else faults_from_env()
         self.sender = f"{self.service}.{self.instance}"
-        self.stop_event = threading.Event()
         self.counters = Counters()
         self.info: dict[str, str] = {}
         self.started = time.monotonic()
@@ -165,7 +168,7 @@ class ServiceNode:
         """SIGTERM and SIGINT set the stop event (main thread only)."""
 
         def _stop(signum: int, _frame: Any) -> None:
-            log.info("%s: %s received, stopping", self.sender, signal.Signals(signum).name)
+            log.info("%s: %s received, stopping", getattr(self, "sender", "service"), signal.Signals(signum).name)
             self.stop_event.set()
 
         signal.signal(signal.SIGTERM, _stop)

@@ -38,11 +38,10 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging("router")
     try:
         settings = router_settings(listen=args.listen)
-        node = ServiceNode("router", "0", settings=settings)
+        node = ServiceNode("router", "0", settings=settings, handle_signals=True)
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    node.install_signal_handlers()
     node.info["listen"] = ",".join(settings.listen)
     log.info("router %s listening on %s", node.session.zid(), ", ".join(settings.listen))
     node.wait()

@@ -14,11 +14,10 @@ RATE_HZ = 1000.0  # [Hz] nominal loop rate
 def main(argv: list[str] | None = None) -> int:
     setup_logging("heli")
     try:
-        node = ServiceNode("heli")
+        node = ServiceNode("heli", handle_signals=True)
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    node.install_signal_handlers()
     log.info("heli up")
     for _k, _t in node.rate_loop("main", RATE_HZ):
         pass

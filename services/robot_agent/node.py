@@ -21,11 +21,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         ids = parse_id_ranges(args.robots)
         agents = [ServiceNode("robot_agent", str(i)) for i in ids]
-        host = ServiceNode("robots", args.robots.replace(",", "_"))  # last: live means all agents are up
+        host = ServiceNode("robots", args.robots.replace(",", "_"), handle_signals=True)  # last: live means all agents are up
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    host.install_signal_handlers()
     log.info("hosting robots %s", ids)
     for _k, _t in host.rate_loop("control", CONTROL_HZ):
         pass

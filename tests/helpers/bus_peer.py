@@ -37,8 +37,7 @@ TYPES = {"small": RadioFrame, "1k": Event, "big": PoseFrame}
 def main(argv: list[str]) -> int:
     role = argv[0]
     if role in ("token", "idle"):  # idle: an idle service skeleton, with its heartbeat
-        node = ServiceNode(argv[1], heartbeat=role == "idle")
-        node.install_signal_handlers()
+        node = ServiceNode(argv[1], heartbeat=role == "idle", handle_signals=True)
         print("ready", flush=True)
         node.wait()
         node.close()
