@@ -23,7 +23,6 @@ Zenoh pitfalls designed around here:
 
 from __future__ import annotations
 
-import heapq
 import json
 import logging
 import os
@@ -43,6 +42,7 @@ from protocol.codec import Envelope, decode, encode
 from protocol.errors import ConfigError, ProtocolError
 from protocol.faults import FaultChain, FaultSpec
 from protocol.messages import Message
+from protocol.scheduler import SCHEDULER
 
 __all__ = [
     "INCARNATION",
@@ -195,41 +195,6 @@ class Counters:
             return dict(self._c)
 
 
-# --- delayed delivery ----------------------------------------------------------------------------
-class _Scheduler:
-    """One thread per process that runs delayed deliveries (fault-layer delay) at their time."""
-
-    def __init__(self) -> None:
-        self._heap: list[tuple[float, int, Callable[[], None]]] = []
-        self._cv = threading.Condition()
-        self._n = 0
-        self._thread: threading.Thread | None = None
-
-    def at(self, when_wall: float, fn: Callable[[], None]) -> None:
-        with self._cv:
-            self._n += 1
-            heapq.heappush(self._heap, (when_wall, self._n, fn))
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name="bus-delay", daemon=True)
-                self._thread.start()
-            self._cv.notify()
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while not self._heap or self._heap[0][0] > time.monotonic():
-                    wait = self._heap[0][0] - time.monotonic() if self._heap else None
-                    self._cv.wait(wait)
-                _, _, fn = heapq.heappop(self._heap)
-            try:
-                fn()
-            except Exception:  # a delivery must never kill the scheduler
-                log.exception("delayed delivery failed")
-
-
-_SCHEDULER = _Scheduler()
-
-
 # --- publisher -----------------------------------------------------------------------------------
 class Publisher(Generic[M]):
     """Typed publisher: stamps sender, incarnation, sequence number and lab time, then encodes."""
@@ -362,7 +327,7 @@ class Subscriber(Generic[M]):
                     self._deliver(key, d.payload)
                 else:
                     when = time.monotonic() + d.delay / self.clock.time_scale
-                    _SCHEDULER.at(when, lambda k=key, p=d.payload: self._deliver(k, p))
+                    SCHEDULER.at(when, lambda k=key, p=d.payload: self._deliver(k, p))
         except Exception:  # never let an exception escape into Zenoh's thread
             log.exception("%s: subscriber callback failed", self.key)
 

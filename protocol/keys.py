@@ -10,6 +10,7 @@ Layout (``<fleet>`` isolates concurrent runs, e.g. parallel tests)::
     lab/<fleet>/robot/<id>/truth              robot plant -> localizer   GroundTruth (evaluation only)
     lab/<fleet>/robot/<id>/manip              manipulator -> swarm       ManipulatorState
     lab/<fleet>/radio/<channel>/<addr>        cc2500 packets to one address
+    lab/<fleet>/link/rs232/<id>/{down,up}     (pseudo-key: RS232 faults; never on the bus)
     lab/<fleet>/rig/<rig>/{state,cmd,ack}     heli, pkm
     lab/<fleet>/svc/<service>/<instance>/stats   ServiceStats heartbeat
     lab/<fleet>/svc/<service>/<instance>/event   Event
@@ -99,6 +100,14 @@ def rig_cmd(fleet: str, rig: Rig) -> str:
 
 def rig_ack(fleet: str, rig: Rig | Literal["*"]) -> str:
     return f"{_fleet(fleet)}/rig/{chunk(rig, 'rig') if rig != '*' else '*'}/ack"
+
+
+def serial_link(fleet: str, robot: int, direction: Literal["down", "up"]) -> str:
+    """Pseudo-key naming one direction of a robot's RS232 link, so that a fault spec can address it.
+    It never goes on the bus: the serial link is a pty between two halves of the robot."""
+    if direction not in ("down", "up"):
+        raise ConfigError(f"serial direction {direction!r} must be 'down' or 'up'")
+    return f"{_fleet(fleet)}/link/rs232/{_robot(robot)}/{direction}"
 
 
 def stats(fleet: str, service: str = "*", instance: str = "*") -> str:

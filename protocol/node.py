@@ -33,7 +33,7 @@ from protocol.faults import FaultSpec, faults_from_env
 from protocol.messages import Event, LoopStats, Message, ServiceStats
 from protocol.procstats import cpu_percent, rss_mb
 
-__all__ = ["ServiceNode", "setup_logging"]
+__all__ = ["ServiceNode", "setup_logging", "stop_on_signals"]
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger("mechalab.node")
@@ -48,6 +48,18 @@ def setup_logging(service: str, level: str | None = None) -> None:
         stream=sys.stderr,
         force=True,
     )
+
+
+def stop_on_signals(stop: threading.Event, who: str = "service") -> threading.Event:
+    """SIGTERM and SIGINT set ``stop`` (call from the main thread, before declaring liveliness)."""
+
+    def _stop(signum: int, _frame: Any) -> None:
+        log.info("%s: %s received, stopping", who, signal.Signals(signum).name)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _stop)
+    signal.signal(signal.SIGINT, _stop)
+    return stop
 
 
 class ServiceNode:
@@ -69,8 +81,9 @@ class ServiceNode:
         faults: FaultSpec | None = None,
         heartbeat: bool = True,
         handle_signals: bool = False,
+        stop_event: threading.Event | None = None,
     ) -> None:
-        self.stop_event = threading.Event()
+        self.stop_event = stop_event or threading.Event()
         if handle_signals:  # before the liveliness token: once live, a SIGTERM must stop us cleanly
             self.install_signal_handlers()
         self.service = keys.chunk(service, "service")
@@ -166,13 +179,7 @@ class ServiceNode:
     # --- lifecycle ------------------------------------------------------------------------------
     def install_signal_handlers(self) -> None:
         """SIGTERM and SIGINT set the stop event (main thread only)."""
-
-        def _stop(signum: int, _frame: Any) -> None:
-            log.info("%s: %s received, stopping", getattr(self, "sender", "service"), signal.Signals(signum).name)
-            self.stop_event.set()
-
-        signal.signal(signal.SIGTERM, _stop)
-        signal.signal(signal.SIGINT, _stop)
+        stop_on_signals(self.stop_event, getattr(self, "sender", self.__class__.__name__))
 
     def wait(self, timeout: float | None = None) -> bool:
         """Block until stopped (or ``timeout``); True if stopped."""

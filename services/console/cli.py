@@ -140,6 +140,67 @@ def status(
         return
 
 
+# --- lab sim ----------------------------------------------------------------------------------
+def sim_tables(metrics: dict) -> list[Table]:
+    robots = Table(title=f"scenario {metrics['scenario']} (seed {metrics['seed']}, camera {metrics.get('camera')})")
+    for col in ("robot", "RMS pos. error [mm]", "final pos. error [mm]", "final heading error [deg]",
+                "converged at [s]", "max error [mm]"):
+        robots.add_column(col, justify="right")
+    for rid, m in metrics["robots"].items():
+        head = m["final_heading_error_rad"]
+        conv = m["converge_time_s"]
+        robots.add_row(rid, f"{m['rms_position_error_m'] * 1e3:.1f}", f"{m['final_position_error_m'] * 1e3:.1f}",
+                       "-" if head is None else f"{head * 57.29578:.2f}", "no" if conv is None else f"{conv:.1f}",
+                       f"{m['max_position_error_m'] * 1e3:.0f}")
+    fleet = Table(show_header=False, title="fleet")
+    d, c = metrics["min_robot_distance_m"], metrics["min_obstacle_clearance_m"]
+    fleet.add_row("min distance between robots (centres)", "-" if d is None else f"{d:.3f} m")
+    fleet.add_row("min clearance to obstacles (edges)", "-" if c is None else f"{c:.3f} m")
+    fleet.add_row("collisions", str(metrics["collisions"]))
+    rtf = metrics["real_time_factor"]
+    fleet.add_row("wall time / real-time factor", f"{metrics['wall_time_s']:.2f} s / {rtf:.1f}x")
+    return [robots, fleet]
+
+
+@app.command()
+def sim(
+    scenario: Annotated[Path, typer.Argument(help="scenario YAML")],
+    seed: Annotated[int | None, typer.Option(help="seed (default: the scenario's)")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="write the metrics JSON here")] = None,
+    rrd: Annotated[Path | None, typer.Option(help="write a Rerun recording here")] = None,
+    duration: Annotated[float | None, typer.Option(help="simulated seconds (default: the scenario's)")] = None,
+    camera: Annotated[str | None, typer.Option(help="ideal | noisy | rendered (default: the scenario's)")] = None,
+    quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+) -> None:
+    """Run a scenario offline on a virtual clock: same plant, firmware and controllers as live."""
+    from rich.progress import Progress
+
+    from protocol.errors import ScenarioError
+    from protocol.scenario import load_scenario
+    from services.console.sim import run_scenario, write_json, write_rrd
+
+    if camera is not None and camera not in ("ideal", "noisy", "rendered"):
+        raise fail(f"--camera {camera!r}: must be ideal, noisy or rendered")
+    if duration is not None and not 0 < duration <= 3600:
+        raise fail(f"--duration {duration}: must be in (0, 3600] s")
+    try:
+        sc = load_scenario(scenario)
+    except ScenarioError as exc:
+        raise fail(str(exc)) from None
+    total = duration or sc.duration
+    with Progress(console=err_console, disable=quiet, transient=True) as prog:
+        task = prog.add_task(f"simulating {sc.name}", total=total)
+        result = run_scenario(sc, seed, duration, camera, progress=lambda t: prog.update(task, completed=t))
+    for table in sim_tables(result.metrics):
+        console.print(table)
+    if json_out:
+        write_json(result, json_out)
+        console.print(f"metrics: {json_out}")
+    if rrd:
+        write_rrd(result, sc, rrd)
+        console.print(f"recording: {rrd}  (open with: rerun {rrd})")
+
+
 # --- lab demo ---------------------------------------------------------------------------------
 @app.command()
 def demo(

@@ -80,7 +80,7 @@ def board_substeps(
                 hist[slot, i, s] = np.int64(c)
                 speed[i, s] = (hist[slot, i, s] - hist[old, i, s]) * (two_pi / cpr) / span
             # watchdog
-            expired = (t - t_valid[i]) > wd
+            expired = (t - t_valid[i]) >= wd - 1e-9
             st = 0
             if expired:
                 if (status[i] & 1) == 0 and np.isfinite(t_valid[i]):

@@ -24,7 +24,9 @@ import numpy as np
 
 from protocol.errors import ConfigError
 from protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults, validate_gains, validate_limits
-from protocol.messages import PoseFrame, RobotCommand
+from protocol.messages import PoseFrame, RobotCommand, RobotPose
+from protocol.messages import Reference as WireReference
+from protocol.messages import Task as WireTask
 from services.robot_agent.do import DoLaw, DoState
 from services.robot_agent.estimator import NeighborViews, PoseEstimator
 from services.robot_agent.firmware import Status
@@ -102,6 +104,18 @@ class HighLevel:
         self.u = np.zeros((n, 2))
         self.frozen = np.zeros(n, dtype=bool)
         self.saddle = np.zeros(n, dtype=bool)
+
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) every law once, before any loop runs on time."""
+        probe = HighLevel([0])
+        probe.on_pose_frame(0, PoseFrame(frame=0, capture_time=0.0, period=0.04, processing_time=0.0,
+                                         poses=[RobotPose(id=0, x=0.0, y=0.0, theta=0.0)]))
+        for kind in KINDS:
+            ref = WireReference(kind="circle", params={"radius": 0.5})
+            probe.on_command(0, RobotCommand(cmd_id=len(kind) + ord(kind[-1]), action="task",
+                                             task=WireTask(mode="trajectory", controller=kind, reference=ref)),
+                             0.0)
+            probe.step(0.01, 0.02)
 
     # --- inputs -------------------------------------------------------------------------------
     def on_pose_frame(self, i: int, frame: PoseFrame) -> None:

@@ -1,34 +1,356 @@
-"""Robot agent process (skeleton: one bus identity per hosted robot, each with a heartbeat)."""
+"""Robot agent process: ``python -m services.robot_agent --robots 1-4 [--link rs232|cc2500]``.
+
+Hosts one or more robots.  Each robot has its own bus identity (a client session and liveliness
+token ``robot_agent/<id>``), its own RS232 pty (or cc2500 radio channel) between its high-level
+and low-level halves, its own pose subscription and command queue.  The numerical work of the
+hosted robots is vectorized — one compiled plant + firmware call per 10 ms tick, one high-level
+step per 20 ms — but every robot's inputs are its own: what its link carried and what its
+subscriptions received.
+
+Loops (each reports its achieved rate and misses in the heartbeat):
+
+* ``board``   100 Hz: commands off each link -> firmware; 10 x 1 ms plant substeps; each board's
+              report onto its link (RS232, full duplex: every tick; cc2500, half duplex: one
+              reply per command heard, so the two radios never talk at once); ground truth (for
+              the localizer and evaluation) at 50 Hz;
+* ``control``  50 Hz: reports off each link -> estimator; newest pose frame -> estimator and
+              neighbour views; commands -> execute + ack; high-level step -> command onto each
+              link; telemetry to the console at 10 Hz.
+"""
 
 from __future__ import annotations
 
 import argparse
 import logging
+import math
+import os
+import threading
+from dataclasses import dataclass, field, replace
+from typing import Any
 
-from protocol.errors import ConfigError
-from protocol.keys import parse_id_ranges
-from protocol.node import ServiceNode, setup_logging
+import numpy as np
+
+from protocol import keys
+from protocol.bus import BusSettings, Subscriber
+from protocol.clock import clock_from_env
+from protocol.errors import ConfigError, LinkError
+from protocol.faults import faults_from_env
+from protocol.messages import Ack, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
+from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.procstats import cpu_percent, rss_mb
+from protocol.scenario import Scenario, load_scenario
+from services.robot_agent.firmware import Mode
+from services.robot_agent.highlevel import HighLevel
+from services.robot_agent.link.frames import NO_SEQ, CommandFrame, FrameError, TelemetryFrame, unpack_payload
+from services.robot_agent.link.radio import RadioLink
+from services.robot_agent.link.rs232 import Rs232Link
+from services.robot_agent.params import MTV3
+from services.robot_agent.plant import FleetPlant
+
+__all__ = ["RobotHost", "main"]
 
 log = logging.getLogger("mechalab.robot_agent")
-CONTROL_HZ = 100.0  # [Hz] high-level loop
+
+BOARD_HZ = 100.0  # [Hz] low-level tick (10 x 1 ms substeps)
+CONTROL_HZ = 50.0  # [Hz] high-level loop
+TELEMETRY_EVERY = 5  # control ticks per telemetry message (10 Hz)
+TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
+DEFAULT_ARENA = (-2.0, -1.6, 2.0, 1.6)
+
+
+def default_pose(rid: int) -> list[float]:
+    """Robots without a scenario pose park on a grid (0.5 m pitch) in the lower half of the arena."""
+    k = rid % 32
+    return [-1.75 + 0.5 * (k % 8), -1.35 + 0.5 * (k // 8), math.pi / 2]
+
+
+@dataclass
+class Agent:
+    rid: int
+    index: int
+    node: ServiceNode
+    link: Rs232Link | RadioLink
+    poses: Subscriber[PoseFrame]
+    cmds: list[Subscriber[RobotCommand]]
+    ack: Any
+    telemetry: Any
+    truth: Any
+    pose_version: int = 0
+    board_seq: int = 0
+    cmd_seq: int = 0
+    last_tel_seq: int = -1
+    counts: dict[str, int] = field(default_factory=lambda: {"seq_gaps": 0, "frame_errors": 0})
+
+
+class RobotHost:
+    def __init__(self, ids: list[int], link: str = "rs232", scenario: Scenario | None = None,
+                 stop: threading.Event | None = None, env: dict[str, str] | None = None) -> None:
+        env = dict(os.environ) if env is None else env
+        self.ids = ids
+        self.stop = stop or threading.Event()
+        self.clock = clock_from_env(env)
+        base = BusSettings.from_env(env)
+        mode = env.get("LAB_AGENT_ZENOH_MODE", "client")
+        # hosted robots are clients of the router: 64 peers in one process would mesh with everyone
+        self.agent_settings = replace(base, mode=mode) if mode in ("client", "peer") else base
+        self.faults = faults_from_env(env)
+        sc = scenario
+        spec = {r.id: r for r in sc.robots} if sc else {}
+        poses = np.array([spec[i].pose if i in spec else default_pose(i) for i in ids], float)
+        obstacles = (np.array([[*o.center, o.radius] for o in sc.obstacles]).reshape(-1, 3) if sc
+                     else np.zeros((0, 3)))
+        arena = tuple(sc.arena) if sc else DEFAULT_ARENA
+        seed = (sc.seed if sc else 0) + ids[0]
+        self.plant = FleetPlant(poses, arena, obstacles, seed=seed)  # type: ignore[arg-type]
+        self.hl = HighLevel(ids, [spec[i].controller if i in spec else "vfo" for i in ids],
+                            [dict(spec[i].gains) if i in spec else {} for i in ids],
+                            dict(sc.limits) if sc else None, obstacles)
+        self.link_kind = link
+        self.agents: list[Agent] = []
+        self.host: ServiceNode | None = None
+        self._threads: list[threading.Thread] = []
+
+    # --- bring-up ---------------------------------------------------------------------------------
+    def open(self, host_instance: str) -> None:
+        self.hl.warm_up()  # compiled kernels ready before the loops start keeping time
+        self.plant.advance(0)
+        for i, rid in enumerate(self.ids):
+            node = ServiceNode("robot_agent", str(rid), settings=self.agent_settings, clock=self.clock,
+                               faults=self.faults, stop_event=self.stop)
+            fleet = node.fleet
+            if self.link_kind == "rs232":
+                link: Rs232Link | RadioLink = Rs232Link(
+                    rid, self.clock, self.faults.chain_for(keys.serial_link(fleet, rid, "down"), node.sender),
+                    self.faults.chain_for(keys.serial_link(fleet, rid, "up"), node.sender))
+            else:
+                link = RadioLink(rid, node, self.clock)
+            agent = Agent(
+                rid, i, node, link,
+                poses=node.subscriber(keys.poses(fleet), PoseFrame, mode="latest", order="newest", name="poses"),
+                cmds=[node.subscriber(keys.robot_cmd(fleet, rid), RobotCommand, mode="queue", order="dedupe",
+                                      name="cmd"),
+                      node.subscriber(keys.robot_cmd(fleet, "all"), RobotCommand, mode="queue", order="dedupe",
+                                      name="cmd_all")],
+                ack=node.publisher(keys.robot_ack(fleet, rid), Ack),
+                telemetry=node.publisher(keys.telemetry(fleet, rid), Telemetry),
+                truth=node.publisher(keys.truth(fleet, rid), GroundTruth),
+            )
+            node.info.update({"link": self.link_kind, "device": getattr(link, "device", f"cc2500 ch {rid}")})
+            node.add_stats_hook(lambda a=agent: self._agent_counters(a))
+            self.agents.append(agent)
+        # the process node last: when it is live, every hosted robot is
+        self.host = ServiceNode("robots", host_instance, clock=self.clock, faults=self.faults, stop_event=self.stop)
+        self.host.info.update({"robots": ",".join(map(str, self.ids)), "link": self.link_kind})
+        self.host.add_stats_hook(self._host_counters)
+        self.others = self.host.subscriber(keys.truth(self.host.fleet, "*"), GroundTruth, mode="latest_per_key",
+                                           name="truth")
+        self.board_loop = self.host.rate_loop("board", BOARD_HZ)
+        self.control_loop = self.host.rate_loop("control", CONTROL_HZ)
+        for a in self.agents:  # each robot reports the shared loops too
+            a.node._loops.extend([self.board_loop, self.control_loop])
+
+    def _agent_counters(self, a: Agent) -> dict[str, int]:
+        c = {f"link.{k}": v for k, v in a.link.counters().items()}
+        c.update({f"link.{k}": v for k, v in a.counts.items()})
+        c["fw.watchdog_trips"] = int(self.plant.fw.watchdog_trips[a.index])
+        c["fw.stale_commands"] = int(self.plant.fw.stale[a.index])
+        return c
+
+    def _host_counters(self) -> dict[str, int]:
+        n = max(len(self.agents), 1)
+        if self.host is not None:  # per hosted robot: shares of the process
+            self.host.info["rss_mb_per_robot"] = f"{rss_mb() / n:.1f}"
+            self.host.info["cpu_percent_per_robot"] = f"{cpu_percent() / n:.1f}"
+        return {}
+
+    # --- the low-level side -----------------------------------------------------------------------
+    def _board(self) -> None:
+        fw, plant = self.plant.fw, self.plant
+        ids = np.array(self.ids)
+        tick = 0
+        for _k, _t in self.board_loop:
+            now = self.clock.now()
+            polled = np.zeros(len(self.agents), dtype=bool)
+            for a in self.agents:
+                for payload in a.link.low_receive():
+                    try:
+                        frame = unpack_payload(payload)
+                    except FrameError:
+                        a.counts["frame_errors"] += 1
+                        continue
+                    if isinstance(frame, CommandFrame):
+                        fw.command(a.index, frame.seq, frame.mode, frame.a, frame.b, plant.t)
+                        polled[a.index] = True
+            self._update_others(now, ids)
+            batch = plant.step()
+            for a in self.agents:
+                i = a.index
+                if a.link.kind == "cc2500" and not polled[i]:
+                    continue  # half duplex: the board answers each command it hears, and only then
+                a.board_seq = (a.board_seq + 1) & 0xFFFF
+                last = int(batch.last_seq[i])
+                tel = TelemetryFrame(
+                    a.board_seq, int(plant.t * 1000), (int(batch.encoders[i, 0]), int(batch.encoders[i, 1])),
+                    float(batch.gyro[i]), (float(batch.accel[i, 0]), float(batch.accel[i, 1])),
+                    float(batch.compass[i]), tuple(round(v * 1000) for v in batch.ir[i]),
+                    int(batch.battery[i] * 1000), int(batch.status[i]), int(batch.mode[i]),
+                    NO_SEQ if last < 0 else last, (float(batch.speed[i, 0]), float(batch.speed[i, 1])),
+                    (float(batch.torque[i, 0]), float(batch.torque[i, 1])))
+                a.link.low_send(tel.pack())
+            tick += 1
+            if tick % TRUTH_EVERY == 0:
+                self._publish_truth()
+
+    def _update_others(self, now: float, hosted: np.ndarray) -> None:
+        rows = []
+        for env in self.others.latest_per_key().values():
+            b = env.body
+            if b.robot in self.hl.index or now - env.stamp > 0.5:
+                continue
+            rows.append((b.x, b.y, b.radius))
+        self.plant.others = np.array(rows).reshape(-1, 3)
+
+    def _publish_truth(self) -> None:
+        x = self.plant.x
+        vw = self.plant.body_velocity()
+        for a in self.agents:
+            i = a.index
+            try:
+                a.truth.put(GroundTruth(robot=a.rid, x=float(x[i, 0]), y=float(x[i, 1]),
+                                        theta=float(np.angle(np.exp(1j * x[i, 2]))), v=float(vw[i, 0]),
+                                        omega=float(vw[i, 1]), radius=MTV3.body_radius))
+            except Exception as exc:  # a bad value must not stop the plant
+                log.warning("robot %d: truth not published: %s", a.rid, exc)
+
+    # --- the high-level side ----------------------------------------------------------------------
+    def _control(self) -> None:
+        hl = self.hl
+        dt = 1.0 / CONTROL_HZ
+        for k, _t in self.control_loop:
+            t = self.clock.now()
+            for a in self.agents:
+                self._receive_lowlevel(a, t)
+                env = a.poses.latest()
+                if env is not None and a.poses.version != a.pose_version:
+                    a.pose_version = a.poses.version
+                    hl.on_pose_frame(a.index, env.body)
+                for sub in a.cmds:
+                    for cmd_env in sub.drain():
+                        self._command(a, cmd_env.body, t)
+            out = hl.step(t, dt)
+            for a in self.agents:
+                i = a.index
+                a.cmd_seq = (a.cmd_seq + 1) & 0xFFFF
+                mode = int(out.mode[i])
+                frame = CommandFrame(a.cmd_seq, mode if mode in (Mode.VELOCITY, Mode.TORQUE) else Mode.BRAKE,
+                                     float(out.wheels[i, 0]), float(out.wheels[i, 1]))
+                try:
+                    a.link.high_send(frame.pack())
+                except LinkError as exc:
+                    log.warning("robot %d: %s", a.rid, exc)
+            if k % TELEMETRY_EVERY == 0:
+                for a in self.agents:
+                    self._publish_telemetry(a, t, out.state[a.index])
+
+    def _receive_lowlevel(self, a: Agent, t: float) -> None:
+        for payload in a.link.high_receive():
+            try:
+                tel = unpack_payload(payload)
+            except FrameError:
+                a.counts["frame_errors"] += 1
+                continue
+            if not isinstance(tel, TelemetryFrame):
+                continue
+            if a.last_tel_seq >= 0:
+                gap = (tel.seq - a.last_tel_seq - 1) & 0xFFFF
+                if gap < 0x8000:
+                    a.counts["seq_gaps"] += gap
+            a.last_tel_seq = tel.seq
+            idx = np.array([a.index])
+            self.hl.on_lowlevel(idx, t, np.array([tel.encoders]), np.array([tel.gyro]), np.array([tel.speed]),
+                                np.array([tel.status]), np.array([tel.battery_mv / 1000]),
+                                np.array([min(tel.ir_mm) / 1000]), np.array([tel.torque]))
+
+    def _command(self, a: Agent, cmd: RobotCommand, t: float) -> None:
+        if cmd.targets and a.rid not in cmd.targets:
+            return  # a broadcast for others
+        ok, reason = self.hl.on_command(a.index, cmd, t)
+        state = self.hl.states(t)[a.index]
+        try:
+            a.ack.put(Ack(cmd_id=cmd.cmd_id, robot=a.rid, ok=ok, state=state, reason=reason[:500]))
+        except Exception as exc:
+            log.warning("robot %d: ack not sent: %s", a.rid, exc)
+        if not ok:
+            log.info("robot %d refused command %d: %s", a.rid, cmd.cmd_id, reason)
+
+    def _publish_telemetry(self, a: Agent, t: float, state: str) -> None:
+        hl, i = self.hl, a.index
+        pose = hl.est.pose()[i]
+        age = float(hl.est.age(t)[i])
+        c = a.link.counters()
+        try:
+            a.telemetry.put(Telemetry(
+                robot=a.rid, state=state, mode=str(hl.mode[i]), controller=hl.controller[i],  # type: ignore[arg-type]
+                pose=[float(pose[0]), float(pose[1]), float(np.angle(np.exp(1j * pose[2])))],
+                pose_age=age if math.isfinite(age) else -1.0,
+                reference=[float(v) for v in hl.ref[i]], error_position=float(hl.e_pos[i]),
+                error_heading=float(hl.e_heading[i]), u=[float(v) for v in hl.u[i]],
+                wheel_speed=[float(v) for v in hl.wheel_speed[i]], torque=[float(v) for v in hl.torque[i]],
+                battery=float(np.clip(hl.battery[i], 0.0, 30.0)), ir_min=float(np.clip(hl.ir_min[i], 0.0, 10.0)),
+                link=LinkStats(kind=self.link_kind, tx_frames=c["tx_frames"], rx_frames=c["rx_frames"],  # type: ignore[arg-type]
+                               rx_rejected=c["rx_rejected"], crc_errors=c["crc_errors"],
+                               seq_gaps=a.counts["seq_gaps"], lost=c["lost"]),
+                cmd_id=int(hl.cmd_id[i])))
+        except Exception as exc:
+            log.warning("robot %d: telemetry not sent: %s", a.rid, exc)
+
+    # --- run ----------------------------------------------------------------------------------------
+    def run(self) -> None:
+        self._threads = [threading.Thread(target=self._guard, args=(self._board,), name="board", daemon=True),
+                         threading.Thread(target=self._guard, args=(self._control,), name="control", daemon=True)]
+        for th in self._threads:
+            th.start()
+        self.stop.wait()
+        for th in self._threads:
+            th.join(timeout=2.0)
+
+    def _guard(self, fn: Any) -> None:
+        try:
+            fn()
+        except Exception:
+            log.exception("%s loop crashed; stopping the agent", threading.current_thread().name)
+            self.stop.set()
+
+    def close(self) -> None:
+        self.stop.set()
+        for a in self.agents:
+            a.link.close()
+            a.node.close(timeout=2.0)
+        if self.host is not None:
+            self.host.close(timeout=2.0)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m services.robot_agent")
-    parser.add_argument("--robots", default="1", help="ids hosted by this process, e.g. 1-4,7")
+    parser = argparse.ArgumentParser(prog="python -m services.robot_agent", description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", default=os.environ.get("LAB_ROBOTS", "1"), help="ids hosted, e.g. 1-4,7")
+    parser.add_argument("--link", choices=("rs232", "cc2500"), default=os.environ.get("LAB_LINK", "rs232"))
+    parser.add_argument("--scenario", default=os.environ.get("LAB_SCENARIO") or None,
+                        help="scenario YAML: poses, controllers, gains, obstacles, arena")
     args = parser.parse_args(argv)
     setup_logging("robots")
+    stop = stop_on_signals(threading.Event(), "robots")
+    host: RobotHost | None = None
     try:
-        ids = parse_id_ranges(args.robots)
-        agents = [ServiceNode("robot_agent", str(i)) for i in ids]
-        host = ServiceNode("robots", args.robots.replace(",", "_"), handle_signals=True)  # last: live means all agents are up
+        ids = keys.parse_id_ranges(args.robots)
+        scenario = load_scenario(args.scenario) if args.scenario else None
+        host = RobotHost(ids, args.link, scenario, stop)
+        host.open(args.robots.replace(",", "_"))
     except ConfigError as exc:
         log.error("%s", exc)
+        if host is not None:
+            host.close()
         return 2
-    log.info("hosting robots %s", ids)
-    for _k, _t in host.rate_loop("control", CONTROL_HZ):
-        pass
-    for a in agents:
-        a.close()
+    log.info("hosting robots %s over %s", ids, args.link)
+    host.run()
     host.close()
     return 0

@@ -3,7 +3,8 @@
 Events on a 1 ms grid, as in the real system:
 
 * every 1 ms the low-level boards and bodies (compiled, whole fleet);
-* every 10 ms each board's report travels up the link (its true wire time) to its high level;
+* every 10 ms each board's report travels up the link (its true wire time) to its high level
+  (cc2500, half duplex: one report in reply to each command instead);
 * every 20 ms (50 Hz) the high level computes and its command travels down the link;
 * every 40 ms (25 Hz) the camera captures the true poses; the frame reaches the robots
   ``pose_latency`` later (processing + bus).
@@ -132,8 +133,11 @@ class FleetSim:
             k += 1
             heapq.heappush(events, (at_ms, k, kind, data))
 
-        for kind, period in (("telemetry", TELEMETRY_PERIOD_MS), ("control", CONTROL_PERIOD_MS),
-                             ("camera", CAMERA_PERIOD_MS)):
+        polled = self.sc.link == "cc2500"  # half duplex: the board replies to each command, no free-running reports
+        periodic = [("control", CONTROL_PERIOD_MS), ("camera", CAMERA_PERIOD_MS)]
+        if not polled:
+            periodic.append(("telemetry", TELEMETRY_PERIOD_MS))
+        for kind, period in periodic:
             push(0 if kind != "control" else CONTROL_PERIOD_MS // 2, kind, period)
         self._send_task(0.0)
         now_ms = 0
@@ -158,7 +162,8 @@ class FleetSim:
             t = now_ms * 1e-3
             if kind == "telemetry":
                 push(now_ms + _ms(self.up_delay), "uplink", plant.sense())
-                push(now_ms + data, "telemetry", data)
+                if data is not None:
+                    push(now_ms + data, "telemetry", data)
             elif kind == "uplink":
                 b = data
                 hl.on_lowlevel(everyone, t, b.encoders, b.gyro, b.speed, b.status, b.battery, b.ir.min(axis=1),
@@ -171,6 +176,8 @@ class FleetSim:
             elif kind == "downlink":
                 seq, mode, wheels = data
                 plant.fw.command(everyone, seq, mode, wheels[:, 0], wheels[:, 1], plant.t)
+                if polled:
+                    push(now_ms + 1, "telemetry", None)
             elif kind == "camera":
                 truth = plant.poses
                 cap = self.camera.capture(t, np.array(self.ids), truth, plant.body_velocity())

@@ -18,11 +18,11 @@ obstacles k; ``apf.py``), and Ė, Ë come from the pair gradients' time derivati
   turned by ``ea_kick`` towards the heading, so u_v does not vanish;
 * **the reference is perturbed at a saddle point**: inside an APF area, when the repulsion points
   straight back along e (cos ∠(e, −ΣV) < −0.9) and is at least half as strong as the attraction
-  (|ΣV| > |e|/2: the robot cannot progress), e is rotated by σ (``sigma``) towards the side the
-  reference is moving to (to the right for a set-point); the perturbation holds while the
-  repulsion still opposes the way to the goal (cos < 0), at least 1.5 s — two robots head-on then
-  pass each other on their right instead of oscillating, and a robot blocked by an obstacle goes
-  round it on the side its reference takes.
+  (|ΣV| > |e|/2: the robot cannot progress), e is rotated by σ (``sigma``) towards where a
+  moving reference goes, or, for a set-point, away from the side where the obstacle lies off the
+  line to the goal (exactly on it: to the right); the perturbation holds while the repulsion still
+  opposes the way to the goal (cos < 0), at least 1.5 s — two robots head-on then pass each other
+  instead of oscillating, on the side the geometry offers, and exactly head-on both on their right.
 
 **VFO with dynamics**: u̇_v = ḣ_x cos θ + ḣ_y sin θ + ω(−h_x sin θ + h_y cos θ),
 u̇_ω = k_θ ė_a + θ̈_a, v = u̇ + k_ω(u − η), τ = B̄⁻¹(M̄ v + C̄ η + D̄ η) (wheel-space model of
@@ -167,6 +167,7 @@ SADDLE_RATIO = 0.5  # ... and at least this strong relative to |e|
 SADDLE_RELEASE_COS = 0.0  # the perturbation holds while the repulsion still opposes the goal direction
 FREEZE_ERROR = 0.05  # [m] the reference freezes inside an APF area only while the robot is this far off it
 SADDLE_HOLD = 1.5  # [s] and at least this long
+SADDLE_SIDE_TIE = 0.02  # |sin ∠(e, ΣV)| below this: the obstacle is on the line to the goal
 
 
 @njit(cache=True)
@@ -177,21 +178,23 @@ def _wrap(a: float) -> float:
 @njit(cache=True)
 def vfo_kernel(
     t: float, pose: np.ndarray, vel: np.ndarray,
-    qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, d3qd: np.ndarray,
+    qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, d3qd: np.ndarray, dqd_nominal: np.ndarray,
     others: np.ndarray, others_vel: np.ndarray, mask: np.ndarray, obstacles: np.ndarray,
     kp: np.ndarray, ka: np.ndarray, k1: np.ndarray, sigma: np.ndarray,
     rr: np.ndarray, RR: np.ndarray, ro: np.ndarray, Ro: np.ndarray, vmax: np.ndarray, wmax: np.ndarray,
     apf: bool, dynamic: bool, model: np.ndarray, Tm: np.ndarray, Tinv: np.ndarray, M: np.ndarray,
     tuning: np.ndarray, theta_a: np.ndarray, saddle_until: np.ndarray, side: np.ndarray,
     wheels: np.ndarray, u_out: np.ndarray, inside_out: np.ndarray, saddle_out: np.ndarray,
-    acting_out: np.ndarray, theta_d_out: np.ndarray,
+    acting_out: np.ndarray, theta_d_out: np.ndarray, aux_out: np.ndarray,
 ) -> None:
     """The VFO family for N robots (the module docstring's equations), one robot at a time.
 
+    ``qd``..``d3qd`` the reference and its derivatives as the robot follows it (frozen: zero
+    rates), ``dqd_nominal`` the reference velocity as planned (which way it is going).
     ``model`` = [body_radius, half_track, v_max, m_c d, viscous]; Tm, Tinv, M the 2x2 matrices
     T, T⁻¹ and M̄; ``tuning`` = [H_EPS, EA_BAND, EA_KICK, SADDLE_COS, SADDLE_RATIO,
     SADDLE_RELEASE_COS, SADDLE_HOLD, FREEZE_ERROR].  Updates ``theta_a`` and ``saddle_until``
-    (state) and writes the outputs.
+    (state) and writes the outputs; ``aux_out`` (N, 4) gets θ_a, θ̇_a, θ̈_a (0 without dynamics), e_a.
     """
     h_eps, ea_band, ea_kick, saddle_cos, saddle_ratio = tuning[0], tuning[1], tuning[2], tuning[3], tuning[4]
     release_cos, saddle_hold, freeze_error = tuning[5], tuning[6], tuning[7]
@@ -252,8 +255,17 @@ def vfo_kernel(
         if apf and inside and (blocked or (active and cos_eg < release_cos)):
             saddle_until[i] = t + saddle_hold
         saddle = inside and t < saddle_until[i]
-        if saddle and not active:  # side: towards where the reference is going; else to the right
-            side[i] = 1.0 if (-ey * dqd[i, 0] + ex * dqd[i, 1]) > 1e-6 else -1.0
+        if saddle and not active:
+            # side, latched while the perturbation holds: towards where a moving reference goes;
+            # for a set-point away from where the obstacle lies off the line to the goal; else right
+            off = (ex * gy - ey * gx) / (ne * ng) if ne > 0.05 and ng > 1e-9 else 0.0
+            toward = (-ey * dqd_nominal[i, 0] + ex * dqd_nominal[i, 1]) / ne if ne > 0.05 else 0.0
+            if abs(toward) > 1e-3:
+                side[i] = 1.0 if toward > 0 else -1.0
+            elif abs(off) > SADDLE_SIDE_TIE:
+                side[i] = -1.0 if off > 0 else 1.0
+            else:
+                side[i] = -1.0
         # freezing the reference: inside an APF area while off the reference
         acting_out[i] = inside and ne > freeze_error
         ang = side[i] * sigma[i] if saddle else 0.0
@@ -290,6 +302,7 @@ def vfo_kernel(
         if apf and inside and abs(abs(ea) - np.pi / 2) < ea_band:
             ea -= np.sign(ea) * ea_kick
         uw = ka[i] * ea + ta_dot
+        aux_out[i, 0], aux_out[i, 1], aux_out[i, 2], aux_out[i, 3] = ta, ta_dot, 0.0, ea
         scale = max(1.0, abs(uv) / vmax[i], abs(uw) / wmax[i], (abs(uv) + b * abs(uw)) / vmax_model)
         u0, u1 = uv / scale, uw / scale
         u_out[i, 0], u_out[i, 1] = u0, u1
@@ -314,6 +327,7 @@ def vfo_kernel(
             hddx = kp[i] * (ca * eddx - sa * eddy - gddx) + d3qd[i, 0]
             hddy = kp[i] * (sa * eddx + ca * eddy - gddy) + d3qd[i, 1]
             ta_ddot = (hx * hddy - hy * hddx) / nh2 - 2 * cross_d * (hx * hdx + hy * hdy) / (nh2 * nh2) if ok else 0.0
+            aux_out[i, 2] = ta_ddot
             duw = ka[i] * (ta_dot - wm) + ta_ddot
             aw = duw / scale + k1[i] * (u1 - wm)
             # τ = M̄ T⁻¹ [a_v, a_w] + Tᵀ [−m_c d ω², m_c d v ω] + D T⁻¹ η
@@ -353,6 +367,12 @@ class VFOLaw:
         return np.array([H_EPS, EA_BAND, EA_KICK, SADDLE_COS, SADDLE_RATIO, SADDLE_RELEASE_COS, SADDLE_HOLD,
                          FREEZE_ERROR])
 
+    def torques_rest(self, eta: np.ndarray) -> np.ndarray:
+        """C̄(ω) T⁻¹ η + D T⁻¹ η: the part of the linearizing torque that does not depend on v."""
+        m = self.model
+        cf, cn = -m.body_mass * m.com_offset * eta[1] ** 2, m.body_mass * m.com_offset * eta[0] * eta[1]
+        return self.T.T @ np.array([cf, cn]) + m.viscous * (self.T_inv @ eta)
+
     def step(self, inp: ControlInput, task: Task, scene: Scene, dt: float, gains: Gains, limits: Gains,
              st: VFOState) -> ControlOutput:
         """Controls of N robots; updates ``st`` (their state) in place."""
@@ -368,13 +388,16 @@ class VFOLaw:
         saddle = np.empty(n, dtype=np.bool_)
         acting = np.empty(n, dtype=np.bool_)
         theta_d = np.empty(n)
+        aux = np.empty((n, 4))
         f = np.ascontiguousarray
-        vfo_kernel(inp.t, f(inp.pose, float), f(inp.vel, float), f(q_d), f(dq_d), f(ddq_d), f(d3q_d),
+        vfo_kernel(inp.t, f(inp.pose, float), f(inp.vel, float), f(q_d), f(dq_d), f(ddq_d), f(d3q_d), f(dp_d),
                    f(scene.others, float), f(scene.others_vel, float), f(scene.mask, np.bool_),
                    f(scene.obstacles, float), f(gains["kp"]), f(gains["ka"]), f(gains["k1"]), f(gains["sigma"]),
                    f(gains["r"]), f(gains["R"]), f(gains["ro"]), f(gains["Ro"]), f(limits["v_max"]),
                    f(limits["w_max"]), self.apf, self.dynamic, self.consts, self.T, self.T_inv, self.M,
-                   self.tuning(), st.theta_a, st.saddle_until, st.side, wheels, u, inside, saddle, acting, theta_d)
+                   self.tuning(), st.theta_a, st.saddle_until, st.side, wheels, u, inside, saddle, acting, theta_d,
+                   aux)
+        self.aux = aux  # θ_a, θ̇_a, θ̈_a, e_a of the last step (tests, diagnostics)
         st.inside = acting  # what freezes the reference at the next step
         e = q_d - inp.pose[:, :2]
         frozen = (self.apf and self.freeze) & inside & (rate == 0.0)

@@ -1,0 +1,123 @@
+"""The cc2500 radio link between a robot's off-board high level and its low level, over Zenoh.
+
+Each robot has its own channel (its id); the controller's radio has address 0, the robot's its id.
+A packet goes on the bus as a :class:`~protocol.messages.RadioFrame` (length, address, payload,
+CRC-16) stamped with the lab time its transmission starts; the receiver delivers it when its
+airtime has passed, drops it if the CRC fails (the fault layer may have corrupted it), if it is
+addressed elsewhere, or if the receiving radio was itself transmitting meanwhile (half duplex).
+There is no acknowledgement.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import Counter, deque
+from typing import Any
+
+from protocol import keys
+from protocol.clock import Clock
+from protocol.codec import Envelope
+from protocol.errors import LinkError
+from protocol.messages import RadioFrame
+from protocol.scheduler import SCHEDULER, Scheduler
+from services.robot_agent.link.cc2500 import HalfDuplex, airtime, build_packet, parse_packet
+
+__all__ = ["RadioLink"]
+
+CONTROLLER = 0  # address of the off-board controller's radio
+
+
+class _Radio:
+    def __init__(self, address: int) -> None:
+        self.address = address
+        self.half = HalfDuplex()
+        self.inbox: deque[bytes] = deque(maxlen=64)
+        self.counts: Counter[str] = Counter()
+        self.lock = threading.Lock()
+
+
+class RadioLink:
+    kind = "cc2500"
+
+    def __init__(self, robot: int, node: Any, clock: Clock, scheduler: Scheduler = SCHEDULER) -> None:
+        """``node``: the robot's :class:`~protocol.node.ServiceNode` (its bus identity)."""
+        self.robot = robot
+        self.clock = clock
+        self.scheduler = scheduler
+        self.channel = robot
+        self.high = _Radio(CONTROLLER)
+        self.low = _Radio(robot)
+        fleet = node.fleet
+        self._pub_down = node.publisher(keys.radio(fleet, self.channel, robot), RadioFrame)
+        self._pub_up = node.publisher(keys.radio(fleet, self.channel, CONTROLLER), RadioFrame)
+        self._sub_down = node.subscriber(keys.radio(fleet, self.channel, robot), RadioFrame, mode="queue", order="all",
+                                         name=f"radio{robot}down", on_message=lambda env: self._arrive(self.low, env))
+        self._sub_up = node.subscriber(keys.radio(fleet, self.channel, CONTROLLER), RadioFrame, mode="queue",
+                                       order="all", name=f"radio{robot}up",
+                                       on_message=lambda env: self._arrive(self.high, env))
+
+    def _send(self, radio: _Radio, dest: int, payload: bytes, pub: Any) -> None:
+        packet = build_packet(dest, payload)
+        with radio.lock:
+            start, _ = radio.half.transmit(self.clock.now(), len(packet))
+            radio.counts["tx_frames"] += 1
+        pub.put(RadioFrame(channel=self.channel, packet=packet), stamp=start)
+
+    def _arrive(self, radio: _Radio, env: Envelope[RadioFrame]) -> None:
+        """A packet came off the bus: it is on air from env.stamp for its airtime."""
+        packet = env.body.packet
+        start = env.stamp
+        end = start + airtime(len(packet))
+
+        def deliver() -> None:
+            with radio.lock:
+                if not radio.half.heard(start, end):
+                    radio.counts["half_duplex_lost"] += 1
+                    return
+                try:
+                    pkt = parse_packet(packet)
+                except LinkError:
+                    radio.counts["crc_errors"] += 1
+                    return
+                if pkt.address != radio.address:
+                    radio.counts["not_for_us"] += 1
+                    return
+                radio.counts["rx_frames"] += 1
+                radio.inbox.append(pkt.payload)
+
+        self.scheduler.after(max(0.0, (end - self.clock.now()) / self.clock.time_scale), deliver)
+
+    def high_send(self, payload: bytes) -> None:
+        self._send(self.high, self.robot, payload, self._pub_down)
+
+    def low_send(self, payload: bytes) -> None:
+        self._send(self.low, CONTROLLER, payload, self._pub_up)
+
+    @staticmethod
+    def _take(radio: _Radio) -> list[bytes]:
+        with radio.lock:
+            out = list(radio.inbox)
+            radio.inbox.clear()
+        return out
+
+    def high_receive(self) -> list[bytes]:
+        return self._take(self.high)
+
+    def low_receive(self) -> list[bytes]:
+        return self._take(self.low)
+
+    def counters(self) -> dict[str, int]:
+        h, lo = self.high.counts, self.low.counts
+        faults = {**self._sub_down.fault_counts(), **self._sub_up.fault_counts()}
+        lost_fault = sum(v for k, v in faults.items() if k.endswith("dropped"))
+        return {
+            "tx_frames": h["tx_frames"] + lo["tx_frames"],
+            "rx_frames": h["rx_frames"] + lo["rx_frames"],
+            "rx_rejected": h["crc_errors"] + lo["crc_errors"],
+            "crc_errors": h["crc_errors"] + lo["crc_errors"],
+            "lost": lost_fault + h["half_duplex_lost"] + lo["half_duplex_lost"],
+        }
+
+    def close(self) -> None:
+        self._sub_down.undeclare()
+        self._sub_up.undeclare()
