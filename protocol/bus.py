@@ -23,6 +23,7 @@ Zenoh pitfalls designed around here:
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import os
@@ -195,6 +196,15 @@ class Counters:
             return dict(self._c)
 
 
+# --- shared decoding ---------------------------------------------------------------------------
+@functools.lru_cache(maxsize=64)
+def _decode_shared(payload: bytes, msg_type: type[Message] | tuple[type[Message], ...]) -> Envelope[Any]:
+    """Decoding is a pure function of the bytes: subscribers of one process (e.g. the robots a
+    process hosts, each with its own subscription to the pose broadcast) share one decode of the
+    same payload.  Envelopes and bodies are immutable.  Bad bytes raise every time (not cached)."""
+    return decode(payload, msg_type)
+
+
 # --- publisher -----------------------------------------------------------------------------------
 class Publisher(Generic[M]):
     """Typed publisher: stamps sender, incarnation, sequence number and lab time, then encodes."""
@@ -335,7 +345,7 @@ class Subscriber(Generic[M]):
         if self._closed:
             return
         try:
-            env: Envelope[M] = decode(payload, self.msg_type)
+            env: Envelope[M] = _decode_shared(payload, self.msg_type)
         except ProtocolError as exc:
             self.counters.inc(f"rx.{self.name}.rejected")
             self.last_error = str(exc)

@@ -7,7 +7,7 @@ Layout (``<fleet>`` isolates concurrent runs, e.g. parallel tests)::
     lab/<fleet>/robot/all/cmd                 console -> every robot     RobotCommand (broadcast)
     lab/<fleet>/robot/<id>/ack                robot -> console           Ack
     lab/<fleet>/robot/<id>/telemetry          robot -> console           Telemetry
-    lab/<fleet>/robot/<id>/truth              robot plant -> localizer   GroundTruth (evaluation only)
+    lab/<fleet>/truth/<source>                plant -> localizer         GroundTruth (evaluation only)
     lab/<fleet>/robot/<id>/manip              manipulator -> swarm       ManipulatorState
     lab/<fleet>/radio/<channel>/<addr>        cc2500 packets to one address
     lab/<fleet>/link/rs232/<id>/{down,up}     (pseudo-key: RS232 faults; never on the bus)
@@ -71,8 +71,9 @@ def telemetry(fleet: str, robot: int | Literal["*"]) -> str:
     return f"{_fleet(fleet)}/robot/{_robot(robot)}/telemetry"
 
 
-def truth(fleet: str, robot: int | Literal["*"]) -> str:
-    return f"{_fleet(fleet)}/robot/{_robot(robot)}/truth"
+def truth(fleet: str, source: str = "*") -> str:
+    """Ground truth published by one simulating process (``source``: its instance name)."""
+    return f"{_fleet(fleet)}/truth/{_wild(source, 'source')}"
 
 
 def manipulator(fleet: str, robot: int | Literal["*"]) -> str:

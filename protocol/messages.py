@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_vali
 __all__ = [
     "MESSAGE_TYPES",
     "Ack",
+    "Body",
     "Event",
     "GroundTruth",
     "HeliCommand",
@@ -107,10 +108,9 @@ class PoseFrame(Message):
         return self
 
 
-class GroundTruth(Message):
-    """True state of one robot body; for the renderer and evaluation only, never for control."""
+class Body(_Model):
+    """True state of one body (a robot)."""
 
-    TAG: ClassVar[str] = "truth"
     robot: RobotId
     kind: Literal["mobile", "manipulator"] = "mobile"
     x: Coord
@@ -120,6 +120,16 @@ class GroundTruth(Message):
     omega: Real  # [rad/s]
     radius: Annotated[float, Field(gt=0.0, le=2.0)] = 0.085  # [m]
     leds_failed: Annotated[int, Field(ge=0, le=255)] = 0  # bit mask of dead LEDs (fault injection)
+
+
+class GroundTruth(Message):
+    """True state of the bodies one plant simulates; for the renderer and evaluation only, never
+    for control.  One message per simulating process and tick (not per robot: the world
+    simulation is not a robot's identity, and batching keeps a 64-robot fleet cheap)."""
+
+    TAG: ClassVar[str] = "truth"
+    t: Stamp  # [s] lab time of the state
+    bodies: Annotated[list[Body], Field(max_length=MAX_ROBOTS)]
 
 
 # --- commands -------------------------------------------------------------------------------------

@@ -96,6 +96,8 @@ class ServiceNode:
         self.counters = Counters()
         self.info: dict[str, str] = {}
         self.started = time.monotonic()
+        self.last_cpu_percent = 0.0
+        self.last_rss_mb = 0.0
         self._loops: list[RateLoop | RateMeter] = []
         self._subs: list[Subscriber[Any]] = []
         self._pubs: list[Publisher[Any]] = []
@@ -150,6 +152,9 @@ class ServiceNode:
             r = lp.report()
             loops.append(LoopStats(name=r.name, nominal_hz=r.nominal_hz, achieved_hz=r.achieved_hz,
                                    jitter_ms=r.jitter_ms, missed=r.missed))
+        # measured once per heartbeat (cpu_percent is "since the previous call"): hooks read these
+        self.last_cpu_percent = min(cpu_percent(), 1.0e4)
+        self.last_rss_mb = rss_mb()
         counters = self.counters.snapshot()
         for sub in self._subs:
             counters.update(sub.fault_counts())
@@ -160,8 +165,8 @@ class ServiceNode:
             instance=self.instance,
             pid=os.getpid(),
             host=socket.gethostname()[:128],
-            rss_mb=rss_mb(),
-            cpu_percent=min(cpu_percent(), 1.0e4),
+            rss_mb=self.last_rss_mb,
+            cpu_percent=self.last_cpu_percent,
             uptime_s=time.monotonic() - self.started,
             loops=loops[:32],
             counters=dict(list(counters.items())[:256]),

@@ -252,6 +252,12 @@ class Fleet:
             for n in list(pending):
                 if self.children[n].proc.poll() is not None:
                     raise LaunchError(self._crash_text(self.children[n]))
+        if "robots" in names:  # and every robot it hosts (a robots service may spread over processes)
+            want = {keys.alive(self.opts.fleet, "robot_agent", str(i)) for i in parse_id_ranges(self.opts.robot_spec())}
+            remaining = max(0.0, deadline - time.monotonic())
+            if not self.presence.wait_until(lambda alive: want <= alive, remaining):
+                missing = sorted(keys.parse_alive(k)[1] for k in want - self.presence.alive())
+                raise LaunchError(f"robots {', '.join(missing)} not live after {self.opts.ready_timeout:.0f} s")
         self.out(f"[lab] all {len(names)} services live (run {self.run_id}, router tcp/127.0.0.1:{self.port})")
 
     def _on_presence(self, key: str, up: bool) -> None:

@@ -11,6 +11,7 @@ the controller then commands zero).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from services.robot_agent.params import MTV3, RobotParams
 
@@ -29,6 +30,66 @@ def se2_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     c, s = np.cos(a[..., 2]), np.sin(a[..., 2])
     dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
     return np.stack([c * dx + s * dy, -s * dx + c * dy, b[..., 2] - a[..., 2]], axis=-1)
+
+
+@njit(cache=True)
+def _odometry(idx: np.ndarray, t: float, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, odo: np.ndarray,
+              last_enc: np.ndarray, have_enc: np.ndarray, t_odo: np.ndarray, hist: np.ndarray, k: np.ndarray,
+              vel: np.ndarray, r: float, b: float, cpr: float, gw: float) -> None:
+    """Dead reckoning: midpoint integration of the encoder increments, heading blended with the gyro."""
+    nh = hist.shape[1]
+    for j in range(idx.size):
+        i = idx[j]
+        ds = dth = 0.0
+        if have_enc[i]:
+            dl = (enc[j, 0] - last_enc[i, 0] + 2**31) % 2**32 - 2**31
+            dr = (enc[j, 1] - last_enc[i, 1] + 2**31) % 2**32 - 2**31
+            phl, phr = dl * (2 * np.pi / cpr), dr * (2 * np.pi / cpr)
+            ds = r * (phl + phr) / 2
+            dth = r * (phr - phl) / (2 * b)
+            dt = t - t_odo[i]
+            if np.isfinite(dt) and 0.0 < dt <= 0.1:
+                dth = (1 - gw) * dth + gw * gyro[j] * dt
+        mid = odo[i, 2] + dth / 2
+        odo[i, 0] += ds * np.cos(mid)
+        odo[i, 1] += ds * np.sin(mid)
+        odo[i, 2] += dth
+        last_enc[i, 0], last_enc[i, 1] = enc[j, 0], enc[j, 1]
+        have_enc[i] = True
+        t_odo[i] = t
+        slot = k[i] % nh
+        hist[i, slot, 0] = t
+        hist[i, slot, 1], hist[i, slot, 2], hist[i, slot, 3] = odo[i, 0], odo[i, 1], odo[i, 2]
+        k[i] += 1
+        vel[i, 0] = r * (speed[j, 0] + speed[j, 1]) / 2
+        vel[i, 1] = r * (speed[j, 1] - speed[j, 0]) / (2 * b)
+
+
+@njit(cache=True)
+def _odo_at(idx: np.ndarray, t: np.ndarray, hist: np.ndarray, odo: np.ndarray, out: np.ndarray) -> None:
+    """Odometry poses at times ``t``: linear interpolation in each robot's history (clamped at its ends)."""
+    for j in range(idx.size):
+        i = idx[j]
+        t0, t1 = -np.inf, np.inf
+        j0 = j1 = -1
+        for s in range(hist.shape[1]):
+            ts = hist[i, s, 0]
+            if not np.isfinite(ts):
+                continue
+            if ts <= t[j] and ts > t0:
+                t0, j0 = ts, s
+            elif ts > t[j] and ts < t1:
+                t1, j1 = ts, s
+        for c in range(3):
+            if j0 >= 0 and j1 >= 0:
+                w = (t[j] - t0) / (t1 - t0)
+                out[j, c] = hist[i, j0, c + 1] + w * (hist[i, j1, c + 1] - hist[i, j0, c + 1])
+            elif j0 >= 0:
+                out[j, c] = hist[i, j0, c + 1]
+            elif j1 >= 0:
+                out[j, c] = hist[i, j1, c + 1]
+            else:
+                out[j, c] = odo[i, c]
 
 
 class PoseEstimator:
@@ -54,50 +115,15 @@ class PoseEstimator:
         """Low-level reports of robots ``idx`` (K,) at time ``t``: encoders (K, 2; 32-bit wrapping),
         gyro (K,) [rad/s], wheel speeds (K, 2) [rad/s]."""
         p = self.p
-        idx = np.asarray(idx)
-        e = np.asarray(enc, dtype=np.int64)
-        had = self.have_enc[idx]
-        d = (e - self.last_enc[idx] + 2**31) % 2**32 - 2**31
-        dphi = np.where(had[:, None], d, 0) * (2 * np.pi / p.encoder_counts)
-        ds = p.wheel_radius * (dphi[:, 0] + dphi[:, 1]) / 2
-        dth_enc = p.wheel_radius * (dphi[:, 1] - dphi[:, 0]) / (2 * p.half_track)
-        dt = t - self.t_odo[idx]
-        use_gyro = np.isfinite(dt) & (dt > 0) & (dt <= 0.1)
-        dth = np.where(use_gyro, (1 - self.gyro_weight) * dth_enc + self.gyro_weight * np.asarray(gyro) *
-                       np.where(use_gyro, dt, 0.0), dth_enc)
-        mid = self.odo[idx, 2] + dth / 2
-        self.odo[idx] += np.column_stack([ds * np.cos(mid), ds * np.sin(mid), dth])
-        self.last_enc[idx] = e
-        self.have_enc[idx] = True
-        self.t_odo[idx] = t
-        slot = self.k[idx] % self.HISTORY
-        self.hist[idx, slot, 0] = t
-        self.hist[idx, slot, 1:] = self.odo[idx]
-        self.k[idx] += 1
-        r, b = p.wheel_radius, p.half_track
-        sp = np.asarray(speed, float)
-        self.vel[idx] = np.column_stack([r * (sp[:, 0] + sp[:, 1]) / 2, r * (sp[:, 1] - sp[:, 0]) / (2 * b)])
+        _odometry(np.asarray(idx, dtype=np.int64), float(t), np.asarray(enc, dtype=np.int64),
+                  np.asarray(gyro, dtype=float), np.asarray(speed, dtype=float), self.odo, self.last_enc,
+                  self.have_enc, self.t_odo, self.hist, self.k, self.vel, p.wheel_radius, p.half_track,
+                  float(p.encoder_counts), self.gyro_weight)
 
     def _odo_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Odometry poses of robots ``idx`` at times ``t`` (K,), interpolated in their histories."""
-        h = self.hist[idx]  # (K, H, 4)
-        ts = h[:, :, 0]
-        valid = np.isfinite(ts)
-        out = self.odo[idx].copy()
-        if not valid.any():
-            return out
-        tt = t[:, None]
-        before = np.where(valid & (ts <= tt), ts, -np.inf)
-        after = np.where(valid & (ts > tt), ts, np.inf)
-        j0 = np.argmax(before, axis=1)
-        j1 = np.argmin(after, axis=1)
-        k = np.arange(len(idx))
-        t0, t1 = before[k, j0], after[k, j1]
-        p0, p1 = h[k, j0, 1:], h[k, j1, 1:]
-        has0, has1 = np.isfinite(t0), np.isfinite(t1)
-        w = np.where(has0 & has1, (t - t0) / np.where(has0 & has1, t1 - t0, 1.0), 0.0)
-        interp = p0 + w[:, None] * (p1 - p0)
-        out = np.where((has0 & has1)[:, None], interp, np.where(has0[:, None], p0, np.where(has1[:, None], p1, out)))
+        out = np.empty((len(idx), 3))
+        _odo_at(np.asarray(idx, dtype=np.int64), np.asarray(t, dtype=float), self.hist, self.odo, out)
         return out
 
     def on_camera(self, idx: np.ndarray, t_capture: np.ndarray | float, poses: np.ndarray) -> np.ndarray:

@@ -62,6 +62,7 @@ class HighLevel:
         self.ids = list(ids)
         self.n = n = len(ids)
         self.index = {rid: i for i, rid in enumerate(ids)}
+        self._id_array = np.asarray(ids, dtype=np.int64)
         self.model = model
         self.obstacles = np.zeros((0, 3)) if obstacles is None else np.atleast_2d(np.asarray(obstacles, float))
         self.controller = list(controllers or ["vfo"] * n)
@@ -127,12 +128,12 @@ class HighLevel:
     def on_poses(self, egos: np.ndarray, t_capture: float, ids: np.ndarray, poses: np.ndarray) -> None:
         """Robots ``egos`` (indices) all received the same frame: robot ``ids`` (K,) at ``poses`` (K, 3)."""
         egos = np.asarray(egos)
-        own = np.asarray(self.ids)[egos]
-        pos_of = {int(r): k for k, r in enumerate(ids)}
-        have = np.array([int(r) in pos_of for r in own])
+        row_of = np.full(256, -1)
+        row_of[np.asarray(ids, dtype=np.int64)] = np.arange(len(ids))
+        rows = row_of[self._id_array[egos]]
+        have = rows >= 0
         if have.any():
-            rows = np.array([pos_of[int(r)] for r in own[have]])
-            self.est.on_camera(egos[have], t_capture, poses[rows])
+            self.est.on_camera(egos[have], t_capture, poses[rows[have]])
         self.views.update(egos, t_capture, ids, poses[:, :2])
 
     def on_lowlevel(self, idx: np.ndarray, t: float, encoders: np.ndarray, gyro: np.ndarray, speed: np.ndarray,
@@ -260,21 +261,24 @@ class HighLevel:
         for i in np.flatnonzero(active):  # one vectorized call per (controller, reference, start time)
             groups.setdefault((self.controller[i], self.refs[i], float(self.t0[i])), []).append(int(i))
         for (kind, ref, t0), members in groups.items():
-            idx = np.array(members)
             assert ref is not None
+            whole = len(members) == n  # the usual case in a formation: no subsets to gather
+            idx: np.ndarray | slice = slice(None) if whole else np.array(members)
             task = Task(ref, self.offsets[idx], t0)
             inp = ControlInput(t, pose[idx], vel[idx])
             scene = Scene(others[idx], others_vel[idx], mask[idx], self.obstacles)
-            gains = {k: v[idx] for k, v in self.gains.items()}
-            limits = {k: v[idx] for k, v in self.limits.items()}
+            gains = self.gains if whole else {k: v[idx] for k, v in self.gains.items()}
+            limits = self.limits if whole else {k: v[idx] for k, v in self.limits.items()}
             if kind == "do":
-                st_do = self.do_state.take(idx)
+                st_do = self.do_state if whole else self.do_state.take(idx)  # type: ignore[arg-type]
                 out = self.laws[kind].step(inp, task, scene, dt, gains, limits, st_do)
-                self.do_state.put(idx, st_do)
+                if not whole:
+                    self.do_state.put(idx, st_do)  # type: ignore[arg-type]
             else:
-                st_vfo = self.vfo_state.take(idx)
+                st_vfo = self.vfo_state if whole else self.vfo_state.take(idx)  # type: ignore[arg-type]
                 out = self.laws[kind].step(inp, task, scene, dt, gains, limits, st_vfo)
-                self.vfo_state.put(idx, st_vfo)
+                if not whole:
+                    self.vfo_state.put(idx, st_vfo)  # type: ignore[arg-type]
             mode[idx] = 2 if out.mode == "torque" else 1
             wheels[idx] = out.wheels
             self.ref[idx] = out.ref
@@ -283,7 +287,7 @@ class HighLevel:
             self.u[idx] = out.u
             self.frozen[idx] = out.frozen
             self.saddle[idx] = out.saddle
-        for i in np.flatnonzero(~active):
+        for i in np.flatnonzero(~active) if not active.all() else ():
             u = np.zeros(2)
             if states[i] == "RUN" and self.mode[i] == "joystick" and t <= self.joystick_until[i]:
                 u = np.clip(self.joystick[i], [-self.limits["v_max"][i], -self.limits["w_max"][i]],

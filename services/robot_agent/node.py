@@ -24,6 +24,9 @@ import argparse
 import logging
 import math
 import os
+import signal
+import subprocess
+import sys
 import threading
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -35,13 +38,18 @@ from protocol.bus import BusSettings, Subscriber
 from protocol.clock import clock_from_env
 from protocol.errors import ConfigError, LinkError
 from protocol.faults import faults_from_env
-from protocol.messages import Ack, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
+from protocol.messages import Ack, Body, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
-from protocol.procstats import cpu_percent, rss_mb
 from protocol.scenario import Scenario, load_scenario
 from services.robot_agent.firmware import Mode
 from services.robot_agent.highlevel import HighLevel
-from services.robot_agent.link.frames import NO_SEQ, CommandFrame, FrameError, TelemetryFrame, unpack_payload
+from services.robot_agent.link.frames import (
+    CommandFrame,
+    FrameError,
+    TelemetryFrame,
+    pack_telemetry_batch,
+    unpack_payload,
+)
 from services.robot_agent.link.radio import RadioLink
 from services.robot_agent.link.rs232 import Rs232Link
 from services.robot_agent.params import MTV3
@@ -74,9 +82,7 @@ class Agent:
     cmds: list[Subscriber[RobotCommand]]
     ack: Any
     telemetry: Any
-    truth: Any
     pose_version: int = 0
-    board_seq: int = 0
     cmd_seq: int = 0
     last_tel_seq: int = -1
     counts: dict[str, int] = field(default_factory=lambda: {"seq_gaps": 0, "frame_errors": 0})
@@ -132,8 +138,8 @@ class RobotHost:
                       node.subscriber(keys.robot_cmd(fleet, "all"), RobotCommand, mode="queue", order="dedupe",
                                       name="cmd_all")],
                 ack=node.publisher(keys.robot_ack(fleet, rid), Ack),
-                telemetry=node.publisher(keys.telemetry(fleet, rid), Telemetry),
-                truth=node.publisher(keys.truth(fleet, rid), GroundTruth),
+                # not latency critical: let Zenoh batch them (express sends one write per message)
+                telemetry=node.publisher(keys.telemetry(fleet, rid), Telemetry, express=False),
             )
             node.info.update({"link": self.link_kind, "device": getattr(link, "device", f"cc2500 ch {rid}")})
             node.add_stats_hook(lambda a=agent: self._agent_counters(a))
@@ -142,7 +148,8 @@ class RobotHost:
         self.host = ServiceNode("robots", host_instance, clock=self.clock, faults=self.faults, stop_event=self.stop)
         self.host.info.update({"robots": ",".join(map(str, self.ids)), "link": self.link_kind})
         self.host.add_stats_hook(self._host_counters)
-        self.others = self.host.subscriber(keys.truth(self.host.fleet, "*"), GroundTruth, mode="latest_per_key",
+        self.truth = self.host.publisher(keys.truth(self.host.fleet, host_instance), GroundTruth, express=False)
+        self.others = self.host.subscriber(keys.truth(self.host.fleet), GroundTruth, mode="latest_per_key",
                                            name="truth")
         self.board_loop = self.host.rate_loop("board", BOARD_HZ)
         self.control_loop = self.host.rate_loop("control", CONTROL_HZ)
@@ -158,16 +165,21 @@ class RobotHost:
 
     def _host_counters(self) -> dict[str, int]:
         n = max(len(self.agents), 1)
-        if self.host is not None:  # per hosted robot: shares of the process
-            self.host.info["rss_mb_per_robot"] = f"{rss_mb() / n:.1f}"
-            self.host.info["cpu_percent_per_robot"] = f"{cpu_percent() / n:.1f}"
+        if self.host is not None:  # per hosted robot: shares of the process (measured by the heartbeat)
+            self.host.info["rss_mb_per_robot"] = f"{self.host.last_rss_mb / n:.1f}"
+            self.host.info["cpu_percent_per_robot"] = f"{self.host.last_cpu_percent / n:.1f}"
         return {}
 
     # --- the low-level side -----------------------------------------------------------------------
     def _board(self) -> None:
         fw, plant = self.plant.fw, self.plant
         ids = np.array(self.ids)
+        dt = plant.dt
+        t_start = self.clock.now()
+        done = 0  # substeps simulated since t_start
         tick = 0
+        seq = np.zeros(len(self.agents), dtype=np.int64)
+        radio = np.array([a.link.kind == "cc2500" for a in self.agents])
         for _k, _t in self.board_loop:
             now = self.clock.now()
             polled = np.zeros(len(self.agents), dtype=bool)
@@ -182,45 +194,44 @@ class RobotHost:
                         fw.command(a.index, frame.seq, frame.mode, frame.a, frame.b, plant.t)
                         polled[a.index] = True
             self._update_others(now, ids)
-            batch = plant.step()
+            # the plant keeps lab time even when a tick starts late or is missed: simulate every
+            # millisecond that has passed (at most 1 s at once, after a stall)
+            target = int((now - t_start) / dt)
+            plant.advance(min(target - done, 1000))
+            done = target
+            b = plant.sense()
+            send = ~radio | polled  # cc2500, half duplex: a board answers each command it hears, only then
+            seq = np.where(send, (seq + 1) & 0xFFFF, seq)
+            frames = pack_telemetry_batch(seq, int(plant.t * 1000), b.encoders, b.gyro, b.accel, b.compass,
+                                          np.round(b.ir * 1000), b.battery * 1000, b.status, b.mode, b.last_seq,
+                                          b.speed, b.torque)
             for a in self.agents:
-                i = a.index
-                if a.link.kind == "cc2500" and not polled[i]:
-                    continue  # half duplex: the board answers each command it hears, and only then
-                a.board_seq = (a.board_seq + 1) & 0xFFFF
-                last = int(batch.last_seq[i])
-                tel = TelemetryFrame(
-                    a.board_seq, int(plant.t * 1000), (int(batch.encoders[i, 0]), int(batch.encoders[i, 1])),
-                    float(batch.gyro[i]), (float(batch.accel[i, 0]), float(batch.accel[i, 1])),
-                    float(batch.compass[i]), tuple(round(v * 1000) for v in batch.ir[i]),
-                    int(batch.battery[i] * 1000), int(batch.status[i]), int(batch.mode[i]),
-                    NO_SEQ if last < 0 else last, (float(batch.speed[i, 0]), float(batch.speed[i, 1])),
-                    (float(batch.torque[i, 0]), float(batch.torque[i, 1])))
-                a.link.low_send(tel.pack())
+                if send[a.index]:
+                    a.link.low_send(frames[a.index])
             tick += 1
             if tick % TRUTH_EVERY == 0:
                 self._publish_truth()
 
     def _update_others(self, now: float, hosted: np.ndarray) -> None:
+        """Bodies simulated by other processes, for the IR sensors (the world is shared)."""
         rows = []
         for env in self.others.latest_per_key().values():
-            b = env.body
-            if b.robot in self.hl.index or now - env.stamp > 0.5:
+            if now - env.body.t > 0.5:
                 continue
-            rows.append((b.x, b.y, b.radius))
+            rows.extend((b.x, b.y, b.radius) for b in env.body.bodies if b.robot not in self.hl.index)
         self.plant.others = np.array(rows).reshape(-1, 3)
 
     def _publish_truth(self) -> None:
         x = self.plant.x
         vw = self.plant.body_velocity()
-        for a in self.agents:
-            i = a.index
-            try:
-                a.truth.put(GroundTruth(robot=a.rid, x=float(x[i, 0]), y=float(x[i, 1]),
-                                        theta=float(np.angle(np.exp(1j * x[i, 2]))), v=float(vw[i, 0]),
-                                        omega=float(vw[i, 1]), radius=MTV3.body_radius))
-            except Exception as exc:  # a bad value must not stop the plant
-                log.warning("robot %d: truth not published: %s", a.rid, exc)
+        th = np.angle(np.exp(1j * x[:, 2]))
+        try:
+            self.truth.put(GroundTruth(t=self.clock.now(), bodies=[
+                Body(robot=a.rid, x=float(x[a.index, 0]), y=float(x[a.index, 1]), theta=float(th[a.index]),
+                     v=float(vw[a.index, 0]), omega=float(vw[a.index, 1]), radius=MTV3.body_radius)
+                for a in self.agents]))
+        except Exception as exc:  # a bad value must not stop the plant
+            log.warning("truth not published: %s", exc)
 
     # --- the high-level side ----------------------------------------------------------------------
     def _control(self) -> None:
@@ -228,31 +239,44 @@ class RobotHost:
         dt = 1.0 / CONTROL_HZ
         for k, _t in self.control_loop:
             t = self.clock.now()
+            reports: list[list[tuple[int, TelemetryFrame]]] = []  # [rank] -> (robot index, report)
+            frames: dict[tuple[str, int, int], tuple[list[int], PoseFrame]] = {}
             for a in self.agents:
-                self._receive_lowlevel(a, t)
+                for rank, tel in enumerate(self._receive_lowlevel(a)):
+                    if rank == len(reports):
+                        reports.append([])
+                    reports[rank].append((a.index, tel))
                 env = a.poses.latest()
                 if env is not None and a.poses.version != a.pose_version:
                     a.pose_version = a.poses.version
-                    hl.on_pose_frame(a.index, env.body)
+                    # robots that received the same frame are updated together (each only from its own)
+                    frames.setdefault((env.sender, env.incarnation, env.seq), ([], env.body))[0].append(a.index)
                 for sub in a.cmds:
                     for cmd_env in sub.drain():
                         self._command(a, cmd_env.body, t)
+            for batch in reports:  # oldest reports of every robot first, then the next ones
+                self._apply_reports(batch, t)
+            for egos, frame in frames.values():
+                ids = np.array([p.id for p in frame.poses], dtype=np.int64)
+                poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
+                hl.on_poses(np.array(egos), frame.capture_time, ids, poses)
             out = hl.step(t, dt)
             for a in self.agents:
                 i = a.index
                 a.cmd_seq = (a.cmd_seq + 1) & 0xFFFF
                 mode = int(out.mode[i])
-                frame = CommandFrame(a.cmd_seq, mode if mode in (Mode.VELOCITY, Mode.TORQUE) else Mode.BRAKE,
-                                     float(out.wheels[i, 0]), float(out.wheels[i, 1]))
+                frame_out = CommandFrame(a.cmd_seq, mode if mode in (Mode.VELOCITY, Mode.TORQUE) else Mode.BRAKE,
+                                         float(out.wheels[i, 0]), float(out.wheels[i, 1]))
                 try:
-                    a.link.high_send(frame.pack())
+                    a.link.high_send(frame_out.pack())
                 except LinkError as exc:
                     log.warning("robot %d: %s", a.rid, exc)
             if k % TELEMETRY_EVERY == 0:
                 for a in self.agents:
                     self._publish_telemetry(a, t, out.state[a.index])
 
-    def _receive_lowlevel(self, a: Agent, t: float) -> None:
+    def _receive_lowlevel(self, a: Agent) -> list[TelemetryFrame]:
+        out = []
         for payload in a.link.high_receive():
             try:
                 tel = unpack_payload(payload)
@@ -266,10 +290,16 @@ class RobotHost:
                 if gap < 0x8000:
                     a.counts["seq_gaps"] += gap
             a.last_tel_seq = tel.seq
-            idx = np.array([a.index])
-            self.hl.on_lowlevel(idx, t, np.array([tel.encoders]), np.array([tel.gyro]), np.array([tel.speed]),
-                                np.array([tel.status]), np.array([tel.battery_mv / 1000]),
-                                np.array([min(tel.ir_mm) / 1000]), np.array([tel.torque]))
+            out.append(tel)
+        return out
+
+    def _apply_reports(self, batch: list[tuple[int, TelemetryFrame]], t: float) -> None:
+        idx = np.array([i for i, _ in batch])
+        tels = [tel for _, tel in batch]
+        self.hl.on_lowlevel(idx, t, np.array([x.encoders for x in tels]), np.array([x.gyro for x in tels]),
+                            np.array([x.speed for x in tels]), np.array([x.status for x in tels]),
+                            np.array([x.battery_mv for x in tels]) / 1000.0,
+                            np.array([min(x.ir_mm) for x in tels]) / 1000.0, np.array([x.torque for x in tels]))
 
     def _command(self, a: Agent, cmd: RobotCommand, t: float) -> None:
         if cmd.targets and a.rid not in cmd.targets:
@@ -330,27 +360,79 @@ class RobotHost:
             self.host.close(timeout=2.0)
 
 
+def ranges(ids: list[int]) -> str:
+    """[1, 2, 3, 7] -> '1-3_7' (an instance name; parse_id_ranges reads it back with '_' -> ',')."""
+    out, start = [], ids[0]
+    for a, b in zip(ids, [*ids[1:], None], strict=True):
+        if b != a + 1:
+            out.append(f"{start}-{a}" if a != start else str(a))
+            start = b
+    return "_".join(out)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m services.robot_agent", description=__doc__.splitlines()[0])
     parser.add_argument("--robots", default=os.environ.get("LAB_ROBOTS", "1"), help="ids hosted, e.g. 1-4,7")
     parser.add_argument("--link", choices=("rs232", "cc2500"), default=os.environ.get("LAB_LINK", "rs232"))
     parser.add_argument("--scenario", default=os.environ.get("LAB_SCENARIO") or None,
                         help="scenario YAML: poses, controllers, gains, obstacles, arena")
+    parser.add_argument("--per-process", type=int, default=int(os.environ.get("LAB_ROBOTS_PER_PROCESS", "32")),
+                        help="robots one process hosts; more start sibling processes (one GIL each)")
     args = parser.parse_args(argv)
     setup_logging("robots")
     stop = stop_on_signals(threading.Event(), "robots")
+    sys.setswitchinterval(0.001)  # [s] the loop threads get the GIL back within a millisecond
     host: RobotHost | None = None
+    siblings: list[subprocess.Popen[bytes]] = []
     try:
-        ids = keys.parse_id_ranges(args.robots)
+        ids = keys.parse_id_ranges(args.robots.replace("_", ","))
+        if args.per_process < 1:
+            raise ConfigError(f"--per-process {args.per_process} must be >= 1")
+        chunks = [ids[k:k + args.per_process] for k in range(0, len(ids), args.per_process)]
+        for chunk in chunks[1:]:  # exec'd, not forked: this process has no Zenoh session yet anyway
+            siblings.append(subprocess.Popen([sys.executable, "-m", "services.robot_agent", "--robots",
+                                              ranges(chunk), "--link", args.link, "--per-process",
+                                              str(args.per_process)] + (["--scenario", args.scenario]
+                                                                        if args.scenario else [])))
         scenario = load_scenario(args.scenario) if args.scenario else None
-        host = RobotHost(ids, args.link, scenario, stop)
-        host.open(args.robots.replace(",", "_"))
+        host = RobotHost(chunks[0], args.link, scenario, stop)
+        host.open(ranges(chunks[0]))
     except ConfigError as exc:
         log.error("%s", exc)
         if host is not None:
             host.close()
+        _stop_siblings(siblings)
         return 2
-    log.info("hosting robots %s over %s", ids, args.link)
+    if siblings:
+        threading.Thread(target=_watch_siblings, args=(siblings, stop), name="siblings", daemon=True).start()
+    log.info("hosting robots %s over %s%s", chunks[0], args.link,
+             f" (and {len(siblings)} sibling process(es) for {sum(len(c) for c in chunks[1:])} more)"
+             if siblings else "")
     host.run()
     host.close()
-    return 0
+    return 1 if _stop_siblings(siblings) else 0
+
+
+def _watch_siblings(siblings: list[subprocess.Popen[bytes]], stop: threading.Event) -> None:
+    reported: set[int] = set()
+    while not stop.wait(1.0):
+        for p in siblings:
+            code = p.poll()
+            if code is not None and p.pid not in reported:
+                reported.add(p.pid)
+                log.error("sibling process %d (%s) exited with status %s", p.pid, " ".join(p.args[3:5]), code)
+
+
+def _stop_siblings(siblings: list[subprocess.Popen[bytes]]) -> bool:
+    """Stop sibling processes; True if one had died on its own before."""
+    died = any(p.poll() not in (None, 0) for p in siblings)
+    for p in siblings:
+        if p.poll() is None:
+            p.send_signal(signal.SIGTERM)
+    for p in siblings:
+        try:
+            p.wait(timeout=3.0)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+    return died

@@ -16,13 +16,15 @@ from protocol.node import ServiceNode, setup_logging
 def main() -> int:
     setup_logging("ideal_camera")
     node = ServiceNode("ideal_camera", handle_signals=True)
-    truth = node.subscriber(keys.truth(node.fleet, "*"), GroundTruth, mode="latest_per_key", name="truth")
+    truth = node.subscriber(keys.truth(node.fleet), GroundTruth, mode="latest_per_key", name="truth")
     pub = node.publisher(keys.poses(node.fleet), PoseFrame)
     for k, t in node.rate_loop("frame", 25.0):
         poses = []
         for e in truth.latest_per_key().values():
-            b, dt = e.body, t - e.stamp  # extrapolate the last truth sample to the capture time
-            if 0 <= dt < 0.5:
+            for b in e.body.bodies:
+                dt = t - e.body.t  # extrapolate the last truth sample to the capture time
+                if not 0 <= dt < 0.5:
+                    continue
                 th = b.theta + b.omega * dt
                 poses.append(RobotPose(id=b.robot, x=b.x + b.v * np.cos(b.theta) * dt,
                                        y=b.y + b.v * np.sin(b.theta) * dt, theta=float(np.angle(np.exp(1j * th)))))

@@ -5,6 +5,7 @@ from __future__ import annotations
 from protocol.messages import (
     MESSAGE_TYPES,
     Ack,
+    Body,
     Event,
     GroundTruth,
     HeliCommand,
@@ -34,7 +35,8 @@ def samples() -> dict[str, Message]:
                   poses=[RobotPose(id=0, x=0.153, y=-0.563, theta=-0.165),
                          RobotPose(id=3, x=-0.767, y=0.335, theta=1.68)],
                   not_found=[MissCounter(id=1, misses=156367)]),
-        GroundTruth(robot=3, x=1.0, y=-0.5, theta=0.3, v=0.4, omega=-0.1),
+        GroundTruth(t=3.0, bodies=[Body(robot=3, x=1.0, y=-0.5, theta=0.3, v=0.4, omega=-0.1),
+                                   Body(robot=4, x=0.0, y=0.5, theta=0.0, v=0.0, omega=0.0, leds_failed=2)]),
         RobotCommand(cmd_id=5, action="task", targets=[1, 2],
                      task=Task(mode="formation", controller="vfo_apf",
                                reference=Reference(kind="lemniscate", params={"a": 1.2, "period": 40.0},

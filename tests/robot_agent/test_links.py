@@ -37,6 +37,27 @@ def test_frames_round_trip_and_fit_one_radio_packet() -> None:
     assert len(TEL.pack()) <= 61 and len(build_packet(1, TEL.pack())) <= 66
 
 
+def test_batch_packing_equals_frame_packing() -> None:
+    from services.robot_agent.link.frames import pack_telemetry_batch
+
+    rng = np.random.default_rng(2)
+    n = 5
+    enc = rng.integers(-(2**40), 2**40, (n, 2))
+    last = np.array([-1, 0, 41, 65535, 70000])
+    batch = pack_telemetry_batch(np.arange(n) + 65534, 123456, enc, rng.normal(size=n), rng.normal(size=(n, 2)),
+                                 rng.normal(size=n), rng.integers(0, 201, (n, 8)), rng.integers(9000, 12600, n),
+                                 np.array([0, 1, 2, 3, 4]), np.array([0, 1, 2, 1, 0]), last, rng.normal(size=(n, 2)),
+                                 rng.normal(size=(n, 2)))
+    for i in range(n):
+        one = unpack_payload(batch[i])
+        assert isinstance(one, TelemetryFrame)
+        assert one.seq == (65534 + i) & 0xFFFF and one.t_ms == 123456
+        assert one.last_cmd_seq == (0xFFFF if last[i] < 0 else last[i] & 0xFFFF)
+        assert TelemetryFrame(one.seq, one.t_ms, tuple(int(v) for v in enc[i]), one.gyro, one.accel, one.compass,
+                              one.ir_mm, one.battery_mv, one.status, one.mode, one.last_cmd_seq, one.speed,
+                              one.torque).pack() == batch[i]
+
+
 @pytest.mark.parametrize("bad", [b"", b"X" + bytes(11), CommandFrame(1, 1, 0, 0).pack()[:-1],
                                  b"C" + bytes([1, 0, 7]) + bytes(8)])
 def test_bad_payloads_are_frame_errors(bad: bytes) -> None:

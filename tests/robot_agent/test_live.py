@@ -32,7 +32,7 @@ def test_one_robot_tracks_a_circle_from_broadcast_poses(procs: Procs, router: Ro
     s, clock = _bring_up(procs, router, "1", link)
     try:
         tel = Subscriber(s, keys.telemetry(router.fleet, 1), Telemetry, receiver="t", clock=clock, mode="latest")
-        truth = Subscriber(s, keys.truth(router.fleet, 1), GroundTruth, receiver="t", clock=clock, mode="queue")
+        truth = Subscriber(s, keys.truth(router.fleet), GroundTruth, receiver="t", clock=clock, mode="queue")
         acks = Subscriber(s, keys.robot_ack(router.fleet, 1), Ack, receiver="t", clock=clock, mode="queue")
         cmd = Publisher(s, keys.robot_cmd(router.fleet, 1), RobotCommand, sender="console.test", clock=clock)
         params = {"radius": 0.8, "period": 20.0}
@@ -51,8 +51,9 @@ def test_one_robot_tracks_a_circle_from_broadcast_poses(procs: Procs, router: Ro
         while time.monotonic() < deadline:
             env = truth.get(timeout=1.0)
             assert env is not None, "no ground truth"
-            q = ref.evaluate(np.array([env.stamp - t0]))[0][0]
-            e = math.hypot(env.body.x - q[0], env.body.y - q[1])
+            body = next(b for b in env.body.bodies if b.robot == 1)
+            q = ref.evaluate(np.array([env.body.t - t0]))[0][0]
+            e = math.hypot(body.x - q[0], body.y - q[1])
             if e < 0.01:
                 converged_since = converged_since or time.monotonic()
                 errors.append(e)

@@ -16,9 +16,11 @@ import math
 import struct
 from dataclasses import dataclass
 
+import numpy as np
+
 from protocol.errors import LinkError
 
-__all__ = ["CommandFrame", "FrameError", "TelemetryFrame", "unpack_payload"]
+__all__ = ["CommandFrame", "FrameError", "TelemetryFrame", "pack_telemetry_batch", "unpack_payload"]
 
 _CMD = struct.Struct("<cHBff")
 _TEL = struct.Struct("<cHIiiffff8sHBBHffff")
@@ -90,6 +92,34 @@ class TelemetryFrame:
             raise FrameError(f"telemetry mode {mode} / status {status} out of range")
         return cls(seq, t_ms, (el, er), gyro, (ax, ay), compass, tuple(ir), bat, status, mode, last, (sl, sr),
                    (tl, tr))
+
+
+_TEL_DTYPE = np.dtype([("type", "S1"), ("seq", "<u2"), ("t_ms", "<u4"), ("enc", "<i4", 2), ("gyro", "<f4"),
+                       ("accel", "<f4", 2), ("compass", "<f4"), ("ir", "u1", 8), ("battery", "<u2"),
+                       ("status", "u1"), ("mode", "u1"), ("last", "<u2"), ("speed", "<f4", 2),
+                       ("torque", "<f4", 2)])
+assert _TEL_DTYPE.itemsize == _TEL.size
+
+
+def pack_telemetry_batch(seq: np.ndarray, t_ms: int, encoders: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+                         compass: np.ndarray, ir_mm: np.ndarray, battery_mv: np.ndarray, status: np.ndarray,
+                         mode: np.ndarray, last_seq: np.ndarray, speed: np.ndarray, torque: np.ndarray) -> list[bytes]:
+    """The 'up' frames of N boards at once, byte for byte what :meth:`TelemetryFrame.pack` gives."""
+    n = len(seq)
+    a = np.zeros(n, dtype=_TEL_DTYPE)
+    a["type"] = TelemetryFrame.TYPE
+    a["seq"] = np.asarray(seq) & 0xFFFF
+    a["t_ms"] = t_ms & 0xFFFFFFFF
+    a["enc"] = ((np.asarray(encoders, dtype=np.int64) + 2**31) % 2**32 - 2**31).astype(np.int32)
+    a["gyro"], a["accel"], a["compass"] = gyro, accel, compass
+    a["ir"] = np.clip(ir_mm, 0, 255)
+    a["battery"] = np.clip(battery_mv, 0, 65535)
+    a["status"], a["mode"] = np.asarray(status) & 0xFF, np.asarray(mode) & 0xFF
+    a["last"] = np.where(np.asarray(last_seq) < 0, NO_SEQ, np.asarray(last_seq) & 0xFFFF)
+    a["speed"], a["torque"] = speed, torque
+    raw = a.tobytes()
+    size = _TEL.size
+    return [raw[k * size:(k + 1) * size] for k in range(n)]
 
 
 def unpack_payload(buf: bytes) -> CommandFrame | TelemetryFrame:

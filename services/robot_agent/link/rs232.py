@@ -2,10 +2,12 @@
 
 The high-level side opens the pty's slave with pyserial at 115200 8N1 (as it would /dev/ttyS0);
 the low-level side is the master end.  Each frame takes its true wire time: a direction of the
-line is busy until its previous frame's last bit, and a frame's bytes are written to the pty when
-its last bit would have arrived (``serial_time``, scaled by the lab's ``time_scale``).  Faults
-(bit errors, loss, delay) from the fault spec, keyed by ``keys.serial_link``, act on the encoded
-bytes, so corrupted frames reach the decoder and are rejected by COBS or the CRC.
+line is busy until its previous frame's last bit, and a frame becomes readable at the far end
+when its last bit would have arrived (``serial_time``, scaled by the lab's ``time_scale``).  The
+bytes cross the pty when sent; the receiving end releases them to its decoder in line order as
+their frames come due — a serial line cannot reorder, so a delayed frame holds back the ones
+behind it.  Faults (bit errors, loss, delay) from the fault spec, keyed by ``keys.serial_link``,
+act on the encoded bytes, so corrupted frames reach the decoder and are rejected by COBS or CRC.
 """
 
 from __future__ import annotations
@@ -15,14 +17,13 @@ import errno
 import logging
 import os
 import threading
-from collections import Counter
+from collections import Counter, deque
 from collections.abc import Callable
 
 import serial
 
 from protocol.clock import Clock
 from protocol.faults import FaultChain
-from protocol.scheduler import SCHEDULER, Scheduler
 from services.robot_agent.link.serial_framing import FrameDecoder, encode_frame
 from services.robot_agent.link.timing import BAUD, serial_time
 
@@ -32,19 +33,20 @@ log = logging.getLogger("mechalab.rs232")
 
 
 class _Direction:
-    """One direction of the line: pacing, faults, counters."""
+    """One direction of the line: pacing, faults, what is due at the far end, counters."""
 
-    def __init__(self, name: str, clock: Clock, faults: FaultChain | None, baud: int, scheduler: Scheduler) -> None:
+    def __init__(self, name: str, clock: Clock, faults: FaultChain | None, baud: int) -> None:
         self.name = name
         self.clock = clock
         self.faults = faults
         self.baud = baud
-        self.scheduler = scheduler
         self.busy_until = -1e18  # [s lab]
+        self.due: deque[list[float]] = deque()  # [arrival lab time, bytes] in line order
+        self.pending = bytearray()  # bytes that crossed the pty but are not due yet
         self.counts: Counter[str] = Counter()
         self.lock = threading.Lock()
 
-    def send(self, payload: bytes, write: Callable[[bytes], None]) -> None:
+    def send(self, payload: bytes, write: Callable[[bytes], int]) -> None:
         frame = encode_frame(payload)
         now = self.clock.now()
         with self.lock:
@@ -54,18 +56,35 @@ class _Direction:
             self.counts["tx_frames"] += 1
             self.counts["tx_bytes"] += len(frame)
         deliveries = [(0.0, frame)] if self.faults is None else list(self.faults.process(frame))
-        if len(deliveries) == 0:
+        if not deliveries:
             self.counts["lost"] += 1
         for extra, data in deliveries:
-            delay_wall = max(0.0, (end + extra - now) / self.clock.time_scale)
-            self.scheduler.after(delay_wall, lambda d=data: write(d))
+            written = write(data)
+            if written:
+                self.due.append([end + extra, written])
+
+    def release(self, read: Callable[[], bytes]) -> bytes:
+        """The bytes whose frames have arrived by now (reads what the pty holds)."""
+        data = read()
+        if data:
+            self.pending += data
+        now = self.clock.now()
+        n = 0
+        while self.due and self.due[0][0] <= now:
+            n += int(self.due.popleft()[1])
+        if n > len(self.pending):  # not all crossed yet (cannot happen after a complete write)
+            self.due.appendleft([now, n - len(self.pending)])
+            n = len(self.pending)
+        out = bytes(self.pending[:n])
+        del self.pending[:n]
+        return out
 
 
 class Rs232Link:
     kind = "rs232"
 
     def __init__(self, robot: int, clock: Clock, faults_down: FaultChain | None = None,
-                 faults_up: FaultChain | None = None, baud: int = BAUD, scheduler: Scheduler = SCHEDULER) -> None:
+                 faults_up: FaultChain | None = None, baud: int = BAUD) -> None:
         self.robot = robot
         self.master, slave = os.openpty()
         self.device = os.ttyname(slave)
@@ -73,8 +92,8 @@ class Rs232Link:
                                   stopbits=serial.STOPBITS_ONE, timeout=0, write_timeout=0)
         os.close(slave)
         os.set_blocking(self.master, False)
-        self.down = _Direction("down", clock, faults_down, baud, scheduler)
-        self.up = _Direction("up", clock, faults_up, baud, scheduler)
+        self.down = _Direction("down", clock, faults_down, baud)
+        self.up = _Direction("up", clock, faults_up, baud)
         self.high_decoder = FrameDecoder()  # frames the high level receives (telemetry)
         self.low_decoder = FrameDecoder()  # frames the low level receives (commands)
         self._closed = False
@@ -83,54 +102,61 @@ class Rs232Link:
     def high_send(self, payload: bytes) -> None:
         self.down.send(payload, self._write_high)
 
-    def _write_high(self, data: bytes) -> None:
+    def _write_high(self, data: bytes) -> int:
         if self._closed:
-            return
+            return 0
         try:
-            self.port.write(data)
+            return int(self.port.write(data) or 0)
         except (serial.SerialException, OSError) as exc:
             self.down.counts["write_errors"] += 1
             log.debug("robot %d: serial write failed: %s", self.robot, exc)
+            return 0
+
+    def _read_high(self) -> bytes:
+        try:
+            waiting = self.port.in_waiting
+            return self.port.read(waiting) if waiting else b""
+        except (serial.SerialException, OSError):
+            return b""
 
     def high_receive(self) -> list[bytes]:
         if self._closed:
             return []
-        try:
-            waiting = self.port.in_waiting
-            data = self.port.read(waiting) if waiting else b""
-        except (serial.SerialException, OSError):
-            return []
+        data = self.up.release(self._read_high)
         return self.high_decoder.feed(data) if data else []
 
     # low-level side: the pty master
     def low_send(self, payload: bytes) -> None:
         self.up.send(payload, self._write_low)
 
-    def _write_low(self, data: bytes) -> None:
+    def _write_low(self, data: bytes) -> int:
         if self._closed:
-            return
+            return 0
         try:
-            os.write(self.master, data)
+            return os.write(self.master, data)
         except OSError as exc:
             if exc.errno != errno.EAGAIN:
                 log.debug("robot %d: pty write failed: %s", self.robot, exc)
             self.up.counts["write_errors"] += 1
+            return 0
 
-    def low_receive(self) -> list[bytes]:
-        if self._closed:
-            return []
+    def _read_low(self) -> bytes:
         chunks = []
         while True:
             try:
                 data = os.read(self.master, 4096)
-            except BlockingIOError:
-                break
-            except OSError:
+            except OSError:  # EAGAIN: nothing more now
                 break
             if not data:
                 break
             chunks.append(data)
-        return self.low_decoder.feed(b"".join(chunks)) if chunks else []
+        return b"".join(chunks)
+
+    def low_receive(self) -> list[bytes]:
+        if self._closed:
+            return []
+        data = self.down.release(self._read_low)
+        return self.low_decoder.feed(data) if data else []
 
     # counters for telemetry
     def counters(self) -> dict[str, int]:
