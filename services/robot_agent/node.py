@@ -40,6 +40,9 @@ from protocol.errors import ConfigError, LinkError
 from protocol.faults import faults_from_env
 from protocol.messages import Ack, Body, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.recording import start_recording
+from protocol.rerun_log import blueprint as rerun_blueprint
+from protocol.rerun_log import log_scene
 from protocol.scenario import Scenario, load_scenario
 from services.robot_agent.firmware import Mode
 from services.robot_agent.highlevel import HighLevel
@@ -114,6 +117,7 @@ class RobotHost:
         self.link_kind = link
         self.agents: list[Agent] = []
         self.host: ServiceNode | None = None
+        self.rec: Any = None
         self._threads: list[threading.Thread] = []
 
     # --- bring-up ---------------------------------------------------------------------------------
@@ -151,6 +155,9 @@ class RobotHost:
         self.truth = self.host.publisher(keys.truth(self.host.fleet, host_instance), GroundTruth, express=False)
         self.others = self.host.subscriber(keys.truth(self.host.fleet), GroundTruth, mode="latest_per_key",
                                            name="truth")
+        self.rec = start_recording(f"robots-{host_instance}", blueprint=rerun_blueprint())
+        if self.rec is not None:
+            log_scene(self.rec, list(self.plant.arena), self.plant.obstacles, self.ids)
         self.board_loop = self.host.rate_loop("board", BOARD_HZ)
         self.control_loop = self.host.rate_loop("control", CONTROL_HZ)
         for a in self.agents:  # each robot reports the shared loops too
@@ -274,6 +281,8 @@ class RobotHost:
             if k % TELEMETRY_EVERY == 0:
                 for a in self.agents:
                     self._publish_telemetry(a, t, out.state[a.index])
+                if self.rec is not None:
+                    self._log_rerun(t)
 
     def _receive_lowlevel(self, a: Agent) -> list[TelemetryFrame]:
         out = []
@@ -334,6 +343,25 @@ class RobotHost:
         except Exception as exc:
             log.warning("robot %d: telemetry not sent: %s", a.rid, exc)
 
+    def _log_rerun(self, t: float) -> None:
+        """World view and error plots of the hosted robots, at the telemetry rate (10 Hz)."""
+        import rerun as rr
+
+        from protocol.rerun_log import log_fleet_frame
+
+        rec, hl = self.rec, self.hl
+        assert rec is not None
+        try:
+            log_fleet_frame(rec, t, self.ids, truth=self.plant.poses, estimate=hl.est.pose(), reference=hl.ref)
+            for i, rid in enumerate(self.ids):
+                rec.log(f"plots/position_error/{rid}", rr.Scalars(float(hl.e_pos[i])))
+                rec.log(f"plots/heading_error/{rid}", rr.Scalars(float(hl.e_heading[i])))
+                rec.log(f"plots/v/{rid}", rr.Scalars(float(hl.est.vel[i, 0])))
+                rec.log(f"plots/omega/{rid}", rr.Scalars(float(hl.est.vel[i, 1])))
+        except Exception as exc:  # the recording must never stop the robots
+            log.warning("rerun logging failed: %s", exc)
+            self.rec = None
+
     # --- run ----------------------------------------------------------------------------------------
     def run(self) -> None:
         self._threads = [threading.Thread(target=self._guard, args=(self._board,), name="board", daemon=True),
@@ -358,6 +386,8 @@ class RobotHost:
             a.node.close(timeout=2.0)
         if self.host is not None:
             self.host.close(timeout=2.0)
+        if self.rec is not None:
+            self.rec.flush(timeout_sec=2.0)
 
 
 def ranges(ids: list[int]) -> str:
