@@ -3,7 +3,7 @@ description: >
   Two robots swap places head-on (set-point regulation with VFO + APF): on the exact line the
   repulsion points straight back along the error, a saddle point; the seed's perturbation makes
   them pass each other on their right.
-duration: 30
+duration: 40
 seed: 1
 camera: ideal
 robots:

@@ -70,6 +70,22 @@ class Procs:
             p.wait()
 
 
+@pytest.fixture(scope="session", autouse=True)
+def calibration_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """One camera-calibration cache per test session, for the tests and every localizer they start
+    (the first to need it computes it from rendered checkerboards, ~7 s)."""
+    d = tmp_path_factory.mktemp("calibration")
+    old = os.environ.get("LAB_CALIBRATION_DIR")
+    os.environ["LAB_CALIBRATION_DIR"] = str(d)
+    try:
+        yield d
+    finally:
+        if old is None:
+            os.environ.pop("LAB_CALIBRATION_DIR", None)
+        else:
+            os.environ["LAB_CALIBRATION_DIR"] = old
+
+
 @pytest.fixture
 def procs() -> Iterator[Procs]:
     ps = Procs()

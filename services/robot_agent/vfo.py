@@ -14,11 +14,12 @@ obstacles k; ``apf.py``), and Ė, Ë come from the pair gradients' time derivati
   our addition: a freeze lasts at most ``freeze_max`` (a reference blocked behind an obstacle
   would otherwise deadlock; it may freeze again only after leaving every APF area), and after it
   the reference time catches up with the formation at up to ``1 + catch_max`` times real time;
-* **θ_a is perturbed at e_a = ±π/2** (inside an APF area): within ``ea_band`` of ±π/2, θ_a is
-  turned by ``ea_kick`` towards the heading, so u_v does not vanish;
+* **θ_a is perturbed at e_a = ±π/2** (inside an APF area): within 8° of ±π/2, θ_a is turned
+  towards the heading by up to 15° (fading to 0 at the band's edges), so u_v does not vanish;
 * **the reference is perturbed at a saddle point**: inside an APF area, when the repulsion points
   straight back along e (cos ∠(e, −ΣV) < −0.9) and is at least half as strong as the attraction
-  (|ΣV| > |e|/2: the robot cannot progress), e is rotated by σ (``sigma``) towards where a
+  (|ΣV| > |e|/2: the robot cannot progress), e is rotated by up to σ (``sigma``; σ·cos of the
+  angle between the repulsion and −e, so it fades as the obstacle moves aside) towards where a
   moving reference goes, or, for a set-point, away from the side where the obstacle lies off the
   line to the goal (exactly on it: to the right); the perturbation holds while the repulsion still
   opposes the way to the goal (cos < 0), at least 1.5 s — two robots head-on then pass each other
@@ -268,7 +269,9 @@ def vfo_kernel(
                 side[i] = -1.0
         # freezing the reference: inside an APF area while off the reference
         acting_out[i] = inside and ne > freeze_error
-        ang = side[i] * sigma[i] if saddle else 0.0
+        # the rotation fades out as the repulsion turns from straight back to sideways (continuous,
+        # so the field the robot follows does not jump when the perturbation releases)
+        ang = side[i] * sigma[i] * min(max(-cos_eg, 0.0), 1.0) if saddle else 0.0
         ca, sa = np.cos(ang), np.sin(ang)
         Ex = ca * ex - sa * ey - gx
         Ey = sa * ex + ca * ey - gy
@@ -299,8 +302,8 @@ def vfo_kernel(
         cross_d = hx * hdy - hy * hdx
         ta_dot = cross_d / nh2 if ok else 0.0
         ea = _wrap(ta - th)
-        if apf and inside and abs(abs(ea) - np.pi / 2) < ea_band:
-            ea -= np.sign(ea) * ea_kick
+        if apf and inside and abs(abs(ea) - np.pi / 2) < ea_band:  # a kick that fades at the band's edges
+            ea -= np.sign(ea) * ea_kick * (1.0 - abs(abs(ea) - np.pi / 2) / ea_band)
         uw = ka[i] * ea + ta_dot
         aux_out[i, 0], aux_out[i, 1], aux_out[i, 2], aux_out[i, 3] = ta, ta_dot, 0.0, ea
         scale = max(1.0, abs(uv) / vmax[i], abs(uw) / wmax[i], (abs(uv) + b * abs(uw)) / vmax_model)

@@ -1,0 +1,234 @@
+"""Find the robots in a camera frame: LED blobs -> world points -> marker patterns -> id, x, y, θ.
+
+1. **Blobs**: threshold; connected components on a 4x-downsampled mask (cheap) give regions; in each
+   region at full resolution a compiled flood fill separates the LEDs and gives intensity-weighted
+   sub-pixel centroids (weights: the level above the floor, tails included down to a lower
+   threshold).
+2. **World points**: centroids undistorted with the *calibrated* intrinsics, then mapped by the
+   homography of the marker plane (calibrated extrinsics, LED board height).
+3. **Patterns** (``markers.py``): every heavy blob (twice a small LED's light) is a centre candidate;
+   exactly one blob must sit at the anchor radius (heading), every other blob within the
+   pattern radius must fall in a code slot, five slots must be lit, and the fit of the model to
+   the LEDs must leave < 3 mm residual.  Anything else — a missing, extra or misplaced LED, a blob
+   claimed twice, an id seen twice — is not found, never a wrong robot.
+4. **Pose**: weighted least-squares (Procrustes) fit of the pattern to all its LEDs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numba import njit
+from scipy.spatial import cKDTree
+
+from services.localizer.camera import MARKER_HEIGHT, CameraModel
+from services.localizer.markers import ANCHOR_RADIUS, CODE_RADIUS, SLOT_ANGLES, code_of, id_of
+
+__all__ = ["Detection", "Detector", "DetectorSettings"]
+
+
+@dataclass(frozen=True)
+class DetectorSettings:
+    threshold: int = 55  # [DN] a pixel above it seeds an LED
+    threshold_low: int = 26  # [DN] LED pixels included in the centroid down to this
+    floor: float = 18.0  # [DN] subtracted from the weights
+    pattern_radius: float = 0.085  # [m] LEDs of one marker lie within this of its centre
+    radius_tol: float = 0.009  # [m]
+    angle_tol: float = np.deg2rad(10.0)  # [rad] slot half-width (slots are 36° apart)
+    centre_mass_ratio: float = 1.4  # the centre LED has 2x a small LED's light
+    max_residual: float = 0.003  # [m] RMS misfit of an accepted pattern
+
+
+@dataclass(frozen=True)
+class Detection:
+    robot: int
+    x: float
+    y: float
+    theta: float
+    residual: float  # [m] RMS of the fit
+    leds: int  # LEDs used
+    px: tuple[float, float]  # image position of the centre LED
+
+
+@njit(cache=True)
+def _blobs(img: np.ndarray, boxes: np.ndarray, thr: int, thr_low: int, floor: float, out: np.ndarray) -> int:
+    """Flood-fill LED blobs inside ``boxes`` (x0, y0, x1, y1); writes rows cx, cy, mass, area, peak.
+
+    A blob is seeded by a pixel > ``thr`` and grows over 8-connected pixels > ``thr_low``.
+    Returns the number of blobs.
+    """
+    h, w = img.shape
+    seen = np.zeros((h, w), np.bool_) if boxes.shape[0] > 0 else np.zeros((1, 1), np.bool_)
+    stack = np.empty((4096, 2), np.int64)
+    n = 0
+    for b in range(boxes.shape[0]):
+        x0, y0, x1, y1 = max(boxes[b, 0], 0), max(boxes[b, 1], 0), min(boxes[b, 2], w), min(boxes[b, 3], h)
+        for y in range(y0, y1):
+            for x in range(x0, x1):
+                if img[y, x] <= thr or seen[y, x]:
+                    continue
+                sw = swx = swy = 0.0
+                area = 0
+                peak = 0
+                top = 0
+                stack[0, 0], stack[0, 1] = y, x
+                seen[y, x] = True
+                top = 1
+                while top > 0:
+                    top -= 1
+                    cy, cx = stack[top, 0], stack[top, 1]
+                    v = img[cy, cx]
+                    wgt = v - floor
+                    if wgt > 0:
+                        sw += wgt
+                        swx += wgt * cx
+                        swy += wgt * cy
+                    area += 1
+                    peak = max(peak, v)
+                    for dy in (-1, 0, 1):
+                        for dx in (-1, 0, 1):
+                            ny, nx = cy + dy, cx + dx
+                            inside = 0 <= ny < h and 0 <= nx < w
+                            if inside and not seen[ny, nx] and img[ny, nx] > thr_low and top < stack.shape[0]:
+                                seen[ny, nx] = True
+                                stack[top, 0], stack[top, 1] = ny, nx
+                                top += 1
+                if sw > 0 and n < out.shape[0]:
+                    out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = swx / sw, swy / sw, sw, area, peak
+                    n += 1
+    return n
+
+
+class Detector:
+    """Robots in a frame, with the camera as calibrated (never the true one)."""
+
+    def __init__(self, camera: CameraModel, settings: DetectorSettings | None = None) -> None:
+        self.camera = camera
+        self.s = settings or DetectorSettings()
+        self.H = camera.plane_homography(MARKER_HEIGHT)
+        self._blob_buf = np.empty((4096, 5))
+        self.last_blobs = np.zeros((0, 5))
+        self.last_world = np.zeros((0, 2))
+
+    # --- 1. blobs --------------------------------------------------------------------------------
+    def blobs(self, img: np.ndarray) -> np.ndarray:
+        """(N, 5): sub-pixel centroid x, y [px], mass [DN·px], area [px], peak [DN]."""
+        s = self.s
+        _, mask = cv2.threshold(img, s.threshold, 255, cv2.THRESH_BINARY)
+        h, w = img.shape
+        coarse = cv2.resize(mask, (w // 4, h // 4), interpolation=cv2.INTER_AREA)
+        n, _, stats, _ = cv2.connectedComponentsWithStats((coarse > 0).view(np.uint8), connectivity=8)
+        if n <= 1:
+            return np.zeros((0, 5))
+        st = stats[1:]
+        boxes = np.column_stack([st[:, 0] * 4 - 4, st[:, 1] * 4 - 4, (st[:, 0] + st[:, 2]) * 4 + 4,
+                                 (st[:, 1] + st[:, 3]) * 4 + 4]).astype(np.int64)
+        k = _blobs(img, boxes, s.threshold, s.threshold_low, s.floor, self._blob_buf)
+        return self._blob_buf[:k].copy()
+
+    # --- 2. world points -------------------------------------------------------------------------
+    def to_world(self, px: np.ndarray) -> np.ndarray:
+        """Pixels (N, 2) -> points (N, 2) on the marker plane, world frame."""
+        if len(px) == 0:
+            return np.zeros((0, 2))
+        norm = cv2.undistortPoints(np.ascontiguousarray(px, np.float64).reshape(-1, 1, 2), self.camera.K,
+                                   self.camera.dist,
+                                   criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 40, 1e-10))
+        uv1 = np.concatenate([norm.reshape(-1, 2), np.ones((len(px), 1))], axis=1)
+        xyw = uv1 @ self.H.T
+        return xyw[:, :2] / xyw[:, 2:3]
+
+    # --- 3-4. patterns -----------------------------------------------------------------------------
+    def detect(self, img: np.ndarray, valid_ids: set[int] | None = None) -> list[Detection]:
+        blobs = self.blobs(img)
+        world = self.to_world(blobs[:, :2])
+        self.last_blobs, self.last_world = blobs, world
+        return self.match(blobs, world, valid_ids)
+
+    def match(self, blobs: np.ndarray, world: np.ndarray, valid_ids: set[int] | None = None) -> list[Detection]:
+        s = self.s
+        if len(world) < 7:
+            return []
+        tree = cKDTree(world)
+        neighbours = tree.query_ball_point(world, s.pattern_radius)
+        mass = blobs[:, 2]
+        found: dict[int, list[tuple[Detection, set[int]]]] = {}
+        for c in range(len(world)):
+            near = [j for j in neighbours[c] if j != c]
+            if len(near) < 6:
+                continue
+            if mass[c] < s.centre_mass_ratio * float(np.median(mass[near])):
+                continue
+            d = world[near] - world[c]
+            r = np.hypot(d[:, 0], d[:, 1])
+            anchor = np.flatnonzero(np.abs(r - ANCHOR_RADIUS) < s.radius_tol)
+            if len(anchor) != 1:
+                continue
+            a = near[anchor[0]]
+            heading = float(np.arctan2(world[a, 1] - world[c, 1], world[a, 0] - world[c, 0]))
+            lit: dict[int, int] = {}
+            ok = True
+            for k, j in enumerate(near):
+                if j == a:
+                    continue
+                if abs(r[k] - CODE_RADIUS) >= s.radius_tol:
+                    ok = False  # a blob that belongs to no slot: ambiguous
+                    break
+                ang = (np.arctan2(d[k, 1], d[k, 0]) - heading) % (2 * np.pi)
+                slot = int(np.floor(ang / (2 * np.pi / 10)))
+                if abs(ang - SLOT_ANGLES[slot]) > s.angle_tol or slot in lit:
+                    ok = False
+                    break
+                lit[slot] = j
+            if not ok:
+                continue
+            rid = id_of(tuple(lit))
+            if rid is None or (valid_ids is not None and rid not in valid_ids):
+                continue
+            det = self._fit(rid, c, a, lit, world, blobs)
+            if det is None:
+                continue
+            found.setdefault(rid, []).append((det, {c, a, *lit.values()}))
+        # an id seen twice, or a blob claimed by two patterns: none of them is trusted
+        claimed: dict[int, int] = {}
+        for cands in found.values():
+            for _, leds in cands:
+                for j in leds:
+                    claimed[j] = claimed.get(j, 0) + 1
+        out = []
+        for cands in found.values():
+            if len(cands) != 1:
+                continue
+            det, leds = cands[0]
+            if any(claimed[j] > 1 for j in leds):
+                continue
+            out.append(det)
+        return sorted(out, key=lambda d: d.robot)
+
+    def _fit(self, rid: int, c: int, a: int, lit: dict[int, int], world: np.ndarray, blobs: np.ndarray
+             ) -> Detection | None:
+        """Weighted Procrustes of the model LEDs onto the observed ones."""
+        model = [(0.0, 0.0), (ANCHOR_RADIUS, 0.0)]
+        obs = [c, a]
+        for slot in code_of(rid):
+            model.append((CODE_RADIUS * np.cos(SLOT_ANGLES[slot]), CODE_RADIUS * np.sin(SLOT_ANGLES[slot])))
+            obs.append(lit[slot])
+        m = np.array(model)
+        p = world[obs]
+        wts = np.sqrt(blobs[obs, 2])
+        wts = wts / wts.sum()
+        mc, pc = wts @ m, wts @ p
+        m0, p0 = m - mc, p - pc
+        sxx = float(np.sum(wts * (m0[:, 0] * p0[:, 0] + m0[:, 1] * p0[:, 1])))
+        sxy = float(np.sum(wts * (m0[:, 0] * p0[:, 1] - m0[:, 1] * p0[:, 0])))
+        th = float(np.arctan2(sxy, sxx))
+        rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        t = pc - rot @ mc
+        resid = p - (m @ rot.T + t)
+        rms = float(np.sqrt(np.sum(wts * np.sum(resid**2, axis=1))))
+        if rms > self.s.max_residual:
+            return None
+        return Detection(rid, float(t[0]), float(t[1]), th, rms, len(obs),
+                         (float(blobs[c, 0]), float(blobs[c, 1])))

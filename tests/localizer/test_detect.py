@@ -1,0 +1,167 @@
+"""Detector accuracy against ground truth, and the hard cases: touching robots, the image border,
+occlusion, dead LEDs, motion blur — never a wrong id."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from protocol.messages import Body as TruthBody
+from protocol.messages import GroundTruth
+from services.localizer.calibration import Calibration
+from services.localizer.camera import TRUE_CAMERA
+from services.localizer.detect import Detector
+from services.localizer.markers import leds_world
+from services.localizer.node import bodies_at
+from services.localizer.render import Body, Renderer
+
+
+def random_fleet(rng: np.random.Generator, n: int, box: tuple[float, float] = (1.85, 1.45),
+                 min_gap: float = 0.172) -> list[Body]:
+    poses: list[tuple[float, float, float]] = []
+    while len(poses) < n:
+        p = (rng.uniform(-box[0], box[0]), rng.uniform(-box[1], box[1]), rng.uniform(-np.pi, np.pi))
+        if all(np.hypot(p[0] - q[0], p[1] - q[1]) >= min_gap for q in poses):
+            poses.append(p)
+    ids = rng.choice(252, n, replace=False)
+    return [Body(int(i), *p) for i, p in zip(ids, poses, strict=True)]
+
+
+def score(dets: list, bodies: list[Body]) -> tuple[list[float], list[float], int, int]:
+    truth = {b.robot: b for b in bodies}
+    pos, head, wrong = [], [], 0
+    for d in dets:
+        b = truth.get(d.robot)
+        if b is None:
+            wrong += 1
+            continue
+        e = np.hypot(d.x - b.x, d.y - b.y)
+        if e > 0.02:  # a robot reported where another one is: misidentified
+            wrong += 1
+            continue
+        pos.append(e)
+        head.append(float(np.angle(np.exp(1j * (d.theta - b.theta)))))
+    return pos, head, len(pos), wrong
+
+
+@pytest.mark.parametrize("n", [1, 4, 16])
+def test_accuracy_over_random_fleets(calibration: Calibration, n: int) -> None:
+    """Targets: position RMSE <= 2 mm, heading RMSE <= 0.5°, detection rate >= 99 %, no wrong id."""
+    rng = np.random.default_rng(n)
+    ren, det = Renderer(seed=n), Detector(calibration.camera)
+    pos, head, found, total, wrong = [], [], 0, 0, 0
+    for _ in range(max(10, 120 // n)):
+        bodies = random_fleet(rng, n)
+        p, h, f, w = score(det.detect(ren.render(bodies)), bodies)
+        pos += p
+        head += h
+        found += f
+        wrong += w
+        total += n
+    rmse = float(np.sqrt(np.mean(np.square(pos))))
+    hrmse = float(np.degrees(np.sqrt(np.mean(np.square(head)))))
+    assert wrong == 0
+    assert found / total >= 0.99
+    assert rmse <= 2e-3, rmse
+    assert hrmse <= 0.5, hrmse
+
+
+def test_robots_touching_each_other(calibration: Calibration) -> None:
+    """Pairs in contact (centres 171 mm apart) in every relative orientation."""
+    ren, det = Renderer(seed=2), Detector(calibration.camera)
+    rng = np.random.default_rng(2)
+    found = 0
+    for k in range(24):
+        a = k * np.pi / 12
+        b1 = Body(10, 0.3, -0.2, rng.uniform(-np.pi, np.pi))
+        b2 = Body(11, 0.3 + 0.171 * np.cos(a), -0.2 + 0.171 * np.sin(a), rng.uniform(-np.pi, np.pi))
+        b3 = Body(12, 0.3 + 0.171 * np.cos(a + 2.1), -0.2 + 0.171 * np.sin(a + 2.1), rng.uniform(-np.pi, np.pi))
+        bodies = [b1, b2, b3]
+        pos, _, f, wrong = score(det.detect(ren.render(bodies)), bodies)
+        assert wrong == 0
+        found += f
+        assert not pos or max(pos) < 2e-3
+    assert found == 72
+
+
+def test_robots_at_the_image_border(calibration: Calibration) -> None:
+    """A marker wholly in view is found wherever it is; one cut by the image edge is not found —
+    and never read as another robot."""
+    ren, det = Renderer(seed=3), Detector(calibration.camera)
+    cam = calibration.camera
+    fp = cam.footprint(0.072)
+    # just inside the left and top image edges (the corners of the footprint polygon)
+    inside = [Body(20, fp[0, 0] + 0.25, fp[0, 1] - 0.25, 0.3), Body(21, fp[2, 0] - 0.25, fp[2, 1] + 0.25, -1.0)]
+    pos, _, f, wrong = score(det.detect(ren.render(inside)), inside)
+    assert wrong == 0 and f == 2 and max(pos) < 3e-3
+    found_cut = 0
+    ray = TRUE_CAMERA.pixel_rays(np.array([[0.0, TRUE_CAMERA.K[1, 2]]]))[0]
+    x_edge = float((TRUE_CAMERA.C + (0.072 - TRUE_CAMERA.C[2]) / ray[2] * ray)[0])  # left image edge, mid-height
+    for shift in np.linspace(0.0, 0.15, 16):  # slide a robot out through the left edge
+        x = x_edge + 0.085 - shift
+        b = [Body(22, x, 0.0, 2.0)]
+        dets = det.detect(ren.render(b))
+        _, _, f, wrong = score(dets, b)
+        assert wrong == 0
+        found_cut += f
+    assert 0 < found_cut < 16  # found while whole, lost once LEDs leave the frame
+
+
+def test_occluded_or_dead_leds_give_not_found_never_a_wrong_robot(calibration: Calibration) -> None:
+    det = Detector(calibration.camera)
+    bodies = [Body(30, -0.5, 0.0, 0.0), Body(31, 0.5, 0.0, 0.5), Body(32, 0.0, 0.6, 1.0, failed=0b100)]
+    # an arm over robot 31's anchor LED
+    anchor31 = (0.5 + 0.07 * np.cos(0.5), 0.07 * np.sin(0.5))
+    ren = Renderer(seed=4)
+    dets = det.detect(ren.render(bodies, occluders=np.array([[anchor31[0], anchor31[1], 0.012]])))
+    assert [d.robot for d in dets] == [30]
+    # each single LED of robot 30 dark, in turn: never found as anything
+    for bit in range(7):
+        ren2 = Renderer(seed=5, failures={30: 1 << bit})
+        assert det.detect(ren2.render([Body(30, -0.5, 0.0, 0.0)])) == []
+
+
+@settings(max_examples=25, deadline=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.integers(0, 10_000), st.integers(1, 16), st.floats(0.0, 0.4))
+def test_no_misidentification_under_random_failures(calibration: Calibration, seed: int, n: int,
+                                                   fail_rate: float) -> None:
+    """Random fleets with random dead LEDs and occluders: every reported robot is where it is."""
+    rng = np.random.default_rng(seed)
+    bodies = random_fleet(rng, n)
+    bodies = [Body(b.robot, b.x, b.y, b.theta, failed=int(rng.integers(0, 128)) if rng.random() < fail_rate else 0)
+              for b in bodies]
+    occ = np.column_stack([rng.uniform(-2, 2, 3), rng.uniform(-1.6, 1.6, 3), rng.uniform(0.0, 0.05, 3)])
+    dets = Detector(calibration.camera).detect(Renderer(seed=seed).render(bodies, occluders=occ))
+    _, _, _, wrong = score(dets, bodies)
+    assert wrong == 0
+    # and every robot whose LEDs all light and are all in sight is found
+    intact = set()
+    for b in bodies:
+        leds, _ = leds_world(b.x, b.y, b.theta, b.robot, b.failed)
+        hidden = np.any(np.linalg.norm(leds[:, None] - occ[None, :, :2], axis=2) < occ[None, :, 2], axis=1)
+        if b.failed == 0 and not hidden.any():
+            intact.add(b.robot)
+    assert intact <= {d.robot for d in dets}
+
+
+def test_motion_blur_at_top_speed(calibration: Calibration) -> None:
+    """At 1 m/s the 6 ms exposure smears each LED over ~2 px: still found, error < 3 mm at the
+    capture instant (the smear's centre)."""
+    ren, det = Renderer(seed=6), Detector(calibration.camera)
+    bodies = [Body(40 + k, -1.0 + 0.5 * k, 0.3, 0.4 * k, v=1.0, omega=0.5) for k in range(5)]
+    pos, head, f, wrong = score(det.detect(ren.render(bodies)), bodies)
+    assert wrong == 0 and f == 5 and max(pos) < 3e-3
+    assert max(abs(h) for h in head) < np.deg2rad(1.5)
+
+
+def test_truth_is_moved_to_the_capture_instant() -> None:
+    g = GroundTruth(t=1.0, bodies=[TruthBody(robot=1, x=0.0, y=0.0, theta=0.0, v=0.5, omega=1.0),
+                                   TruthBody(robot=2, x=1.0, y=0.0, theta=np.pi / 2, v=0.2, omega=0.0)])
+    b = {x.robot: x for x in bodies_at([g], 1.04)}
+    assert b[1].theta == pytest.approx(0.04)
+    assert b[1].x == pytest.approx(0.5 * np.sin(0.04)) and b[1].y == pytest.approx(0.5 * (1 - np.cos(0.04)))
+    assert b[2].y == pytest.approx(0.008)
+    assert bodies_at([g], 2.0) == []  # too old: the body is not drawn
