@@ -17,6 +17,9 @@ x-lab-env: &lab-env
   LAB_RECORDINGS: ${LAB_RECORDINGS:-/data/recordings}
   LAB_SCENARIO: ${LAB_SCENARIO:-}
   LAB_FAULTS: ${LAB_FAULTS:-}
+  LAB_CAMERA: ${LAB_CAMERA:-rendered}
+  LAB_LINK: ${LAB_LINK:-rs232}
+  LAB_ROBOTS_PER_PROCESS: ${LAB_ROBOTS_PER_PROCESS:-32}
   LAB_LOG: ${LAB_LOG:-INFO}
 
 x-lab-service: &lab-service
@@ -48,6 +51,14 @@ services:
     <<: *lab-service
     command: ["python", "-m", "services.robot_agent", "--robots", "${LAB_ROBOTS:-1-4}"]
     environment: *lab-env
+    depends_on: [router]
+
+  recorder:
+    <<: *lab-service
+    command: ["python", "-m", "services.console.recorder"]
+    environment:
+      <<: *lab-env
+      LAB_DB: ${LAB_DB:-}
     depends_on: [router]
 
   heli:

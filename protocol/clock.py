@@ -48,6 +48,18 @@ class LabClock:
     def now(self) -> float:
         return (self._offset + (time.monotonic() - self._mono0)) * self.time_scale
 
+    def adopt(self, time_scale: float, epoch: float) -> None:
+        """Take another clock's scale and epoch (a console joining a running fleet)."""
+        if not (0.0 < time_scale <= 1000.0):
+            raise ConfigError(f"time_scale {time_scale} must be in (0, 1000]")
+        self.time_scale, self.epoch = float(time_scale), float(epoch)
+        self._mono0 = time.monotonic()
+        self._offset = time.time() - self.epoch
+
+    def describe(self) -> str:
+        """``"<epoch> <time_scale>"``, what heartbeats carry so that others can adopt this clock."""
+        return f"{self.epoch!r} {self.time_scale!r}"
+
     def wall_until(self, t_lab: float) -> float:
         """Wall seconds from now until lab time ``t_lab`` (negative if past)."""
         return (t_lab - self.now()) / self.time_scale

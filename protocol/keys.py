@@ -91,8 +91,8 @@ def radio(fleet: str, channel: int, address: int | Literal["*"]) -> str:
 Rig = Literal["heli", "pkm"]
 
 
-def rig_state(fleet: str, rig: Rig) -> str:
-    return f"{_fleet(fleet)}/rig/{chunk(rig, 'rig')}/state"
+def rig_state(fleet: str, rig: Rig | Literal["*"]) -> str:
+    return f"{_fleet(fleet)}/rig/{_wild(rig, 'rig')}/state"
 
 
 def rig_cmd(fleet: str, rig: Rig) -> str:
@@ -100,7 +100,7 @@ def rig_cmd(fleet: str, rig: Rig) -> str:
 
 
 def rig_ack(fleet: str, rig: Rig | Literal["*"]) -> str:
-    return f"{_fleet(fleet)}/rig/{chunk(rig, 'rig') if rig != '*' else '*'}/ack"
+    return f"{_fleet(fleet)}/rig/{_wild(rig, 'rig')}/ack"
 
 
 def serial_link(fleet: str, robot: int, direction: Literal["down", "up"]) -> str:
@@ -174,3 +174,20 @@ def parse_id_ranges(spec: str) -> list[int]:
     if len(set(out)) != len(out):
         raise ConfigError(f"robot ids {spec!r}: duplicate ids")
     return out
+
+
+def format_id_ranges(ids: list[int], sep: str = ",") -> str:
+    """[1, 2, 3, 7] -> ``"1-3,7"`` (``sep="_"`` makes it a key chunk); the inverse of parse_id_ranges.
+
+    >>> format_id_ranges([1, 2, 3, 7])
+    '1-3,7'
+    """
+    ids = sorted(ids)
+    if not ids:
+        raise ConfigError("no robot ids")
+    out, start = [], ids[0]
+    for a, b in zip(ids, [*ids[1:], None], strict=True):
+        if b != a + 1:
+            out.append(f"{start}-{a}" if a != start else str(a))
+            start = b
+    return sep.join(out)

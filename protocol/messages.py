@@ -166,6 +166,8 @@ class RobotCommand(Message):
     gains: Annotated[dict[Name, Real], Field(max_length=16)] | None = None
     limits: Annotated[dict[Name, Real], Field(max_length=8)] | None = None
     joystick: Vec2 | None = None  # [m/s, rad/s]
+    # "Set Reference Signal Parameters": a new reference for the running task (offsets kept)
+    reference: Reference | None = None
     # per-robot tasks of a formation broadcast: robot id -> reference offset / target
     offsets: Annotated[dict[Name, Vec2], Field(max_length=MAX_ROBOTS)] | None = None
 
@@ -174,8 +176,8 @@ class RobotCommand(Message):
         need = {"task": self.task, "joystick": self.joystick}
         if self.action in need and need[self.action] is None:
             raise ValueError(f"action {self.action!r} needs field {self.action!r}")
-        if self.action == "params" and self.gains is None and self.limits is None:
-            raise ValueError("action 'params' needs 'gains' or 'limits'")
+        if self.action == "params" and self.gains is None and self.limits is None and self.reference is None:
+            raise ValueError("action 'params' needs 'gains', 'limits' or 'reference'")
         return self
 
 

@@ -33,7 +33,7 @@ from protocol.faults import FaultSpec, faults_from_env
 from protocol.messages import Event, LoopStats, Message, ServiceStats
 from protocol.procstats import cpu_percent, rss_mb
 
-__all__ = ["ServiceNode", "setup_logging", "stop_on_signals"]
+__all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger("mechalab.node")
@@ -82,6 +82,7 @@ class ServiceNode:
         heartbeat: bool = True,
         handle_signals: bool = False,
         stop_event: threading.Event | None = None,
+        announce: bool = True,
     ) -> None:
         self.stop_event = stop_event or threading.Event()
         if handle_signals:  # before the liveliness token: once live, a SIGTERM must stop us cleanly
@@ -103,13 +104,26 @@ class ServiceNode:
         self._pubs: list[Publisher[Any]] = []
         self._stats_hooks: list[Callable[[], dict[str, int]]] = []
         self.session = open_session(self.settings)
-        self._token = declare_token(self.session, keys.alive(self.fleet, self.service, self.instance))
+        self._token: Any = None
+        if announce:
+            self.announce()
         self._stats_pub = self.publisher(keys.stats(self.fleet, self.service, self.instance), ServiceStats)
         self._event_pub = self.publisher(keys.events(self.fleet, self.service, self.instance), Event)
         self._hb: threading.Thread | None = None
         if heartbeat:
             self._hb = threading.Thread(target=self._heartbeat, name=f"hb-{self.sender}", daemon=True)
             self._hb.start()
+
+    def _clock_info(self) -> dict[str, str]:
+        describe = getattr(self.clock, "describe", None)
+        return {"clock": describe()} if describe is not None else {}
+
+    def announce(self) -> None:
+        """Declare the liveliness token.  A service whose peers act on its presence (a console
+        sends commands to a robot once it is live) creates its subscribers first and announces
+        after (``announce=False``), so being live means being subscribed."""
+        if self._token is None:
+            self._token = declare_token(self.session, keys.alive(self.fleet, self.service, self.instance))
 
     # --- bus helpers -------------------------------------------------------------------------
     def publisher(self, key: str, msg_type: type[M], **kw: Any) -> Publisher[M]:
@@ -170,7 +184,7 @@ class ServiceNode:
             uptime_s=time.monotonic() - self.started,
             loops=loops[:32],
             counters=dict(list(counters.items())[:256]),
-            info=dict(list(self.info.items())[:64]),
+            info=dict(list({**self.info, **self._clock_info()}.items())[:64]),
         )
 
     def _heartbeat(self) -> None:
@@ -199,7 +213,8 @@ class ServiceNode:
         for pub in self._pubs:
             pub.undeclare()
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
         except Exception as exc:
             log.debug("token undeclare: %s", exc)
         return close_session(self.session, timeout)
@@ -209,3 +224,24 @@ class ServiceNode:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def sync_clock(session: Any, fleet: str, clock: LabClock, timeout: float = 1.5) -> bool:
+    """Adopt the lab clock (epoch, time scale) a service reports in its heartbeat; False if none
+    was heard within ``timeout`` (the clock is left as it was)."""
+    sub: Subscriber[ServiceStats] = Subscriber(session, keys.stats(fleet), ServiceStats, receiver="console",
+                                               clock=clock, mode="latest")
+    try:
+        deadline = time.monotonic() + timeout
+        version = 0
+        while time.monotonic() < deadline:
+            version = sub.wait_newer(version, deadline - time.monotonic())
+            env = sub.latest()
+            text = env.body.info.get("clock") if env is not None else None
+            if text:
+                epoch, scale = (float(v) for v in text.split())
+                clock.adopt(scale, epoch)
+                return True
+        return False
+    finally:
+        sub.undeclare()

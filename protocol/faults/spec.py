@@ -15,6 +15,8 @@ holding a path or the YAML text itself)::
         duplicate: 1%
         corrupt: 0.1%               # one bit flipped per packet with this probability
         ber: 1e-3                   # independent bit error rate
+        window_s: [20, 21]          # active only in this lab-time window [start, end) (default: always)
+        receiver: robot_agent.*     # only for these receivers (fnmatch on "<service>.<instance>"; default all)
       - key: lab/*/link/rs232/*/**   # the serial links use the same spec (see keys.serial_link)
         ber: 1e-3
 
@@ -26,6 +28,7 @@ reproducible and receivers of a broadcast lose packets independently.
 
 from __future__ import annotations
 
+import fnmatch
 import os
 import zlib
 from dataclasses import dataclass, fields
@@ -83,6 +86,8 @@ class FaultRule:
     duplicate: float = 0.0
     corrupt: float = 0.0
     ber: float = 0.0
+    window_s: tuple[float, float] | None = None  # [s lab] active from start to end
+    receiver: tuple[str, ...] = ()  # fnmatch patterns of receivers ("robot_agent.*"); empty = every one
 
     @classmethod
     def from_dict(cls, d: Any, where: str) -> FaultRule:
@@ -118,8 +123,24 @@ class FaultRule:
         dist = d.get("distribution", "uniform")
         if dist not in ("uniform", "normal"):
             raise ConfigError(f"{where}.distribution: {dist!r} must be 'uniform' or 'normal'")
+        win = d.get("window_s")
+        win_t = None
+        if win is not None:
+            if not (isinstance(win, list | tuple) and len(win) == 2):
+                raise ConfigError(f"{where}.window_s: expected [start, end] in lab seconds, got {win!r}")
+            a, b = (_nonneg(v, f"{where}.window_s") for v in win)
+            if not a < b:
+                raise ConfigError(f"{where}.window_s: start {a} must be before end {b}")
+            win_t = (a, b)
+        recv = d.get("receiver", ())
+        if isinstance(recv, str):
+            recv = (recv,)
+        if not (isinstance(recv, list | tuple) and all(isinstance(r, str) and r for r in recv)):
+            raise ConfigError(f"{where}.receiver: expected a pattern or a list of patterns, got {recv!r}")
         rule = cls(
             key=d["key"],
+            window_s=win_t,
+            receiver=tuple(recv),
             loss=probability(d.get("loss", 0.0), f"{where}.loss"),
             gemodel=ge_t,
             delay_ms=_nonneg(d.get("delay_ms", 0.0), f"{where}.delay_ms"),
@@ -148,7 +169,25 @@ class FaultRule:
             out.append(Duplication(self.duplicate))
         if self.delay_ms or self.jitter_ms or self.reorder:
             out.append(DelayJitter(self.delay_ms / 1e3, self.jitter_ms / 1e3, self.distribution, self.reorder))  # type: ignore[arg-type]
+        if self.window_s is not None:
+            out = [Windowed(st, *self.window_s) for st in out]
         return out
+
+
+class Windowed:
+    """A stage active only in a window of lab time (the run's clock: ``LAB_EPOCH``/``LAB_TIME_SCALE``)."""
+
+    def __init__(self, stage: Stage, start: float, end: float, clock: Any = None) -> None:
+        from protocol.clock import clock_from_env
+
+        self.stage, self.start, self.end = stage, start, end
+        self.name = f"{stage.name}"
+        self.clock = clock or clock_from_env()
+
+    def apply(self, items: list[Any], rng: Any, counts: Any) -> list[Any]:
+        if self.start <= self.clock.now() < self.end:
+            return self.stage.apply(items, rng, counts)
+        return items
 
 
 def _stable(s: str) -> int:
@@ -195,7 +234,7 @@ class FaultSpec:
             d: dict[str, Any] = {"key": r.key}
             for f in fields(FaultRule):
                 v = getattr(r, f.name)
-                if f.name != "key" and v != f.default:
+                if f.name != "key" and v != f.default and v is not None and v != ():
                     d[f.name] = list(v) if isinstance(v, tuple) else v
             rules.append(d)
         return {"seed": self.seed, "rules": rules}
@@ -208,6 +247,8 @@ class FaultSpec:
         stages: list[Stage] = []
         first = None
         for i, rule in enumerate(self.rules):
+            if rule.receiver and not any(fnmatch.fnmatchcase(receiver, pat) for pat in rule.receiver):
+                continue
             if zenoh.KeyExpr.autocanonize(rule.key).intersects(ke):
                 stages.extend(rule.stages())
                 first = i if first is None else first

@@ -6,23 +6,36 @@ directly or run the command through typer's ``CliRunner``.
 
 from __future__ import annotations
 
+import math
+import os
 import signal
 import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
+from rich.console import Console as RichConsole
+from rich.markup import escape
 from rich.table import Table
 
+from protocol import keys
 from protocol.bus import BusSettings
 from protocol.errors import ConfigError
+from protocol.gains import GAINS, LIMITS, validate_limits
+from protocol.messages import RobotCommand, Task
+from protocol.references import REFERENCE_PARAMS, validate_reference_params
+from services.console.commands import Console, SendResult, formation_offsets, task_command
 from services.console.launcher import Fleet, LaunchError, LaunchOptions
-from services.console.status import ServiceRow, collect_status
+from services.console.status import collect_status
+from services.console.views import ack_table, status_view, summary_tables
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
-console = Console()
-err_console = Console(stderr=True)
+console = RichConsole()
+err_console = RichConsole(stderr=True)
 
 
 def fail(msg: str, code: int = 2) -> typer.Exit:
@@ -55,6 +68,11 @@ def run_fleet(opts: LaunchOptions, duration: float | None, out=console.print) ->
             for s, h in previous.items():
                 signal.signal(s, h)
         out(f"[lab] stopped: {', '.join(f'{n}={c}' for n, c in codes.items())}", highlight=False, markup=False)
+        if fleet.run_dir.is_dir():
+            db_file = fleet.run_dir / "lab.db"
+            out(f"[lab] recording: {fleet.run_dir}/ (rerun {fleet.run_dir}/)"
+                + (f"; database: {db_file} (lab report {fleet.run_id})" if db_file.is_file() else ""),
+                highlight=False, markup=False)
     return 1 if fleet.crashed else 0
 
 
@@ -70,13 +88,15 @@ def up(
     time_scale: Annotated[float, typer.Option(help="lab time / wall time")] = 1.0,
     rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "save",
     quiet: Annotated[bool, typer.Option(help="do not echo service logs (kept in recordings/<run>/logs)")] = False,
+    recordings: Annotated[Path, typer.Option(help="directory of runs")] = Path("recordings"),
 ) -> None:
     """Start the router and every service of compose.yaml as local processes."""
     if scenario is not None and not scenario.is_file():
         raise fail(f"--scenario {scenario}: no such file")
     n: int | str = int(robots) if robots.isdigit() else robots
     opts = LaunchOptions(robots=n, scenario=scenario, port=port, fleet=fleet, only=tuple(only or ()),
-                         without=tuple(without or ()), time_scale=time_scale, rerun=rerun, echo_logs=not quiet)
+                         without=tuple(without or ()), time_scale=time_scale, rerun=rerun, echo_logs=not quiet,
+                         recordings=recordings)
     try:
         opts.robot_spec()
         code = run_fleet(opts, for_)
@@ -85,28 +105,16 @@ def up(
     raise typer.Exit(code)
 
 
-# --- lab status -------------------------------------------------------------------------------
-def status_table(rows: list[ServiceRow]) -> Table:
-    table = Table(title="mechalab services", show_lines=False)
-    for col in ("service", "instance", "pid", "RSS MB", "CPU %", "up s"):
-        table.add_column(col, justify="left" if col in ("service", "instance") else "right")
-    table.add_column("loops: achieved/nominal Hz (missed)")
-    for r in rows:
-        s = r.stats
-        if s is None:
-            table.add_row(r.service, r.instance, "-", "-", "-", "-", "[yellow]no heartbeat[/]")
-            continue
-        loops = ", ".join(f"{lp.name} {lp.achieved_hz:.1f}/{lp.nominal_hz:.0f} ({lp.missed})" for lp in s.loops)
-        table.add_row(r.service, r.instance, str(s.pid), f"{s.rss_mb:.0f}", f"{s.cpu_percent:.0f}",
-                      f"{s.uptime_s:.0f}", loops or "-")
-    return table
+# --- bus options and parsing helpers ------------------------------------------------------------
+RouterOpt = Annotated[str | None, typer.Option(help="router endpoint (default: $LAB_ZENOH_CONNECT or "
+                                                    "tcp/127.0.0.1:7447)")]
+FleetOpt = Annotated[str | None, typer.Option(help="fleet name (default: $LAB_FLEET or lab)")]
+RobotsOpt = Annotated[str | None, typer.Option("--robots", "-r", help="robot ids like 1-4,7 (default: all, "
+                                                                       "broadcast)")]
 
 
 def _client_settings(router: str | None, fleet: str | None) -> BusSettings:
-    from dataclasses import replace
-
-    s = BusSettings.from_env()
-    s = replace(s, mode="client")
+    s = replace(BusSettings.from_env(), mode="client")
     if router:
         s = replace(s, connect=(router,))
     if fleet:
@@ -114,30 +122,508 @@ def _client_settings(router: str | None, fleet: str | None) -> BusSettings:
     return s
 
 
+def parse_assignments(items: list[str] | None, what: str) -> dict[str, float]:
+    """``["kp=1.5", "v_max=0.4"]`` -> ``{"kp": 1.5, "v_max": 0.4}``."""
+    out: dict[str, float] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name.strip():
+            raise ConfigError(f"{what} {item!r}: expected NAME=VALUE")
+        try:
+            v = float(value)
+        except ValueError:
+            raise ConfigError(f"{what} {item!r}: {value!r} is not a number") from None
+        if not math.isfinite(v):
+            raise ConfigError(f"{what} {item!r}: value must be finite")
+        out[name.strip()] = v
+    return out
+
+
+def parse_xy(text: str, what: str) -> tuple[float, float]:
+    parts = text.replace(" ", "").split(",")
+    try:
+        x, y = (float(p) for p in parts)
+    except ValueError:
+        raise ConfigError(f"{what} {text!r}: expected X,Y in metres") from None
+    if not (math.isfinite(x) and math.isfinite(y)):
+        raise ConfigError(f"{what} {text!r}: must be finite")
+    return x, y
+
+
+def parse_per_robot(items: list[str] | None, what: str) -> tuple[tuple[float, float] | None,
+                                                                 dict[int, tuple[float, float]]]:
+    """``["0.3,0.1"]`` (one for all) or ``["1=0.3,0.1", "2=-0.3,0.1"]`` (per robot)."""
+    common: tuple[float, float] | None = None
+    per: dict[int, tuple[float, float]] = {}
+    for item in items or []:
+        rid, sep, xy = item.partition("=")
+        if sep:
+            if not rid.strip().isdigit() or not 1 <= int(rid) <= 254:
+                raise ConfigError(f"{what} {item!r}: {rid!r} is not a robot id in [1, 254]")
+            per[int(rid)] = parse_xy(xy, what)
+        else:
+            if common is not None:
+                raise ConfigError(f"{what}: give one X,Y for all robots or ID=X,Y per robot")
+            common = parse_xy(item, what)
+    if common is not None and per:
+        raise ConfigError(f"{what}: give one X,Y for all robots or ID=X,Y per robot, not both")
+    return common, per
+
+
+@contextmanager
+def open_console(router: str | None, fleet: str | None) -> Iterator[Console]:
+    try:
+        con = Console(_client_settings(router, fleet))
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    try:
+        yield con
+    finally:
+        con.close()
+
+
+def resolve_targets(con: Console, robots: str | None, need_one: bool = False) -> list[int] | None:
+    """Chosen robots (all must be live), or None for a broadcast to every live robot."""
+    live = con.wait_for_robots(keys.parse_id_ranges(robots) if robots else None, timeout=3.0)
+    if robots is None:
+        if not live:
+            raise fail(f"no robots live on fleet {con.fleet!r}", 1)
+        if need_one:
+            raise fail("choose the robot: --robots ID")
+        return None
+    ids = keys.parse_id_ranges(robots)
+    gone = [r for r in ids if r not in live]
+    if gone:
+        raise fail(f"robot(s) {', '.join(map(str, gone))} not live (live: {', '.join(map(str, live)) or 'none'})", 1)
+    if need_one and len(ids) != 1:
+        raise fail(f"--robots {robots}: choose exactly one robot")
+    return ids
+
+
+def report_send(res: SendResult, what: str) -> None:
+    console.print(ack_table(res, what))
+    if res.missing:
+        raise fail(f"{what}: no ack from robot(s) {', '.join(map(str, res.missing))} after {res.attempts} attempt(s)",
+                   1)
+    if res.refused:
+        raise fail(f"{what}: refused by " + "; ".join(f"robot {r}: {why}" for r, why in res.refused.items()), 1)
+    if not res.expected:
+        raise fail(f"{what}: no robot to send to", 1)
+
+
+# --- lab status -------------------------------------------------------------------------------
 @app.command()
 def status(
-    router: Annotated[str | None, typer.Option(help="router endpoint (default: $LAB_ZENOH_CONNECT)")] = None,
-    fleet: Annotated[str | None, typer.Option(help="fleet name")] = None,
-    watch: Annotated[bool, typer.Option(help="refresh until Ctrl-C")] = False,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+    watch: Annotated[bool, typer.Option(help="refresh every second until Ctrl-C")] = False,
 ) -> None:
-    """Live services with their rates, memory and CPU (from liveliness and heartbeats)."""
+    """Live table of services and robots: liveliness, rates, pose age, mode, link statistics."""
     try:
         settings = _client_settings(router, fleet)
         if not watch:
-            rows = collect_status(settings)
-            if not rows:
+            st = collect_status(settings)
+            if not st.services:
                 raise fail(f"no live services on fleet {settings.fleet!r} via {', '.join(settings.connect)}", 1)
-            console.print(status_table(rows))
+            console.print(status_view(st))
             return
         from rich.live import Live
 
-        with Live(status_table([]), console=console, refresh_per_second=1) as live:
-            while True:
-                live.update(status_table(collect_status(settings, window=1.2)))
+        from protocol.bus import close_session, open_session
+        from protocol.clock import clock_from_env
+        from services.console.status import StatusMonitor
+
+        session = open_session(settings)
+        mon = StatusMonitor(session, settings.fleet, clock_from_env())
+        try:
+            with Live(status_view(mon.snapshot()), console=console, refresh_per_second=2) as live:
+                while True:
+                    time.sleep(1.0)  # the refresh period of a human-read table
+                    live.update(status_view(mon.snapshot()))
+        finally:
+            mon.close()
+            close_session(session, timeout=1.0)
     except ConfigError as exc:
         raise fail(str(exc)) from None
     except KeyboardInterrupt:
         return
+
+
+# --- lab task -----------------------------------------------------------------------------------
+task_app = typer.Typer(help="Send a motion-control task: formation, trajectory, setpoint, joystick, idle.",
+                       no_args_is_help=True)
+app.add_typer(task_app, name="task")
+KindOpt = Annotated[str, typer.Option(help="reference kind: circle | lemniscate | sinusoid | line")]
+ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="reference parameter NAME=VALUE "
+                                                                          "(repeat); see 'lab params list'")]
+ControllerOpt = Annotated[str | None, typer.Option(help="vfo | vfo_apf | vfo_dyn | do (default: the robot's)")]
+StartOpt = Annotated[float, typer.Option(help="the reference starts (s = 0) this many seconds from now")]
+RetriesOpt = Annotated[int, typer.Option(help="re-sends to robots that did not ack")]
+
+
+def _send_task(router: str | None, fleet: str | None, robots: str | None, what: str, build: Callable[..., object],
+               retries: int) -> None:
+    with open_console(router, fleet) as con:
+        try:
+            targets = resolve_targets(con, robots)
+            ids = targets if targets is not None else con.live_robots()
+            res = con.send(lambda cid: build(con, cid, ids), targets, retries=retries)
+        except ConfigError as exc:
+            raise fail(str(exc)) from None
+        report_send(res, what)
+
+
+@task_app.command("formation")
+def task_formation(
+    kind: KindOpt = "lemniscate",
+    param: ParamOpt = None,
+    shape: Annotated[str, typer.Option(help="square | line | column | wedge")] = "square",
+    spacing: Annotated[float, typer.Option(help="distance between neighbours [m]")] = 0.7,
+    offset: Annotated[list[str] | None, typer.Option(help="explicit offsets ID=X,Y per robot (instead of "
+                                                          "--shape)")] = None,
+    controller: ControllerOpt = None,
+    start_in: StartOpt = 1.0,
+    robots: RobotsOpt = None,
+    retries: RetriesOpt = 3,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Formation tracking: every robot follows the common reference plus its own offset (seed 000)."""
+    try:
+        params = parse_assignments(param, "--param")
+        common, per = parse_per_robot(offset, "--offset")
+        if common is not None:
+            raise ConfigError("--offset: a formation needs ID=X,Y per robot")
+        formation_offsets(shape, [1], spacing)  # validate the shape before touching the bus
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    def build(con: Console, cid: int, ids: list[int]) -> object:
+        if per:
+            missing = sorted(set(ids) - set(per))
+            if missing:
+                raise ConfigError(f"--offset: no offset for robot(s) {missing}")
+            offs = {r: per[r] for r in ids}
+        else:
+            offs = formation_offsets(shape, ids, spacing)
+        return task_command(cid, "formation", controller, con.reference(kind, params, start_in), offs, ids)
+
+    _send_task(router, fleet, robots, f"formation ({kind})", build, retries)
+
+
+@task_app.command("trajectory")
+def task_trajectory(
+    kind: KindOpt = "circle",
+    param: ParamOpt = None,
+    offset: Annotated[list[str] | None, typer.Option(help="offset X,Y for all, or ID=X,Y per robot [m]")] = None,
+    controller: ControllerOpt = None,
+    start_in: StartOpt = 1.0,
+    robots: RobotsOpt = None,
+    retries: RetriesOpt = 3,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Trajectory tracking (the original's Automatic / Trajectory)."""
+    try:
+        params = parse_assignments(param, "--param")
+        common, per = parse_per_robot(offset, "--offset")
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    def build(con: Console, cid: int, ids: list[int]) -> object:
+        offs = {r: per.get(r, common or (0.0, 0.0)) for r in ids}
+        return task_command(cid, "trajectory", controller, con.reference(kind, params, start_in), offs, ids)
+
+    _send_task(router, fleet, robots, f"trajectory ({kind})", build, retries)
+
+
+@task_app.command("setpoint")
+def task_setpoint(
+    target: Annotated[list[str], typer.Option(help="X,Y (one robot) or ID=X,Y per robot [m]")],
+    controller: ControllerOpt = None,
+    robots: RobotsOpt = None,
+    retries: RetriesOpt = 3,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Go to a point and stop (the original's Automatic / SetPoint)."""
+    try:
+        common, per = parse_per_robot(target, "--target")
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    def build(con: Console, cid: int, ids: list[int]) -> object:
+        if common is not None and len(ids) > 1:
+            raise ConfigError("--target X,Y is for one robot: give ID=X,Y per robot")
+        missing = sorted(set(ids) - set(per)) if common is None else []
+        if missing:
+            raise ConfigError(f"--target: no target for robot(s) {missing}")
+        targets = {r: common if common is not None else per[r] for r in ids}
+        return task_command(cid, "setpoint", controller, con.reference("setpoint", {}, 0.0), targets, ids)
+
+    _send_task(router, fleet, robots, "setpoint", build, retries)
+
+
+@task_app.command("joystick")
+def task_joystick(robots: RobotsOpt = None, retries: RetriesOpt = 3, router: RouterOpt = None,
+                  fleet: FleetOpt = None) -> None:
+    """Joystick mode: the robot follows velocity commands (lab joystick), stopping without them."""
+    _send_task(router, fleet, robots, "joystick", lambda con, cid, ids: RobotCommand(
+        cmd_id=cid, action="task", targets=ids, task=Task(mode="joystick")), retries)
+
+
+@task_app.command("idle")
+def task_idle(robots: RobotsOpt = None, retries: RetriesOpt = 3, router: RouterOpt = None,
+              fleet: FleetOpt = None) -> None:
+    """Stop the task: the robot brakes and waits."""
+    _send_task(router, fleet, robots, "idle", lambda con, cid, ids: RobotCommand(
+        cmd_id=cid, action="task", targets=ids, task=Task(mode="idle")), retries)
+
+
+# --- lab params ---------------------------------------------------------------------------------
+params_app = typer.Typer(help="Set vehicle (gains, limits) or reference-signal parameters.", no_args_is_help=True)
+app.add_typer(params_app, name="params")
+SetOpt = Annotated[list[str], typer.Option("--set", "-s", help="NAME=VALUE (repeat)")]
+
+
+@params_app.command("vehicle")
+def params_vehicle(set_: SetOpt, robots: RobotsOpt = None, retries: RetriesOpt = 3, router: RouterOpt = None,
+                   fleet: FleetOpt = None) -> None:
+    """Controller gains (k1, k2, k3, ka, kp, sigma, r, R, ro, Ro) and limits (v_max, w_max)."""
+    try:
+        values = parse_assignments(set_, "--set")
+        if not values:
+            raise ConfigError("--set: nothing to set")
+        unknown = [k for k in values if k not in GAINS and k not in LIMITS]
+        if unknown:
+            raise ConfigError(f"--set: unknown parameter(s) {', '.join(unknown)}; gains: {', '.join(GAINS)}; "
+                              f"limits: {', '.join(LIMITS)}")
+        gains = {k: v for k, v in values.items() if k in GAINS}
+        limits = {k: v for k, v in values.items() if k in LIMITS}
+        validate_limits(limits, "--set")
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    def build(con: Console, cid: int, ids: list[int]) -> object:
+        con.check_gains(ids, gains, limits)
+        return RobotCommand(cmd_id=cid, action="params", targets=ids, gains=gains or None, limits=limits or None)
+
+    _send_task(router, fleet, robots, "vehicle parameters", build, retries)
+
+
+@params_app.command("reference")
+def params_reference(kind: KindOpt, param: ParamOpt = None, start_in: StartOpt = 1.0, robots: RobotsOpt = None,
+                     retries: RetriesOpt = 3, router: RouterOpt = None, fleet: FleetOpt = None) -> None:
+    """A new reference signal for the running trajectory/formation; each robot keeps its offset."""
+    try:
+        params = parse_assignments(param, "--param")
+        validate_reference_params(kind, params, "--param")
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    def build(con: Console, cid: int, ids: list[int]) -> object:
+        return RobotCommand(cmd_id=cid, action="params", targets=ids, reference=con.reference(kind, params, start_in))
+
+    _send_task(router, fleet, robots, f"reference ({kind})", build, retries)
+
+
+@params_app.command("list")
+def params_list() -> None:
+    """Every parameter: name, range, default, unit, meaning."""
+    for title, table in (("gains", GAINS), ("limits", LIMITS)):
+        t = Table(title=title, title_justify="left")
+        for col in ("name", "min", "max", "default", "unit", "meaning"):
+            t.add_column(escape(col))
+        for name, spec in table.items():
+            t.add_row(name, f"{spec.lo:g}", f"{spec.hi:g}", f"{spec.default:g}", spec.unit, spec.doc)
+        console.print(t)
+    for kind, table in REFERENCE_PARAMS.items():
+        if not table:
+            continue
+        t = Table(title=f"reference {kind}", title_justify="left")
+        for col in ("name", "min", "max", "default", "unit", "meaning"):
+            t.add_column(escape(col))
+        for name, spec in table.items():
+            t.add_row(name, f"{spec.lo:g}", f"{spec.hi:g}", f"{spec.default:g}", spec.unit, spec.doc)
+        console.print(t)
+
+
+# --- lab stop / joystick ------------------------------------------------------------------------
+@app.command()
+def stop(
+    release: Annotated[bool, typer.Option(help="release the e-stop instead")] = False,
+    timeout: Annotated[float, typer.Option(help="give up after this many seconds")] = 2.0,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """E-stop every robot: broadcast until every live robot has acked (or --release it)."""
+    if not 0 < timeout <= 60:
+        raise fail(f"--timeout {timeout}: must be in (0, 60] s")
+    with open_console(router, fleet) as con:
+        con.wait_for_robots(None, timeout=2.0)
+        res = con.estop(timeout=timeout, release=release)
+        what = "release" if release else "e-stop"
+        if res.latency and not res.missing:
+            console.print(f"{what}: all {len(res.acks)} robots acked within {max(res.latency.values()) * 1e3:.1f} ms")
+        report_send(res, what)
+
+
+@app.command()
+def joystick(
+    robot: Annotated[int, typer.Option("--robot", help="the robot to drive")],
+    for_: Annotated[float | None, typer.Option("--for", help="stop after SECONDS")] = None,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Keyboard teleop of one robot: arrows drive, space stops, q quits."""
+    from services.console.joystick import run_joystick
+
+    if not 1 <= robot <= 254:
+        raise fail(f"--robot {robot}: must be in [1, 254]")
+    with open_console(router, fleet) as con:
+        resolve_targets(con, str(robot), need_one=True)
+        raise typer.Exit(run_joystick(con, robot, duration=for_))
+
+
+# --- lab record / export / report / replay ------------------------------------------------------
+DbOpt = Annotated[str | None, typer.Option("--db", help="SQLAlchemy URL or SQLite file (default: $LAB_DB, else "
+                                                "recordings/<run>/lab.db)")]
+RunArg = Annotated[str | None, typer.Argument(help="run id (default: the latest in --recordings)")]
+RecOpt = Annotated[Path, typer.Option(help="directory of runs")]
+
+
+def _db_url(text: str) -> str:
+    """A SQLAlchemy URL, or a file path taken as SQLite."""
+    return text if "://" in text else f"sqlite:///{Path(text).resolve()}"
+
+
+def resolve_db(db_opt: str | None, run: str | None, recordings: Path) -> tuple[str, str | None]:
+    """(URL, run) for an offline command."""
+    url = db_opt or os.environ.get("LAB_DB")
+    if url:
+        return _db_url(url), run
+    if run is not None:
+        path = recordings / run / "lab.db"
+        if not path.is_file():
+            raise ConfigError(f"no database for run {run!r} at {path} (give --db)")
+        return f"sqlite:///{path.resolve()}", run
+    found = sorted(recordings.glob("*/lab.db"), key=lambda p: p.stat().st_mtime)
+    if not found:
+        raise ConfigError(f"no recorded runs under {recordings}/ (give RUN or --db)")
+    return f"sqlite:///{found[-1].resolve()}", found[-1].parent.name
+
+
+def _load(db_opt: str | None, run: str | None, recordings: Path):  # noqa: ANN202
+    from services.console import db
+    from services.console.analysis import load_run
+
+    url, run = resolve_db(db_opt, run, recordings)
+    engine = db.connect(url, create=False)
+    return engine, load_run(engine, run)
+
+
+@app.command()
+def record(
+    db_url: Annotated[str | None, typer.Option("--db", help="SQLAlchemy URL or SQLite file (default: $LAB_DB, "
+                                                            "else recordings/<run>/lab.db)")] = None,
+    run: Annotated[str | None, typer.Option(help="run id (default: $LAB_RUN_ID or a new one)")] = None,
+    for_: Annotated[float | None, typer.Option("--for", help="stop after SECONDS (default: Ctrl-C)")] = None,
+    recordings: RecOpt = Path("recordings"),
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Store every pose frame, command, ack, telemetry sample and event in the database."""
+    from protocol.node import ServiceNode, stop_on_signals
+    from protocol.recording import RecordingSettings
+    from services.console import db
+    from services.console.recorder import Recorder, resolve_url
+
+    try:
+        env = dict(os.environ)
+        if run:
+            env["LAB_RUN_ID"] = run
+        env["LAB_RECORDINGS"] = str(recordings)
+        rs = RecordingSettings.from_env(env)
+        url = resolve_url(_db_url(db_url) if db_url else None, rs, env)
+        engine = db.connect(url)
+        stop_ev = threading.Event()
+        node = ServiceNode("recorder", f"cli-{os.getpid()}", settings=_client_settings(router, fleet),
+                           stop_event=stop_ev, announce=False)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    if threading.current_thread() is threading.main_thread():
+        stop_on_signals(stop_ev, "recorder")
+    rec = Recorder(node, engine, rs.run_id)
+    node.announce()
+    console.print(f"recording run {rs.run_id} into {url} (Ctrl-C stops)")
+    if for_ is not None:
+        timer = threading.Timer(for_, stop_ev.set)
+        timer.daemon = True
+        timer.start()
+    rec.run_forever()
+    node.close()
+    console.print(", ".join(f"{k} {v}" for k, v in sorted(rec.rows.items())) or "nothing recorded")
+
+
+@app.command()
+def export(
+    run: RunArg = None,
+    csv: Annotated[Path, typer.Option("--csv", help="directory for the text files")] = Path("export"),
+    db_url: DbOpt = None,
+    recordings: RecOpt = Path("recordings"),
+) -> None:
+    """The original's "Write To File": one CSV per robot (and poses, commands, acks) from the database."""
+    from services.console.export import export_csv
+
+    try:
+        engine, data = _load(db_url, run, recordings)
+        files = export_csv(engine, data.run, csv)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    for f in files:
+        console.print(str(f), highlight=False)
+
+
+@app.command()
+def report(
+    run: RunArg = None,
+    out: Annotated[Path | None, typer.Option(help="directory for the PNGs (default: recordings/<run>/report)")] = None,
+    db_url: DbOpt = None,
+    recordings: RecOpt = Path("recordings"),
+) -> None:
+    """PNG plots like the seed's figures: XY paths, X/Y/θ, errors, velocities."""
+    from services.console.report import write_report
+    from services.console.summary import summarize
+
+    try:
+        engine, data = _load(db_url, run, recordings)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    if not data.robots:
+        raise fail(f"run {data.run} has no robot data to plot", 1)
+    files = write_report(data, out or recordings / data.run / "report")
+    for t in summary_tables(summarize(engine, data)):
+        console.print(t)
+    for f in files:
+        console.print(str(f), highlight=False)
+
+
+@app.command()
+def replay(
+    run: RunArg = None,
+    out: Annotated[Path | None, typer.Option(help="the .rrd to write (default: recordings/<run>/replay.rrd)")] = None,
+    db_url: DbOpt = None,
+    recordings: RecOpt = Path("recordings"),
+) -> None:
+    """A recorded run from the database back into a Rerun recording."""
+    from services.console.replay import write_replay
+
+    try:
+        _engine, data = _load(db_url, run, recordings)
+        path = write_replay(data, out or recordings / data.run / "replay.rrd")
+    except (ConfigError, ValueError) as exc:
+        raise fail(str(exc)) from None
+    console.print(f"{path}  (open with: rerun {path})", highlight=False)
 
 
 # --- lab sim ----------------------------------------------------------------------------------
@@ -145,7 +631,7 @@ def sim_tables(metrics: dict) -> list[Table]:
     robots = Table(title=f"scenario {metrics['scenario']} (seed {metrics['seed']}, camera {metrics.get('camera')})")
     for col in ("robot", "RMS pos. error [mm]", "final pos. error [mm]", "final heading error [deg]",
                 "converged at [s]", "max error [mm]"):
-        robots.add_column(col, justify="right")
+        robots.add_column(escape(col), justify="right")
     for rid, m in metrics["robots"].items():
         head = m["final_heading_error_rad"]
         conv = m["converge_time_s"]
@@ -204,27 +690,68 @@ def sim(
 # --- lab demo ---------------------------------------------------------------------------------
 @app.command()
 def demo(
-    for_: Annotated[float, typer.Option("--for", help="seconds to run")] = 15.0,
-    robots: Annotated[int, typer.Option(help="number of robots")] = 4,
-    port: Annotated[int, typer.Option(help="router port (0: free)")] = 0,
+    for_: Annotated[float, typer.Option("--for", help="seconds of formation tracking")] = 40.0,
+    scenario: Annotated[Path | None, typer.Option(help="scenario YAML (default: formation_4_obstacle)")] = None,
+    port: Annotated[int, typer.Option(help="router port (0: a free one)")] = 0,
+    rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "save",
+    recordings: RecOpt = Path("recordings"),
+    live: Annotated[bool, typer.Option(help="show the live table")] = True,
 ) -> None:
-    """The main job: bring up the fleet, show its status, stop it."""
-    opts = LaunchOptions(robots=robots, port=port, echo_logs=False)
-    fleet = Fleet(opts, out=lambda s: console.print(s, highlight=False, markup=False, soft_wrap=True))
-    stop = threading.Event()
+    """The main job: the fleet in formation round an obstacle through the real localizer, recorded,
+    e-stopped, summarised."""
+    from services.console.demo import DEMO_SCENARIO, DemoOptions, run_demo
+
+    if not 1 <= for_ <= 3600:
+        raise fail(f"--for {for_}: must be in [1, 3600] s")
+    if rerun not in ("save", "connect", "spawn", "off"):
+        raise fail(f"--rerun {rerun!r}: must be save, connect, spawn or off")
+    path = scenario or DEMO_SCENARIO
+    if not path.is_file():
+        raise fail(f"--scenario {path}: no such file")
     try:
-        fleet.start()
-        settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=opts.fleet)
-        console.print(status_table(collect_status(settings)))
-        fleet.run(for_, stop)
-        console.print(status_table(collect_status(settings)))
-    except (LaunchError, ConfigError) as exc:
-        raise fail(str(exc), 1) from None
-    except KeyboardInterrupt:
-        pass
-    finally:
-        fleet.stop()
-    raise typer.Exit(1 if fleet.crashed else 0)
+        res = run_demo(DemoOptions(duration=for_, scenario=path, port=port, rerun=rerun, recordings=recordings,
+                                   live=live), console)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    raise typer.Exit(res.code)
+
+
+# --- lab chaos ----------------------------------------------------------------------------------
+@app.command()
+def chaos(
+    scenario: Annotated[Path, typer.Argument(help="scenario YAML (its robots, obstacles, reference)")],
+    faults: Annotated[str, typer.Option(help="fault spec: a YAML file or the YAML text (see README, Faults)")],
+    for_: Annotated[float, typer.Option("--for", help="seconds of the task under faults")] = 30.0,
+    camera: Annotated[str, typer.Option(help="rendered | ideal")] = "rendered",
+    link: Annotated[str, typer.Option(help="rs232 | cc2500")] = "rs232",
+    port: Annotated[int, typer.Option(help="router port (0: a free one)")] = 0,
+    rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "off",
+    recordings: RecOpt = Path("recordings"),
+    live: Annotated[bool, typer.Option(help="show the live table")] = True,
+    json_out: Annotated[Path | None, typer.Option("--json", help="write the summary JSON here too")] = None,
+) -> None:
+    """Run a scenario on the live fleet under a fault spec; print converged or not, least distances,
+    stops, and what was lost or rejected where."""
+    import json
+
+    from services.console.demo import DemoOptions, run_demo
+
+    if not scenario.is_file():
+        raise fail(f"{scenario}: no such scenario file")
+    if camera not in ("rendered", "ideal"):
+        raise fail(f"--camera {camera!r}: must be rendered or ideal")
+    if link not in ("rs232", "cc2500"):
+        raise fail(f"--link {link!r}: must be rs232 or cc2500")
+    if not 1 <= for_ <= 3600:
+        raise fail(f"--for {for_}: must be in [1, 3600] s")
+    try:
+        res = run_demo(DemoOptions(duration=for_, scenario=scenario, port=port, rerun=rerun, recordings=recordings,
+                                   live=live, faults=faults, camera=camera, link=link), console)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    if json_out is not None and res.summary is not None:
+        json_out.write_text(json.dumps(res.summary, indent=1, default=str))
+    raise typer.Exit(res.code)
 
 
 def main() -> None:

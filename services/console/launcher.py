@@ -132,6 +132,11 @@ class Fleet:
                 "LAB_RECORDINGS": str(self.opts.recordings.resolve()),
                 "LAB_ROBOTS": self.opts.robot_spec(),
                 "LAB_SCENARIO": str(self.opts.scenario.resolve()) if self.opts.scenario else "",
+                "LAB_DB": os.environ.get("LAB_DB", ""),
+                "LAB_FAULTS": os.environ.get("LAB_FAULTS", ""),
+                "LAB_CAMERA": os.environ.get("LAB_CAMERA", "rendered"),
+                "LAB_LINK": os.environ.get("LAB_LINK", "rs232"),
+                "LAB_ROBOTS_PER_PROCESS": os.environ.get("LAB_ROBOTS_PER_PROCESS", "32"),
                 "PYTHONUNBUFFERED": "1",
             }
         )
@@ -294,6 +299,36 @@ class Fleet:
             if remaining is not None and remaining <= 0:
                 return
             stop.wait(0.2 if remaining is None else min(0.2, remaining))
+
+    # --- process control (fault injection) ---------------------------------------------------------
+    def kill(self, name: str, sig: signal.Signals = signal.SIGKILL) -> int | None:
+        """Signal service ``name``'s process group and wait for it; its exit is expected, not a crash."""
+        child = self.children[name]
+        child.reported = True
+        _signal_group(child.proc, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            child.proc.wait(timeout=self.opts.stop_timeout)
+        if child.pump is not None:
+            child.pump.join(timeout=1.0)
+        if child.proc.stdout is not None:
+            child.proc.stdout.close()
+        return child.proc.returncode
+
+    def restart(self, name: str, wait_live: bool = True) -> None:
+        """Start service ``name`` again (after :meth:`kill` or a crash), with its own command and env."""
+        child = self.children[name]
+        if child.proc.poll() is None:
+            self.kill(name, signal.SIGTERM)
+        self.crashed.pop(name, None)
+        self._spawn(child.spec)
+        if wait_live:
+            self._wait_live([name])
+
+    def spawn_extra(self, name: str, like: str, command: list[str], env: dict[str, str] | None = None) -> None:
+        """Start one more process under ``name`` with the environment of service ``like`` (e.g. one
+        robot agent restarted on its own after its process was killed), updated with ``env``."""
+        base = self.children[like].spec
+        self._spawn(ServiceSpec(name, tuple(command), {**base.environment, **(env or {})}, ()))
 
     def pids(self) -> dict[str, int]:
         return {n: c.proc.pid for n, c in self.children.items()}

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -31,6 +32,7 @@ from protocol.errors import ConfigError
 from protocol.messages import GroundTruth, MissCounter, PoseFrame, RobotPose
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
+from protocol.rerun_log import blueprint as rerun_blueprint
 from services.localizer.calibration import Calibration, load_or_calibrate
 from services.localizer.detect import Detection, Detector
 from services.localizer.markers import MAX_ID
@@ -83,7 +85,7 @@ class Localizer:
         self.latency: deque[float] = deque(maxlen=250)
         self.frame = 0
         self.last_capture: float | None = None
-        self.rec = start_recording("localizer")
+        self.rec = start_recording("localizer", blueprint=rerun_blueprint())
         node.add_stats_hook(self._stats)
 
     def _stats(self) -> dict[str, int]:
@@ -181,7 +183,8 @@ def _parse_failures(items: list[str]) -> dict[int, int]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m services.localizer", description=__doc__.splitlines()[0])
     parser.add_argument("command", nargs="?", default="run", choices=("run", "calibrate"))
-    parser.add_argument("--camera", choices=("rendered", "ideal"), default="rendered")
+    parser.add_argument("--camera", choices=("rendered", "ideal"), default=os.environ.get("LAB_CAMERA") or "rendered",
+                        help="rendered (default; $LAB_CAMERA) or ideal (ground truth, no image)")
     parser.add_argument("--fail", action="append", default=[], metavar="ROBOT:MASK",
                         help="LEDs that do not light (bit 0 centre, 1 anchor, 2+j j-th code LED)")
     parser.add_argument("--occluder", action="append", default=[], metavar="X,Y,R",
@@ -214,4 +217,5 @@ def main(argv: list[str] | None = None) -> int:
     node.close()
     if loc.rec is not None:
         loc.rec.flush(timeout_sec=2.0)
+    log.info("published %d pose frames (0..%d)", loc.frame, loc.frame - 1)
     return 0

@@ -4,8 +4,9 @@ The camera pose of a robot is the truth at its *capture* time, which arrives ten
 Between frames the robot dead-reckons from its encoders and gyro (100 Hz from the low-level
 board).  The estimate now is the camera pose composed with the odometry motion since the capture
 time — latency compensated, and exact when the odometry is.  Heading increments blend gyro and
-wheel odometry (``gyro_weight``).  A pose older than ``stale_after`` is stale (REFERENCE §A, issue 3:
-the controller then commands zero).
+wheel odometry (``gyro_weight``).  A pose older than ``stale_after`` (180 ms) is stale
+(REFERENCE §A, issue 3: the controller then commands zero): 180 ms, not 200, so that with the
+control tick (20 ms) a robot whose poses stop is STALE within 200 ms of the last one.
 """
 
 from __future__ import annotations
@@ -95,11 +96,13 @@ def _odo_at(idx: np.ndarray, t: np.ndarray, hist: np.ndarray, odo: np.ndarray, o
 class PoseEstimator:
     HISTORY = 64  # odometry samples kept (0.64 s at 100 Hz) for latency compensation
 
-    def __init__(self, n: int, p: RobotParams = MTV3, gyro_weight: float = 0.3, stale_after: float = 0.2) -> None:
+    def __init__(self, n: int, p: RobotParams = MTV3, gyro_weight: float = 0.3, stale_after: float = 0.18) -> None:
         self.n = n
         self.p = p
         self.gyro_weight = gyro_weight
         self.stale_after = stale_after
+        self.camera_used = np.zeros(n, dtype=np.int64)  # camera poses taken
+        self.older_ignored = np.zeros(n, dtype=np.int64)  # camera poses not newer than the one in use
         self.odo = np.zeros((n, 3))  # odometry pose in its own (drifting) frame
         self.last_enc = np.zeros((n, 2), dtype=np.int64)
         self.have_enc = np.zeros(n, dtype=bool)
@@ -132,6 +135,8 @@ class PoseEstimator:
         idx = np.asarray(idx)
         tc = np.broadcast_to(np.asarray(t_capture, float), idx.shape)
         newer = tc > self.t_cam[idx]
+        self.camera_used[idx[newer]] += 1
+        self.older_ignored[idx[~newer]] += 1
         if newer.any():
             j = idx[newer]
             self.cam[j] = np.asarray(poses, float)[newer]

@@ -9,7 +9,7 @@ States (reported in telemetry, highest priority first):
 * ``ESTOP``     latched by an e-stop command until ``release``; commands zero velocity;
 * ``WATCHDOG``  the low-level board stopped on its command watchdog (a link problem);
 * ``PROXIMITY`` the low-level board's IR safety stop is acting;
-* ``STALE``     the camera pose in use is older than 200 ms: zero velocity until poses return;
+* ``STALE``     the camera pose in use is older than 180 ms: zero velocity until poses return;
 * ``RUN``       executing a task (trajectory, set-point, formation, joystick);
 * ``IDLE``      no task: zero velocity.
 
@@ -57,7 +57,7 @@ class HighLevel:
         limits: dict[str, float] | None = None,
         obstacles: np.ndarray | None = None,
         model: RobotParams = MTV3,
-        stale_after: float = 0.2,
+        stale_after: float = 0.18,
     ) -> None:
         self.ids = list(ids)
         self.n = n = len(ids)
@@ -85,6 +85,8 @@ class HighLevel:
         self.joystick_until = np.full(n, -np.inf)
         self.cmd_id = np.zeros(n, dtype=np.int64)
         self._done: list[dict[int, tuple[bool, str]]] = [{} for _ in range(n)]
+        # per robot: commands executed, refused, and repeats answered from memory (never re-run)
+        self.cmd_counts = {k: np.zeros(n, dtype=np.int64) for k in ("executed", "refused", "duplicates")}
         self.vfo_state = VFOState.new(n)
         self.do_state = DoState.new(n, model)
         self.laws = {"vfo": VFOLaw(model=model), "vfo_apf": VFOLaw(apf=True, model=model),
@@ -153,6 +155,7 @@ class HighLevel:
         done = self._done[i]
         if cmd.cmd_id in done:
             ok, reason = done[cmd.cmd_id]
+            self.cmd_counts["duplicates"][i] += 1
             return ok, (reason + "; " if reason else "") + "duplicate, executed once"
         try:
             reason = self._execute(i, cmd, t)
@@ -160,6 +163,7 @@ class HighLevel:
         except ConfigError as exc:
             ok, reason = False, str(exc)
         done[cmd.cmd_id] = (ok, reason)
+        self.cmd_counts["executed" if ok else "refused"][i] += 1
         if len(done) > 256:
             done.pop(next(iter(done)))
         if ok:
@@ -181,6 +185,8 @@ class HighLevel:
             if cmd.limits:
                 for k, v in validate_limits(cmd.limits, f"robot {rid} limits").items():
                     self.limits[k][i] = v
+            if cmd.reference is not None:
+                self._set_reference(i, cmd.reference, t)
             return ""
         if self.estop[i]:
             raise ConfigError(f"robot {rid} is e-stopped: release it first")
@@ -224,6 +230,18 @@ class HighLevel:
         self.vfo_state.reset(idx)
         self.do_state.reset(idx, self.model)
         return ""
+
+    def _set_reference(self, i: int, ref: WireReference, t: float) -> None:
+        """New reference signal for the running trajectory/formation task; the robot keeps its
+        formation offset and controller (the original's "Set Reference Signal Parameters")."""
+        rid = self.ids[i]
+        if self.mode[i] not in ("trajectory", "formation"):
+            raise ConfigError(f"robot {rid} runs no trajectory or formation task (mode {self.mode[i]}): "
+                              "send a task instead")
+        if ref.kind == "setpoint":
+            raise ConfigError("a set-point is a task of its own: use 'lab task setpoint'")
+        self.refs[i] = make_reference(ref.kind, dict(ref.params))
+        self.t0[i] = ref.t0 if ref.t0 > 0 else t
 
     def _switch_controller(self, i: int, ctl: str) -> None:
         if ctl not in KINDS:

@@ -89,6 +89,7 @@ class Agent:
     cmd_seq: int = 0
     last_tel_seq: int = -1
     counts: dict[str, int] = field(default_factory=lambda: {"seq_gaps": 0, "frame_errors": 0})
+    last_state: str = "START"
 
 
 class RobotHost:
@@ -126,7 +127,7 @@ class RobotHost:
         self.plant.advance(0)
         for i, rid in enumerate(self.ids):
             node = ServiceNode("robot_agent", str(rid), settings=self.agent_settings, clock=self.clock,
-                               faults=self.faults, stop_event=self.stop)
+                               faults=self.faults, stop_event=self.stop, announce=False)
             fleet = node.fleet
             if self.link_kind == "rs232":
                 link: Rs232Link | RadioLink = Rs232Link(
@@ -147,6 +148,7 @@ class RobotHost:
             )
             node.info.update({"link": self.link_kind, "device": getattr(link, "device", f"cc2500 ch {rid}")})
             node.add_stats_hook(lambda a=agent: self._agent_counters(a))
+            node.announce()  # live = subscribed to its commands
             self.agents.append(agent)
         # the process node last: when it is live, every hosted robot is
         self.host = ServiceNode("robots", host_instance, clock=self.clock, faults=self.faults, stop_event=self.stop)
@@ -168,6 +170,10 @@ class RobotHost:
         c.update({f"link.{k}": v for k, v in a.counts.items()})
         c["fw.watchdog_trips"] = int(self.plant.fw.watchdog_trips[a.index])
         c["fw.stale_commands"] = int(self.plant.fw.stale[a.index])
+        c["est.camera_used"] = int(self.hl.est.camera_used[a.index])
+        c["est.older_ignored"] = int(self.hl.est.older_ignored[a.index])
+        for k, arr in self.hl.cmd_counts.items():
+            c[f"cmd.{k}"] = int(arr[a.index])
         return c
 
     def _host_counters(self) -> dict[str, int]:
@@ -268,6 +274,12 @@ class RobotHost:
                 poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
                 hl.on_poses(np.array(egos), frame.capture_time, ids, poses)
             out = hl.step(t, dt)
+            for a in self.agents:
+                st = str(out.state[a.index])
+                if st != a.last_state:  # every transition is an event (recorded, timed to the tick)
+                    a.node.event("info", f"robot {a.rid}: {a.last_state} -> {st}", robot=a.rid,
+                                 old=a.last_state, new=st, t=t)
+                    a.last_state = st
             for a in self.agents:
                 i = a.index
                 a.cmd_seq = (a.cmd_seq + 1) & 0xFFFF
@@ -392,12 +404,7 @@ class RobotHost:
 
 def ranges(ids: list[int]) -> str:
     """[1, 2, 3, 7] -> '1-3_7' (an instance name; parse_id_ranges reads it back with '_' -> ',')."""
-    out, start = [], ids[0]
-    for a, b in zip(ids, [*ids[1:], None], strict=True):
-        if b != a + 1:
-            out.append(f"{start}-{a}" if a != start else str(a))
-            start = b
-    return "_".join(out)
+    return keys.format_id_ranges(ids, "_")
 
 
 def main(argv: list[str] | None = None) -> int:

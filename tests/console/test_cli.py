@@ -38,3 +38,95 @@ def test_status_without_a_router_is_a_clear_error() -> None:
     res = runner.invoke(app, ["status", "--router", f"tcp/127.0.0.1:{free_port()}"])
     assert res.exit_code == 2
     assert "cannot open a Zenoh client session" in res.output
+
+
+def test_help_lists_every_command() -> None:
+    res = runner.invoke(app, ["--help"])
+    for cmd in ("up", "status", "demo", "task", "params", "stop", "joystick", "record", "export", "report", "replay",
+                "sim"):
+        assert cmd in res.output, cmd
+    for group, subs in (("task", ("formation", "trajectory", "setpoint", "joystick", "idle")),
+                        ("params", ("vehicle", "reference", "list"))):
+        res = runner.invoke(app, [group, "--help"])
+        assert res.exit_code == 0
+        for sub in subs:
+            assert sub in res.output, (group, sub)
+
+
+def test_params_list_shows_every_name_with_its_range() -> None:
+    res = runner.invoke(app, ["params", "list"])
+    assert res.exit_code == 0
+    for name in ("k1", "k2", "k3", "ka", "kp", "sigma", "v_max", "w_max", "radius", "period"):
+        assert name in res.output, name
+
+
+# Every one of these is refused before the console touches the bus (the router given does not exist).
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["task", "formation", "--shape", "hexagon"], "formation shape 'hexagon' unknown"),
+        (["task", "formation", "--spacing", "9"], "spacing 9.0 m outside [0.2, 3.0]"),
+        (["task", "formation", "--param", "a"], "expected NAME=VALUE"),
+        (["task", "formation", "--param", "a=x"], "'x' is not a number"),
+        (["task", "formation", "--param", "a=nan"], "value must be finite"),
+        (["task", "formation", "--offset", "0.3,0.2"], "a formation needs ID=X,Y per robot"),
+        (["task", "formation", "--offset", "1=0.3"], "expected X,Y in metres"),
+        (["task", "formation", "--offset", "300=0.3,0"], "not a robot id in [1, 254]"),
+        (["task", "trajectory", "--offset", "0,0", "--offset", "1=0,0"], "not both"),
+        (["task", "setpoint"], "Missing option '--target'"),
+        (["task", "setpoint", "--target", "1=a,b"], "expected X,Y in metres"),
+        (["params", "vehicle"], "Missing option '--set'"),
+        (["params", "vehicle", "--set", "kq=1"], "unknown parameter(s) kq"),
+        (["params", "vehicle", "--set", "v_max=5"], "v_max=5.0 outside [0, 1]"),
+        (["params", "vehicle", "--set", "kp"], "expected NAME=VALUE"),
+        (["params", "reference", "--kind", "spiral"], "'spiral' unknown"),
+        (["params", "reference", "--kind", "circle", "-p", "radius=-1"], "radius"),
+        (["params", "reference", "--kind", "circle", "-p", "amplitude=1"], "circle has no parameter 'amplitude'"),
+        (["stop", "--timeout", "0"], "must be in (0, 60] s"),
+        (["joystick", "--robot", "0"], "must be in [1, 254]"),
+        (["demo", "--for", "0"], "must be in [1, 3600] s"),
+        (["demo", "--rerun", "tape"], "must be save, connect, spawn or off"),
+        (["demo", "--scenario", "/nonexistent.yaml"], "no such file"),
+        (["sim", "scenarios/circle_1.yaml", "--camera", "pinhole"], "must be ideal, noisy or rendered"),
+        (["sim", "/nonexistent.yaml"], "/nonexistent.yaml"),
+    ],
+)
+def test_bad_input_is_refused_with_a_clear_message(args: list[str], needle: str) -> None:
+    res = runner.invoke(app, [*args, *(["--router", f"tcp/127.0.0.1:{free_port()}"] if args[0] in (
+        "task", "params") and args[1] != "list" else [])])
+    assert res.exit_code == 2, res.output
+    assert needle in " ".join(res.output.split()), res.output
+
+
+@pytest.mark.parametrize("args", [["task", "idle"], ["params", "vehicle", "--set", "kp=1"], ["stop"],
+                                  ["joystick", "--robot", "1"], ["record", "--for", "1"]])
+def test_commands_without_a_router_fail_clearly(args: list[str], tmp_path) -> None:  # noqa: ANN001
+    res = runner.invoke(app, [*args, "--router", f"tcp/127.0.0.1:{free_port()}",
+                              *(["--recordings", str(tmp_path)] if args[0] == "record" else [])])
+    assert res.exit_code == 2, res.output
+    assert "cannot open a Zenoh client session" in " ".join(res.output.split())
+
+
+@pytest.mark.parametrize("cmd", ["export", "report", "replay"])
+def test_offline_commands_without_a_database_fail_clearly(cmd: str, tmp_path) -> None:  # noqa: ANN001
+    res = runner.invoke(app, [cmd, "--recordings", str(tmp_path)])
+    assert res.exit_code == 2
+    assert f"no recorded runs under {tmp_path}" in " ".join(res.output.split())
+    res = runner.invoke(app, [cmd, "run-x", "--recordings", str(tmp_path)])
+    assert res.exit_code == 2
+    assert "no database for run 'run-x'" in " ".join(res.output.split())
+
+
+def test_offline_commands_name_the_runs_a_database_has(tmp_path) -> None:  # noqa: ANN001
+    from services.console import db
+
+    url = f"sqlite:///{tmp_path / 'lab.db'}"
+    engine = db.connect(url)
+    with engine.begin() as conn:
+        conn.execute(db.runs.insert(), [{"run": "run-a", "started": 1.0, "fleet": "lab", "scenario": "", "info": {}}])
+    engine.dispose()
+    res = runner.invoke(app, ["report", "run-b", "--db", url])
+    assert res.exit_code == 2
+    assert "run 'run-b' is not in" in res.output and "recorded runs: run-a" in " ".join(res.output.split())
+    res = runner.invoke(app, ["report", "run-a", "--db", str(tmp_path / "lab.db")])
+    assert res.exit_code == 1 and "has no robot data" in res.output

@@ -47,7 +47,7 @@ def test_start_live_stop_leaves_no_process(tmp_path: Path) -> None:
     try:
         fleet.start()
         pids = fleet.pids()
-        assert set(pids) == {"router", "localizer", "robots", "heli", "pkm"}
+        assert set(pids) == {"router", "localizer", "robots", "recorder", "heli", "pkm"}
         live = {k.split("/")[3] for k in fleet.presence.alive()}
         assert {"router", "localizer", "robots", "heli", "pkm", "robot_agent"} <= live
     finally:
@@ -108,7 +108,7 @@ def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:
                 pids.append(int(m.group(1)))
             if "services live" in line:
                 break
-        assert len(pids) == 5
+        assert len(pids) == 6  # router, localizer, robots, recorder, heli, pkm
         t = time.monotonic()
         p.send_signal(signal.SIGINT)
         rest, _ = p.communicate(timeout=10)

@@ -69,3 +69,45 @@ class HostPair:
     def destroy(self) -> None:
         for ns in (self.a, self.b):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
+
+
+@dataclass
+class Island:
+    """One namespace ``ns`` joined to the root namespace by a veth pair: ``addr_root`` on the root
+    side (``veth_root``), ``addr_ns`` inside.  A process in the root namespace (the router) listens
+    on ``addr_root``; one in ``ns`` (a robot agent) connects to it; :meth:`set_link` cuts the wire."""
+
+    ns: str
+    veth_root: str
+    veth_ns: str
+    addr_root: str
+    addr_ns: str
+
+    @classmethod
+    def create(cls) -> Island:
+        tag = f"{os.getpid() % 10000}{random.randrange(100):02d}"
+        net = f"10.{random.randrange(64, 250)}.{random.randrange(1, 250)}"
+        isl = cls(f"mlI{tag}", f"vR{tag}", f"vI{tag}", f"{net}.1", f"{net}.2")
+        _ip("netns", "add", isl.ns)
+        try:
+            _ip("link", "add", isl.veth_root, "type", "veth", "peer", "name", isl.veth_ns)
+            _ip("link", "set", isl.veth_ns, "netns", isl.ns)
+            _ip("addr", "add", f"{isl.addr_root}/24", "dev", isl.veth_root)
+            _ip("link", "set", isl.veth_root, "up")
+            _ip("-n", isl.ns, "addr", "add", f"{isl.addr_ns}/24", "dev", isl.veth_ns)
+            _ip("-n", isl.ns, "link", "set", isl.veth_ns, "up")
+            _ip("-n", isl.ns, "link", "set", "lo", "up")
+        except subprocess.CalledProcessError:
+            isl.destroy()
+            raise
+        return isl
+
+    def exec_prefix(self) -> list[str]:
+        return ["ip", "netns", "exec", self.ns]
+
+    def set_link(self, up: bool) -> None:
+        _ip("link", "set", self.veth_root, "up" if up else "down")
+
+    def destroy(self) -> None:
+        subprocess.run(["ip", "link", "del", self.veth_root], capture_output=True)
+        subprocess.run(["ip", "netns", "del", self.ns], capture_output=True)

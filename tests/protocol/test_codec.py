@@ -86,7 +86,7 @@ def test_range_and_size_limits_are_enforced() -> None:
 def test_cross_field_rules() -> None:
     with pytest.raises(ValueError, match="needs field 'task'"):
         RobotCommand(cmd_id=1, action="task")
-    with pytest.raises(ProtocolError, match="needs 'gains' or 'limits'"):
+    with pytest.raises(ProtocolError, match="needs 'gains', 'limits' or 'reference'"):
         decode(_raw(tag="robot_cmd", body={"cmd_id": 1, "action": "params"}))
 
 

@@ -67,7 +67,8 @@ def test_state_machine_stale_estop_release_and_commands_once() -> None:
     hl.on_pose_frame(0, frame(0.0, {3: (0.0, 0.0, 0.0), 5: (1.0, 1.0, 0.0)}))
     assert hl.states(0.01) == ["RUN"]
     assert np.any(hl.step(0.01, 0.02).wheels != 0)
-    assert hl.states(0.25) == ["STALE"]  # > 200 ms without a pose
+    assert hl.states(0.17) == ["RUN"]
+    assert hl.states(0.19) == ["STALE"]  # > 180 ms without a pose: STALE within 200 ms at the control tick
     assert np.all(hl.step(0.25, 0.02).wheels == 0)
     hl.on_pose_frame(0, frame(0.26, {3: (0.0, 0.0, 0.0)}))
     assert hl.states(0.27) == ["RUN"]  # resumes by itself

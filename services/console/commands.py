@@ -1,0 +1,256 @@
+"""The console's side of commanding robots: who is live, commands with acks and retries, e-stop.
+
+A command goes *broadcast* (``robot/all/cmd``, every robot on the bus is expected to ack) or
+*unicast* (``robot/<id>/cmd`` to each chosen robot).  Acks are matched by ``cmd_id`` (unique per
+command: milliseconds since the epoch and 16 random bits, so two consoles never collide).  A robot
+that has not acked after ``timeout`` gets the command again, unicast, up to ``retries`` times;
+robots execute a ``cmd_id`` once and ack repeats, so a retry never runs a command twice.
+E-stop is broadcast every ``interval`` until every live robot has acked it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import secrets
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from protocol import keys
+from protocol.bus import BusSettings, Presence, Publisher, Subscriber, alive_now, close_session, open_session
+from protocol.clock import clock_from_env
+from protocol.errors import ConfigError
+from protocol.faults import FaultSpec, faults_from_env
+from protocol.gains import CONTROLLER_GAINS, GAINS, validate_gains, validate_limits
+from protocol.messages import Ack, Reference, RobotCommand, Task, Telemetry
+from protocol.node import sync_clock
+from protocol.references import validate_reference_params
+
+__all__ = ["Console", "SendResult", "formation_offsets", "new_cmd_id"]
+
+SHAPES = ("square", "line", "column", "wedge")
+
+
+def new_cmd_id() -> int:
+    return (time.time_ns() // 1_000_000) << 16 | secrets.randbits(16)
+
+
+def formation_offsets(shape: str, ids: list[int], spacing: float) -> dict[int, tuple[float, float]]:
+    """Offsets (l_x, l_y) of a formation of ``ids`` (sorted), centred on the reference point.
+
+    square: a grid (as square as possible); line: side by side along y; column: one behind the
+    other along x; wedge: a V opening backwards, the first robot at the tip.
+    """
+    if shape not in SHAPES:
+        raise ConfigError(f"formation shape {shape!r} unknown; one of {', '.join(SHAPES)}")
+    if not 0.2 <= spacing <= 3.0:
+        raise ConfigError(f"formation spacing {spacing} m outside [0.2, 3.0]")
+    ids = sorted(ids)
+    n = len(ids)
+    pts: list[tuple[float, float]] = []
+    if shape == "square":
+        cols = math.ceil(math.sqrt(n))
+        rows = math.ceil(n / cols)
+        pts = [((k % cols - (cols - 1) / 2) * spacing, ((rows - 1) / 2 - k // cols) * spacing) for k in range(n)]
+    elif shape == "line":
+        pts = [(0.0, ((n - 1) / 2 - k) * spacing) for k in range(n)]
+    elif shape == "column":
+        pts = [(((n - 1) / 2 - k) * spacing, 0.0) for k in range(n)]
+    else:  # wedge
+        for k in range(n):
+            rank, side = (k + 1) // 2, (1 if k % 2 else -1)
+            pts.append((-rank * spacing * 0.8, side * rank * spacing * 0.6 if k else 0.0))
+        cx = sum(p[0] for p in pts) / n
+        pts = [(x - cx, y) for x, y in pts]
+    return {rid: (round(x, 4), round(y, 4)) for rid, (x, y) in zip(ids, pts, strict=True)}
+
+
+@dataclass
+class SendResult:
+    cmd_id: int
+    expected: list[int]
+    acks: dict[int, Ack] = field(default_factory=dict)
+    latency: dict[int, float] = field(default_factory=dict)  # [s] command -> first ack
+    attempts: int = 1
+
+    @property
+    def missing(self) -> list[int]:
+        return sorted(set(self.expected) - set(self.acks))
+
+    @property
+    def refused(self) -> dict[int, str]:
+        return {r: a.reason for r, a in self.acks.items() if not a.ok}
+
+    @property
+    def ok(self) -> bool:
+        return not self.missing and not self.refused and bool(self.expected)
+
+
+class Console:
+    def __init__(self, settings: BusSettings, sender: str = "console", faults: FaultSpec | None = None) -> None:
+        self.settings = settings
+        self.fleet = settings.fleet
+        self.clock = clock_from_env()
+        self.session = open_session(settings)
+        if "LAB_EPOCH" not in os.environ:  # a console joining a running fleet takes the fleet's clock
+            sync_clock(self.session, self.fleet, self.clock)
+        self.sender = f"{sender}.{secrets.token_hex(2)}"
+        self.robots = Presence(self.session, keys.alive(self.fleet, "robot_agent"))
+        # the console's own receive side takes faults too (ack loss: the retry path, the robots' dedupe)
+        self.acks: Subscriber[Ack] = Subscriber(self.session, keys.robot_ack(self.fleet, "*"), Ack,
+                                                receiver=self.sender, clock=self.clock, mode="queue", order="all",
+                                                faults=faults if faults is not None else faults_from_env())
+        self.telemetry: Subscriber[Telemetry] = Subscriber(self.session, keys.telemetry(self.fleet, "*"), Telemetry,
+                                                           receiver=self.sender, clock=self.clock,
+                                                           mode="latest_per_key")
+        self._pubs: dict[Any, Publisher[RobotCommand]] = {}
+
+    # --- who is there ---------------------------------------------------------------------------
+    def live_robots(self) -> list[int]:
+        """Robots live now: a liveliness query, complete once the router answered (the watched
+        tokens are for waiting only: a session does not always see its own tokens go)."""
+        found = alive_now(self.session, keys.alive(self.fleet, "robot_agent"), timeout=1.0)
+        return sorted(int(i) for _, i in map(keys.parse_alive, found) if i.isdigit())
+
+    def wait_for_robots(self, ids: list[int] | None = None, timeout: float = 3.0) -> list[int]:
+        """Robots live now, after waiting up to ``timeout`` for ``ids`` (or for any) to appear."""
+        live = self.live_robots()
+        want = set(ids or [])
+        if (want and want <= set(live)) or (not want and live):
+            return live
+
+        def ready(alive: set[str]) -> bool:
+            have = {int(i) for _, i in map(keys.parse_alive, alive) if i.isdigit()}
+            return want <= have if want else bool(have)
+
+        self.robots.wait_until(ready, timeout)
+        return self.live_robots()
+
+    def telemetry_of(self, robot: int, timeout: float = 1.5) -> Telemetry | None:
+        key = keys.telemetry(self.fleet, robot)
+        deadline = time.monotonic() + timeout
+        version = 0
+        while True:
+            env = self.telemetry.latest_per_key().get(key)
+            if env is not None or time.monotonic() >= deadline:
+                return env.body if env is not None else None
+            version = self.telemetry.wait_newer(version, max(0.0, deadline - time.monotonic()))
+
+    # --- sending ----------------------------------------------------------------------------------
+    def publisher_for(self, target: int | str) -> Publisher[RobotCommand]:
+        if target not in self._pubs:
+            self._pubs[target] = Publisher(self.session, keys.robot_cmd(self.fleet, target),  # type: ignore[arg-type]
+                                           RobotCommand, sender=self.sender, clock=self.clock)
+        return self._pubs[target]
+
+    def _collect(self, res: SendResult, sent_at: float, until: float) -> None:
+        while set(res.expected) - set(res.acks):
+            remaining = until - time.monotonic()
+            if remaining <= 0:
+                return
+            env = self.acks.get(timeout=remaining)
+            if env is None:
+                return
+            a = env.body
+            if a.cmd_id == res.cmd_id and a.robot is not None and a.robot in res.expected and a.robot not in res.acks:
+                res.acks[a.robot] = a
+                res.latency[a.robot] = time.monotonic() - sent_at
+
+    def send(self, build: Any, targets: list[int] | None = None, retries: int = 3, timeout: float = 0.6
+             ) -> SendResult:
+        """Send ``build(cmd_id)`` (a RobotCommand) to ``targets`` (None: broadcast to every live
+        robot) and collect the acks, retrying the silent ones."""
+        cmd_id = new_cmd_id()
+        cmd: RobotCommand = build(cmd_id)
+        expected = self.live_robots() if targets is None else sorted(targets)
+        res = SendResult(cmd_id, expected)
+        t0 = time.monotonic()
+        if targets is None:
+            self.publisher_for("all").put(cmd)
+        else:
+            for r in expected:
+                self.publisher_for(r).put(cmd)
+        self._collect(res, t0, t0 + timeout)
+        for _ in range(retries):
+            if not res.missing:
+                break
+            res.attempts += 1
+            for r in res.missing:
+                self.publisher_for(r).put(cmd)
+            self._collect(res, t0, time.monotonic() + timeout)
+        return res
+
+    def estop(self, timeout: float = 2.0, interval: float = 0.03, release: bool = False) -> SendResult:
+        """Broadcast e-stop (or its release) every ``interval`` until every live robot acked."""
+        cmd_id = new_cmd_id()
+        cmd = RobotCommand(cmd_id=cmd_id, action="release" if release else "estop")
+        res = SendResult(cmd_id, self.live_robots())
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            self.publisher_for("all").put(cmd)
+            self._collect(res, t0, time.monotonic() + interval)
+            if not res.missing:
+                break
+            res.attempts += 1
+        return res
+
+    # --- what to send -------------------------------------------------------------------------------
+    def reference(self, kind: str, params: dict[str, float], start_in: float, offset: tuple[float, float] = (0, 0),
+                  target: tuple[float, float] | None = None) -> Reference:
+        checked = validate_reference_params(kind, params)
+        return Reference(kind=kind, params=checked, offset=list(offset), target=list(target) if target else None,
+                         t0=self.clock.now() + start_in)
+
+    def check_gains(self, robots: list[int], gains: dict[str, float], limits: dict[str, float]) -> None:
+        """Refuse before sending what a robot would refuse: names, ranges, per its controller."""
+        validate_limits(limits)
+        for k in gains:
+            if k not in GAINS:
+                raise ConfigError(f"gains: unknown name {k!r} (known: {', '.join(GAINS)})")
+        for r in robots:
+            tel = self.telemetry_of(r, timeout=0.5)
+            if tel is not None:
+                validate_gains(tel.controller, gains, f"robot {r} ({tel.controller}) gains")
+            else:
+                for k, v in gains.items():
+                    spec = GAINS[k]
+                    if not spec.lo <= v <= spec.hi:
+                        raise ConfigError(f"gains: {k}={v} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+
+    def close(self) -> None:
+        self.acks.undeclare()
+        self.telemetry.undeclare()
+        self.robots.undeclare()
+        for p in self._pubs.values():
+            p.undeclare()
+        close_session(self.session, timeout=1.0)
+
+
+def task_command(cmd_id: int, mode: str, controller: str | None, reference: Reference,
+                 offsets: dict[int, tuple[float, float]] | None = None, targets: list[int] | None = None
+                 ) -> RobotCommand:
+    if controller is not None and controller not in CONTROLLER_GAINS:
+        raise ConfigError(f"controller {controller!r} unknown; one of {', '.join(CONTROLLER_GAINS)}")
+    return RobotCommand(cmd_id=cmd_id, action="task", targets=list(targets or []),
+                        task=Task(mode=mode, controller=controller, reference=reference),  # type: ignore[arg-type]
+                        offsets={str(k): list(v) for k, v in offsets.items()} if offsets else None)
+
+
+def scenario_task(cmd_id: int, sc: Any, t0: float, targets: list[int] | None = None) -> RobotCommand:
+    """The task of a scenario as the console broadcasts it: one command, every robot's own
+    offset (or set-point target) and controller carried in it.
+
+    Robots of a scenario may run different controllers; the command names none, so each keeps the
+    controller it was started with (the scenario's, given to the robots service)."""
+    ref = sc.reference
+    params = {k: float(v) for k, v in ref.params.items()}
+    ids = [r.id for r in sc.robots] if targets is None else targets
+    if ref.kind == "setpoint":
+        offsets = {r: tuple(ref.targets[r]) for r in ids if r in ref.targets}
+        mode = "setpoint"
+    else:
+        offsets = {r: sc.offset(r) for r in ids}
+        mode = "formation" if len(ids) > 1 else "trajectory"
+    reference = Reference(kind=ref.kind, params=params, t0=max(t0 - sc.start_time, 1e-9))
+    return task_command(cmd_id, mode, None, reference, offsets, ids)

@@ -1,0 +1,130 @@
+"""The lab's database (SQLAlchemy Core): SQLite file by default, any SQLAlchemy URL (PostgreSQL...).
+
+Tables (every row carries ``run`` and the bus envelope's ``sender``/``seq``/``stamp`` where it
+came from the bus; times are lab seconds):
+
+=============  ================================================================================
+runs           run, started (unix s), fleet, scenario (YAML text), info (JSON)
+pose_frames    one per camera frame: frame, capture_time, period, processing_time, found
+poses          one per robot found in a frame: frame, capture_time, robot, x, y, theta
+not_found      one per robot missed in a frame: frame, capture_time, robot, misses
+truth          ground truth: t, robot, x, y, theta, v, omega (evaluation only)
+commands       cmd_id, action, targets (JSON), body (the command as JSON), stamp
+acks           cmd_id, robot, ok, state, reason, stamp
+telemetry      robot, stamp, state, mode, controller, pose (x, y, theta), pose_age, reference
+               (x_ref, y_ref, theta_ref), e_pos, e_head, u_v, u_w, wheel speeds, torques,
+               battery, ir_min, link kind and counters (tx, rx, rejected, crc_errors, seq_gaps, lost)
+events         stamp, level, text, fields (JSON)
+rig_states     rig (heli | pkm), stamp, state (JSON)
+service_stats  one heartbeat (1 Hz) of a service: service, instance, cpu, rss, loops, counters (JSON)
+gaps           the recorder was not recording: start, end (lab s), reason
+=============  ================================================================================
+
+Indexes serve the usual queries: a robot's time series in a run, a frame by number, a command's
+acks.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sqlalchemy import (
+    JSON,
+    Boolean,
+    Column,
+    Engine,
+    Float,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Table,
+    Text,
+    create_engine,
+    event,
+)
+
+__all__ = ["TABLES", "connect", "default_url", "metadata"]
+
+metadata = MetaData()
+
+
+def _env(*cols: Column) -> list[Column]:
+    return [Column("run", String(64), nullable=False), Column("sender", String(64)), Column("seq", Integer),
+            Column("stamp", Float), *cols]
+
+
+runs = Table("runs", metadata, Column("run", String(64), primary_key=True), Column("started", Float),
+             Column("fleet", String(64)), Column("scenario", Text), Column("info", JSON))
+pose_frames = Table("pose_frames", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+                    *_env(Column("frame", Integer), Column("capture_time", Float), Column("period", Float),
+                          Column("processing_time", Float), Column("found", Integer)))
+poses = Table("poses", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+              Column("run", String(64), nullable=False), Column("frame", Integer), Column("capture_time", Float),
+              Column("robot", Integer), Column("x", Float), Column("y", Float), Column("theta", Float))
+not_found = Table("not_found", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+                  Column("run", String(64), nullable=False), Column("frame", Integer), Column("capture_time", Float),
+                  Column("robot", Integer), Column("misses", Integer))
+truth = Table("truth", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+              *_env(Column("t", Float), Column("robot", Integer), Column("x", Float), Column("y", Float),
+                    Column("theta", Float), Column("v", Float), Column("omega", Float)))
+commands = Table("commands", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+                 *_env(Column("cmd_id", Integer), Column("action", String(16)), Column("targets", JSON),
+                       Column("body", JSON)))
+acks = Table("acks", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+             *_env(Column("cmd_id", Integer), Column("robot", Integer), Column("ok", Boolean),
+                   Column("state", String(16)), Column("reason", Text)))
+_TEL_COLS = ["x", "y", "theta", "pose_age", "x_ref", "y_ref", "theta_ref", "e_pos", "e_head", "u_v", "u_w",
+             "wheel_l", "wheel_r", "torque_l", "torque_r", "battery", "ir_min"]
+telemetry = Table("telemetry", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+                  *_env(Column("robot", Integer), Column("state", String(16)), Column("mode", String(16)),
+                        Column("controller", String(16)), *(Column(c, Float) for c in _TEL_COLS),
+                        *(Column(f"link_{c}", Integer) for c in ("tx", "rx", "rejected", "crc_errors", "seq_gaps",
+                                                                   "lost")),
+                        Column("link_kind", String(8)), Column("cmd_id", Integer)))
+events = Table("events", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+               *_env(Column("level", String(8)), Column("text", Text), Column("fields", JSON)))
+rig_states = Table("rig_states", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+                   *_env(Column("rig", String(8)), Column("state", JSON)))
+service_stats = Table("service_stats", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+                      *_env(Column("service", String(32)), Column("instance", String(32)), Column("cpu", Float),
+                            Column("rss_mb", Float), Column("loops", JSON), Column("counters", JSON)))
+gaps = Table("gaps", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
+             Column("run", String(64), nullable=False), Column("start", Float), Column("end", Float),
+             Column("reason", Text))
+
+Index("ix_pose_frames_run_frame", pose_frames.c.run, pose_frames.c.frame)
+Index("ix_poses_run_robot_t", poses.c.run, poses.c.robot, poses.c.capture_time)
+Index("ix_not_found_run_robot", not_found.c.run, not_found.c.robot)
+Index("ix_truth_run_robot_t", truth.c.run, truth.c.robot, truth.c.t)
+Index("ix_commands_run_cmd", commands.c.run, commands.c.cmd_id)
+Index("ix_acks_run_cmd", acks.c.run, acks.c.cmd_id, acks.c.robot)
+Index("ix_telemetry_run_robot_t", telemetry.c.run, telemetry.c.robot, telemetry.c.stamp)
+Index("ix_events_run_t", events.c.run, events.c.stamp)
+Index("ix_service_stats_run_svc_t", service_stats.c.run, service_stats.c.service, service_stats.c.instance,
+      service_stats.c.stamp)
+Index("ix_rig_states_run_rig_t", rig_states.c.run, rig_states.c.rig, rig_states.c.stamp)
+
+TABLES = {t.name: t for t in metadata.sorted_tables}
+
+
+def default_url(run_dir: Path) -> str:
+    return f"sqlite:///{(run_dir / 'lab.db').resolve()}"
+
+
+def connect(url: str, create: bool = True) -> Engine:
+    """An engine for ``url`` with the schema created; SQLite in WAL mode (readers don't block the
+    recorder, and a killed recorder leaves only whole transactions)."""
+    if url.startswith("sqlite:///"):
+        Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(url, future=True)
+    if engine.dialect.name == "sqlite":
+        @event.listens_for(engine, "connect")
+        def _pragmas(dbapi_conn, _record) -> None:  # noqa: ANN001
+            cur = dbapi_conn.cursor()
+            cur.execute("PRAGMA journal_mode=WAL")
+            cur.execute("PRAGMA synchronous=NORMAL")
+            cur.close()
+    if create:
+        metadata.create_all(engine)
+    return engine

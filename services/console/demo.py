@@ -1,0 +1,228 @@
+"""``lab demo``: the main job of the lab, end to end.
+
+The fleet of ``compose.yaml`` comes up (router, localizer with the rendered overhead camera,
+robots over RS232, recorder, rigs) with the demo scenario's robots and obstacle; the console waits
+until the camera sees every robot, broadcasts the formation task and shows a live table while the
+formation tracks the lemniscate round the obstacle; then it e-stops the fleet, stops it, and
+prints the summary it reads back from the run's database, with where the recording and the
+database are.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console as RichConsole
+from rich.console import Group
+from rich.live import Live
+
+from protocol.bus import BusSettings, Subscriber
+from protocol.errors import ConfigError
+from protocol.faults import faults_from_env
+from protocol.keys import format_id_ranges
+from protocol.keys import poses as poses_key
+from protocol.messages import PoseFrame
+from protocol.recording import RecordingSettings
+from protocol.scenario import load_scenario
+from services.console import db
+from services.console.analysis import load_run
+from services.console.commands import Console, SendResult, scenario_task
+from services.console.launcher import Fleet, LaunchError, LaunchOptions
+from services.console.recorder import resolve_url
+from services.console.status import StatusMonitor
+from services.console.summary import summarize
+from services.console.views import ack_table, robots_table, services_table, summary_tables
+
+__all__ = ["DEMO_SCENARIO", "Action", "DemoOptions", "DemoResult", "LiveContext", "run_demo"]
+
+DEMO_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "formation_4_obstacle.yaml"
+
+
+@dataclass
+class DemoOptions:
+    duration: float = 40.0  # [s] of formation tracking
+    scenario: Path = DEMO_SCENARIO
+    port: int = 0
+    rerun: str = "save"
+    recordings: Path = Path("recordings")
+    settle: float = 10.0  # [s] after the task starts before tracking errors count
+    start_in: float = 1.0  # [s] the reference starts this long after the task is sent
+    live: bool = True  # the live table
+    extra_env: dict[str, str] = field(default_factory=dict)
+    faults: str = ""  # a fault spec (YAML text or file) for every service: LAB_FAULTS
+    camera: str | None = None  # LAB_CAMERA: rendered (default) | ideal
+    link: str | None = None  # LAB_LINK: rs232 (default) | cc2500
+    per_process: int | None = None  # LAB_ROBOTS_PER_PROCESS
+    actions: list[Action] = field(default_factory=list)  # things done to the fleet during the run
+    estop_at_end: bool = True
+    robots: str | None = None  # robot ids the robots service hosts (default: the scenario's)
+    port_listen: tuple[str, ...] = ()  # more router endpoints (another host's side of a link)
+    after_start: Callable[[Fleet], None] | None = None  # e.g. start a robot agent on another host
+
+
+@dataclass
+class LiveContext:
+    """What an :class:`Action` may use: the fleet's processes, a console, the status monitor."""
+
+    fleet: Fleet
+    console: Console
+    monitor: StatusMonitor
+    t_task: float  # [s lab] when the task was sent
+    log: list[tuple[float, str]] = field(default_factory=list)  # (lab time, what was done)
+    scenario: Any = None
+    t0: float = 0.0  # [s lab] the reference's start (s = 0): a robot rejoining gets the same
+
+    def note(self, text: str) -> None:
+        self.log.append((self.console.clock.now(), text))
+
+
+@dataclass
+class Action:
+    at: float  # [s] after the task was sent
+    name: str
+    do: Callable[[LiveContext], None]
+
+
+@dataclass
+class DemoResult:
+    code: int
+    run_id: str = ""
+    db_url: str = ""
+    task: SendResult | None = None
+    estop: SendResult | None = None
+    summary: dict[str, Any] | None = None
+    crashed: dict[str, int] = field(default_factory=dict)
+    log: list[tuple[float, str]] = field(default_factory=list)  # (lab time, action) of the run
+    t_task: float = 0.0
+
+
+def _wait_camera(session: Any, fleet: str, clock: Any, ids: list[int], timeout: float) -> PoseFrame | None:
+    """The first pose frame in which the localizer found every robot of ``ids``."""
+    sub: Subscriber[PoseFrame] = Subscriber(session, poses_key(fleet), PoseFrame, receiver="demo", clock=clock,
+                                            mode="latest")
+    try:
+        deadline = time.monotonic() + timeout
+        version = 0
+        while time.monotonic() < deadline:
+            version = sub.wait_newer(version, deadline - time.monotonic())
+            env = sub.latest()
+            if env is not None and set(ids) <= {p.id for p in env.body.poses}:
+                return env.body
+        return None
+    finally:
+        sub.undeclare()
+
+
+def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
+    sc = load_scenario(opts.scenario)
+    ids = [r.id for r in sc.robots]
+    env = dict(opts.extra_env)
+    if opts.faults:
+        faults_from_env({"LAB_FAULTS": opts.faults})  # a bad spec is refused before anything starts
+        env["LAB_FAULTS"] = opts.faults
+    for name, value in (("LAB_CAMERA", opts.camera), ("LAB_LINK", opts.link),
+                        ("LAB_ROBOTS_PER_PROCESS", None if opts.per_process is None else str(opts.per_process))):
+        if value is not None:
+            env[name] = value
+    lopts = LaunchOptions(robots=opts.robots or format_id_ranges(ids), scenario=opts.scenario, port=opts.port,
+                          rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env)
+    say: Callable[[str], None] = lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
+    fleet = Fleet(lopts, out=say)
+    result = DemoResult(code=1, run_id=fleet.run_id)
+    con: Console | None = None
+    if opts.port_listen:
+        if not opts.port:
+            raise ConfigError("extra router endpoints need a fixed --port")
+        env["LAB_ROUTER_LISTEN"] = ",".join((f"tcp/127.0.0.1:{opts.port}", *opts.port_listen))
+    try:
+        fleet.start()
+        if opts.after_start is not None:
+            opts.after_start(fleet)
+        settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=lopts.fleet)
+        con = Console(settings, sender="demo", faults=faults_from_env({"LAB_FAULTS": opts.faults}))
+        mon = StatusMonitor(con.session, lopts.fleet, con.clock)
+        frame = _wait_camera(con.session, lopts.fleet, con.clock, ids, timeout=15.0)
+        if frame is None:
+            raise LaunchError(f"the camera did not see every robot {ids} within 15 s")
+        say(f"[demo] camera sees robots {sorted(p.id for p in frame.poses)} (frame {frame.frame}); "
+            f"sending the formation task of {sc.name}")
+        con.wait_for_robots(ids, timeout=5.0)
+        result.t_task = con.clock.now()
+        t0 = result.t_task + opts.start_in  # the formation's reference starts here (s = 0), for everyone
+        result.task = con.send(lambda cid: scenario_task(cid, sc, t0), None)
+        out.print(ack_table(result.task, f"formation ({sc.reference.kind})"))
+        if not result.task.ok:
+            raise LaunchError(f"task not acked by every robot: missing {result.task.missing}, "
+                              f"refused {result.task.refused}")
+        ctx = LiveContext(fleet, con, mon, result.t_task, result.log, sc, t0)
+        pending = sorted(opts.actions, key=lambda a: a.at)
+        t_start = time.monotonic()
+        t_end = t_start + opts.duration
+        with Live(console=out, refresh_per_second=2, transient=False, auto_refresh=False,
+                  redirect_stdout=False) as live:
+            while (remaining := t_end - time.monotonic()) > 0:
+                while pending and time.monotonic() - t_start >= pending[0].at:
+                    action = pending.pop(0)
+                    ctx.note(action.name)
+                    say(f"[chaos] t+{action.at:.1f} s: {action.name}")
+                    action.do(ctx)
+                if fleet.check():  # a service exited that no action stopped
+                    raise LaunchError("a service exited during the run")
+                st = mon.snapshot()
+                if opts.live:
+                    rate = "-" if st.pose_rate is None else f"{st.pose_rate:.1f}"
+                    live.update(Group(f"run {fleet.run_id} — {remaining:4.0f} s left — camera {rate} Hz",
+                                      robots_table(st), services_table(st.services)), refresh=True)
+                step = min(0.5, max(0.0, remaining))
+                if pending:
+                    step = min(step, max(0.0, t_start + pending[0].at - time.monotonic()))
+                time.sleep(step)  # the table's refresh period, or until the next action is due
+        if opts.estop_at_end:
+            result.estop = con.estop()
+            out.print(ack_table(result.estop, "e-stop"))
+        mon.close()
+    except (LaunchError, ConfigError) as exc:
+        say(f"[demo] {exc}")
+    finally:
+        if con is not None:
+            con.close()
+        fleet.stop()
+        result.crashed = dict(fleet.crashed)
+    rs = RecordingSettings(lopts.rerun if lopts.rerun in ("save", "connect", "spawn", "off") else "off",  # type: ignore[arg-type]
+                           fleet.run_id, opts.recordings)
+    result.db_url = resolve_url(None, rs, {**os.environ, **opts.extra_env})
+    if result.task is None:
+        return result
+    engine = db.connect(result.db_url, create=False)
+    run = load_run(engine, fleet.run_id)
+    summary = summarize(engine, run, min(opts.settle, opts.duration / 2))
+    if result.estop is not None and result.estop.latency and not result.estop.missing:
+        summary["estop_ms"] = max(result.estop.latency.values()) * 1e3
+    summary["task_ack_ms"] = {str(r): v * 1e3 for r, v in result.task.latency.items()}
+    result.summary = summary
+    for table in summary_tables(summary):
+        out.print(table)
+    run_dir = opts.recordings / fleet.run_id
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    out.print(f"recording: {run_dir}/  (open with: rerun {run_dir}/)", highlight=False)
+    out.print(f"database:  {result.db_url}  (lab report {fleet.run_id}; lab export {fleet.run_id} --csv DIR)",
+              highlight=False)
+    out.print(f"summary:   {run_dir / 'summary.json'}", highlight=False)
+    if run.robots:
+        from services.console.report import write_report
+
+        files = write_report(run, run_dir / "report")
+        out.print(f"figures:   {', '.join(str(f) for f in files)}", highlight=False)
+    summary["actions"] = [[round(t - result.t_task, 3), what] for t, what in result.log]
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    ok = (result.task.ok and (not opts.estop_at_end or (result.estop is not None and result.estop.ok))
+          and not result.crashed and summary["frames_lost"] == 0)
+    result.code = 0 if ok else 1
+    engine.dispose()
+    return result

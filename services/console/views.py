@@ -1,0 +1,156 @@
+"""Rich tables of the console: services, robots, acks, the demo's live view and its summary."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rich.console import Group
+from rich.markup import escape
+from rich.table import Table
+
+from services.console.commands import SendResult
+from services.console.status import FleetStatus, ServiceRow
+
+__all__ = ["ack_table", "robots_table", "services_table", "status_view", "summary_tables"]
+
+_STATE_STYLE = {"RUN": "green", "IDLE": "cyan", "ESTOP": "bold red", "WATCHDOG": "red", "STALE": "yellow",
+                "PROXIMITY": "magenta"}
+
+
+def services_table(rows: list[ServiceRow]) -> Table:
+    """One row per service instance; the robot agents (one per robot, shown in the robots table)
+    are folded into one row per hosting process."""
+    table = Table(title="services", title_justify="left")
+    for col in ("service", "instance", "pid", "RSS MB", "CPU %", "up s"):
+        table.add_column(escape(col), justify="left" if col in ("service", "instance") else "right")
+    table.add_column("loops: achieved/nominal Hz (missed)")
+    agents = [r for r in rows if r.service == "robot_agent"]
+    hosted = {r.instance for r in agents}
+    for r in rows:
+        if r.service == "robot_agent":
+            continue
+        s = r.stats
+        if s is None:
+            table.add_row(r.service, r.instance, "-", "-", "-", "-", "[yellow]no heartbeat[/]")
+            continue
+        loops = ", ".join(f"{lp.name} {lp.achieved_hz:.1f}/{lp.nominal_hz:.0f} ({lp.missed})" for lp in s.loops)
+        name = r.service if r.service != "robots" else f"robots ({len(hosted)} agents live)"
+        table.add_row(name, r.instance, str(s.pid), f"{s.rss_mb:.0f}", f"{s.cpu_percent:.0f}",
+                      f"{s.uptime_s:.0f}", loops or "-")
+    if agents and not any(r.service == "robots" for r in rows):
+        table.add_row(f"robot_agent ×{len(agents)}", ",".join(sorted(hosted, key=int)), "-", "-", "-", "-", "-")
+    return table
+
+
+def robots_table(st: FleetStatus) -> Table:
+    """One row per robot: what it is doing, how well, and how its link is."""
+    table = Table(title="robots", title_justify="left")
+    cols = ("id", "state", "mode / ctl", "x, y [m], θ [°]", "e_pos [mm]", "e_θ [°]", "age [ms]", "v, ω", "V",
+            "link tx/rx rej crc gap lost")
+    for col in cols:
+        right = col in ("id", "e_pos [mm]", "e_θ [°]", "age [ms]", "V")
+        table.add_column(escape(col), justify="right" if right else "left")
+    for rid in sorted(st.robots_live | set(st.robots)):
+        t = st.robots.get(rid)
+        if t is None:
+            table.add_row(str(rid), "[yellow]no telemetry[/]", *["-"] * (len(cols) - 2))
+            continue
+        live = rid in st.robots_live
+        state = t.state if live else f"{t.state} (gone)"
+        lk = t.link
+        table.add_row(
+            str(rid), f"[{_STATE_STYLE.get(t.state, 'white')}]{state}[/]", f"{t.mode} / {t.controller}",
+            f"{t.pose[0]:+.3f}, {t.pose[1]:+.3f}, {math.degrees(t.pose[2]):+4.0f}",
+            f"{t.error_position * 1e3:.1f}", f"{math.degrees(t.error_heading):+.1f}",
+            "-" if t.pose_age < 0 else f"{t.pose_age * 1e3:.0f}", f"{t.u[0]:+.2f}, {t.u[1]:+.2f}",
+            f"{t.battery:.1f}",
+            f"{lk.kind} {lk.tx_frames}/{lk.rx_frames} {lk.rx_rejected} {lk.crc_errors} {lk.seq_gaps} {lk.lost}")
+    return table
+
+
+def camera_line(st: FleetStatus) -> str:
+    if st.frame is None:
+        return "camera: no pose frame heard"
+    f = st.frame
+    rate = "-" if st.pose_rate is None else f"{st.pose_rate:.1f} Hz"
+    missing = ", ".join(f"{m.id} ({m.misses})" for m in f.not_found) or "none"
+    return (f"camera: frame {f.frame}, {len(f.poses)} robots found, not found: {missing}; rate {rate}, "
+            f"processing {f.processing_time * 1e3:.1f} ms, age {(st.frame_age or 0) * 1e3:.0f} ms")
+
+
+def status_view(st: FleetStatus, title: str = "") -> Group:
+    parts: list[Any] = [services_table(st.services)]
+    if st.robots_live or st.robots:
+        parts.append(robots_table(st))
+    parts.append(camera_line(st))
+    if title:
+        parts.insert(0, title)
+    return Group(*parts)
+
+
+def ack_table(res: SendResult, what: str) -> Table:
+    table = Table(title=f"{what}: cmd {res.cmd_id & 0xFFFF:04x}, {res.attempts} attempt(s)", title_justify="left")
+    for col in ("robot", "ack", "state", "latency [ms]", "reason"):
+        table.add_column(escape(col), justify="right" if col in ("robot", "latency [ms]") else "left")
+    for rid in sorted(set(res.expected) | set(res.acks)):
+        a = res.acks.get(rid)
+        if a is None:
+            table.add_row(str(rid), "[bold red]none[/]", "-", "-", "no ack after retries")
+        else:
+            table.add_row(str(rid), "[green]ok[/]" if a.ok else "[red]refused[/]", a.state,
+                          f"{res.latency[rid] * 1e3:.1f}", a.reason)
+    return table
+
+
+def summary_tables(summary: dict[str, Any]) -> list[Table]:
+    """The demo's closing summary (see ``services.console.summary``)."""
+    robots = Table(title=f"run {summary['run']}: tracking (ground truth against reference, after "
+                         f"{summary['settle_s']:.0f} s)", title_justify="left")
+    for col in ("robot", "RMS pos. [mm]", "median pos. [mm]", "max pos. [mm]", "RMS heading [°]", "final pos. [mm]",
+                "link", "tx", "rx", "rejected", "crc errors", "seq gaps", "lost", "STALE samples"):
+        robots.add_column(escape(col), justify="left" if col == "link" else "right")
+    for rid, m in summary["robots"].items():
+        robots.add_row(str(rid), _mm(m["rms_position_error_m"]), _mm(m["median_position_error_m"]),
+                       _mm(m["max_position_error_m"]),
+                       _deg(m["rms_heading_error_rad"]), _mm(m["final_position_error_m"]), m["link"]["kind"],
+                       *(str(m["link"][k]) for k in ("tx", "rx", "rejected", "crc_errors", "seq_gaps", "lost")),
+                       str(m["stale_samples"]))
+    fleet = Table(show_header=False, title="fleet", title_justify="left")
+    d, c = summary["min_robot_distance_m"], summary["min_obstacle_clearance_m"]
+    fleet.add_row("min distance between robot centres", "-" if d is None else f"{d:.3f} m")
+    fleet.add_row("min clearance robot edge to obstacle edge", "-" if c is None else f"{c:.3f} m")
+    fleet.add_row("pose frames recorded / published", f"{summary['frames_recorded']} / {summary['frames_published']}"
+                  f" (lost {summary['frames_lost']})")
+    fleet.add_row("pose rate", f"{summary['pose_rate_hz']:.2f} Hz")
+    fleet.add_row("robot-frames with a robot not found", str(summary["not_found"]))
+    fleet.add_row("rows recorded", ", ".join(f"{k} {v}" for k, v in summary["rows"].items() if v))
+    if summary.get("estop_ms") is not None:
+        fleet.add_row("e-stop: all robots stopped (acked) within", f"{summary['estop_ms']:.1f} ms")
+    fleet.add_row("converged (every robot's final error < 30 mm) / collision",
+                  f"{'yes' if summary.get('converged') else 'no'} / {'YES' if summary.get('collision') else 'no'}")
+    stops = ", ".join(f"robot {rid}: " + " ".join(f"{k}×{v}" for k, v in sorted(m.get("entered", {}).items())
+                                                   if k in ("STALE", "WATCHDOG", "PROXIMITY", "ESTOP"))
+                      for rid, m in summary["robots"].items() if any(
+                          k in ("STALE", "WATCHDOG", "PROXIMITY", "ESTOP") for k in m.get("entered", {})))
+    fleet.add_row("stops entered (state×times)", stops or "none")
+    tables = [robots, fleet]
+    counters = {k: v for k, v in summary.get("counters", {}).items() if v and any(
+        w in k for w in ("fault.", ".rejected", ".stale", ".duplicate", ".overflow", "crc", "watchdog",
+                         "cmd.", "lost", "seq_gaps"))}
+    if counters:
+        faults = Table(title="faults injected and what caught them (summed over services)", title_justify="left")
+        faults.add_column("counter")
+        faults.add_column("count", justify="right")
+        for k, v in counters.items():
+            faults.add_row(k, str(v))
+        tables.append(faults)
+    return tables
+
+
+def _mm(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v * 1e3:.1f}"
+
+
+def _deg(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{math.degrees(v):.2f}"

@@ -1,0 +1,256 @@
+"""The console against a live fleet (router, localizer with the rendered camera, three robots over
+RS232, recorder): tasks and their acks, parameters, refusals, retries, e-stop timing, joystick,
+then the database — every pose frame the localizer published is there — and the offline
+commands on it (report, export, replay)."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import signal
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sqlalchemy import func, select
+from typer.testing import CliRunner
+
+from protocol import keys
+from protocol.bus import BusSettings, close_session, declare_token, open_session
+from services.console import db
+from services.console.cli import app
+from services.console.commands import Console
+from services.console.joystick import run_joystick
+from services.console.launcher import Fleet, LaunchOptions
+
+pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
+
+runner = CliRunner(env={"COLUMNS": "200", "TERMINAL_WIDTH": "200"})
+IDS = [1, 2, 3]
+BOX = re.compile(r"[\u2500-\u257f]")  # rich's table borders
+
+
+class LiveFleet:
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self.endpoint = f"tcp/127.0.0.1:{fleet.port}"
+        self.name = fleet.opts.fleet
+        self.console = Console(BusSettings(mode="client", connect=(self.endpoint,), fleet=self.name), "test")
+
+    def lab(self, *args: str) -> tuple[int, str]:
+        res = runner.invoke(app, [*args, "--router", self.endpoint, "--fleet", self.name])
+        return res.exit_code, " ".join(BOX.sub(" ", res.output).split())
+
+    def telemetry(self, robot: int, pred, timeout: float = 3.0):  # noqa: ANN001, ANN201
+        """The first telemetry of ``robot`` for which ``pred`` holds (None after ``timeout``)."""
+        tel = self.console.telemetry
+        key = keys.telemetry(self.name, robot)
+        deadline = time.monotonic() + timeout
+        version = 0
+        while time.monotonic() < deadline:
+            env = tel.latest_per_key().get(key)
+            if env is not None and pred(env.body):
+                return env.body
+            version = tel.wait_newer(version, deadline - time.monotonic())
+        return None
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveFleet]:
+    rec = tmp_path_factory.mktemp("recordings")
+    fleet = Fleet(LaunchOptions(port=0, robots="1-3", rerun="off", recordings=rec, echo_logs=False,
+                                fleet=f"c{os.getpid()}", only=("localizer", "robots", "recorder")), out=lambda s: None)
+    fleet.start()
+    lf = LiveFleet(fleet)
+    try:
+        yield lf
+    finally:
+        lf.console.close()
+        fleet.stop()
+
+
+def test_status_shows_services_robots_and_the_camera(live: LiveFleet) -> None:
+    code, out = live.lab("status")
+    assert code == 0, out
+    for needle in ("localizer", "recorder", "robots (3 agents live)", "3 robots found"):
+        assert needle in out, needle
+    assert re.search(r"frame 2[45]\.\d/25", out) and re.search(r"control (49|50)\.\d/50", out), out
+    assert re.search(r"camera: frame \d+, 3 robots found, not found: none; rate 2[45]\.\d Hz", out), out
+
+
+def test_formation_task_is_acked_by_every_robot_and_runs(live: LiveFleet) -> None:
+    code, out = live.lab("task", "formation", "--kind", "circle", "-p", "radius=0.6", "-p", "period=40",
+                         "--shape", "line", "--spacing", "0.5", "--controller", "vfo_apf")
+    assert code == 0, out
+    assert out.count(" ok RUN ") == 3, out
+    for r in IDS:
+        t = live.telemetry(r, lambda t: t.mode == "formation" and t.state == "RUN")
+        assert t is not None and t.controller == "vfo_apf"
+    # the line formation: one reference, offsets along y 0.5 m apart (telemetry of one instant each,
+    # so compare the offsets the robots report through their reference's distance from each other)
+    refs = {r: np.array(live.telemetry(r, lambda t: t.mode == "formation").reference[:2]) for r in IDS}
+    d12, d23 = np.linalg.norm(refs[1] - refs[2]), np.linalg.norm(refs[2] - refs[3])
+    assert abs(d12 - 0.5) < 0.05 and abs(d23 - 0.5) < 0.05, refs
+
+
+def test_unicast_reaches_only_the_chosen_robot(live: LiveFleet) -> None:
+    code, out = live.lab("task", "trajectory", "--kind", "line", "-p", "speed=0.05", "-p", "heading=1.57",
+                         "--offset", "0,0", "-r", "2")
+    assert code == 0, out
+    assert out.count(" ok RUN ") == 1
+    assert live.telemetry(2, lambda t: t.mode == "trajectory") is not None
+    assert live.telemetry(1, lambda t: t.mode == "formation") is not None
+
+
+def test_parameters_are_validated_by_console_and_robot(live: LiveFleet) -> None:
+    code, out = live.lab("params", "vehicle", "-s", "kp=1.5", "-s", "v_max=0.4", "-r", "1,3")
+    assert code == 0, out
+    assert out.count(" ok ") == 2
+    code, out = live.lab("params", "vehicle", "-s", "k3=5", "-r", "1")
+    assert code == 2 and "'k3' is not used by this controller" in out
+    code, out = live.lab("params", "vehicle", "-s", "kp=200")
+    assert code == 2 and "kp=200.0 outside [0, 20]" in out
+    code, out = live.lab("params", "vehicle", "-s", "kp=1", "-r", "9")
+    assert code == 1 and "robot(s) 9 not live (live: 1, 2, 3)" in out
+    code, out = live.lab("params", "reference", "--kind", "circle", "-p", "radius=0.7", "-p", "period=40", "-r", "1")
+    assert code == 0, out
+    # the robot's own refusal comes back in its ack, and the console exits non-zero
+    code, out = live.lab("task", "setpoint", "--target", "0.5,0.5", "--controller", "do", "-r", "3")
+    assert code == 1 and "refused by robot 3" in out and "needs a moving reference" in out
+    code, out = live.lab("params", "reference", "--kind", "circle", "-p", "radius=0.8", "-r", "3")
+    assert code == 0, out  # robot 3 kept its formation task through the refusal
+    code, out = live.lab("task", "idle", "-r", "3")
+    assert code == 0, out
+    code, out = live.lab("params", "reference", "--kind", "circle", "-r", "3")
+    assert code == 1 and "robot 3 runs no trajectory or formation task (mode idle)" in out, out
+
+
+def test_a_robot_that_never_acks_is_retried_then_reported(live: LiveFleet) -> None:
+    # a robot that is live on the bus (its token, from another session) but deaf to commands
+    ghost = open_session(BusSettings(mode="client", connect=(live.endpoint,), fleet=live.name))
+    try:
+        token = declare_token(ghost, keys.alive(live.name, "robot_agent", "77"))  # kept: dropped = undeclared
+        got = live.console.wait_for_robots([77], timeout=2.0)
+        assert 77 in got, (got, live.console.robots.alive())
+        t0 = time.monotonic()
+        code, out = live.lab("task", "idle", "-r", "2,77", "--retries", "2")
+        took = time.monotonic() - t0
+    finally:
+        token.undeclare()
+        close_session(ghost, timeout=1.0)
+    assert live.console.robots.wait_until(lambda a: not any(k.endswith("/77") for k in a), 3.0)
+    assert code == 1, out
+    assert "no ack from robot(s) 77 after 3 attempt(s)" in out
+    assert " 2 ok " in out  # the live one acked
+    assert took < 6.0, took  # bounded: 3 attempts x 0.6 s plus start-up
+
+
+def test_estop_every_robot_reports_stopped_within_100_ms(live: LiveFleet) -> None:
+    worst = []
+    for _ in range(5):
+        res = live.console.estop()
+        assert not res.missing and all(a.state == "ESTOP" for a in res.acks.values()), res
+        worst.append(max(res.latency.values()))
+        rel = live.console.estop(release=True)
+        assert not rel.missing
+    assert max(worst) < 0.100, worst
+    code, out = live.lab("stop")
+    assert code == 0 and "all 3 robots acked within" in out, out
+    for r in IDS:  # the wheels are braked: the robot's own report of its commanded and measured motion
+        t = live.telemetry(r, lambda t: t.state == "ESTOP" and t.u == [0.0, 0.0] and max(map(abs, t.wheel_speed))
+                           < 0.05, timeout=3.0)
+        assert t is not None, r
+    code, out = live.lab("task", "formation", "--kind", "circle", "-p", "radius=0.6")
+    assert code == 1 and "is e-stopped: release it first" in out
+    code, out = live.lab("stop", "--release")
+    assert code == 0 and "release: all 3 robots acked" in out
+
+
+def test_joystick_drives_a_robot_from_the_keyboard(live: LiveFleet) -> None:
+    master, slave = os.openpty()
+    moved = threading.Event()
+    output: list[str] = []
+
+    def keys_then_quit() -> None:
+        live.telemetry(1, lambda t: t.mode == "joystick", timeout=5.0)  # the console has the terminal
+        os.write(master, b"\x1b[A\x1b[A\x1b[D")  # up, up, left: v 0.1 m/s, omega 0.3 rad/s
+        t = live.telemetry(1, lambda t: t.mode == "joystick" and t.u[0] > 0.09 and max(t.wheel_speed) > 0.5,
+                           timeout=5.0)
+        if t is not None:
+            moved.set()
+        os.write(master, b"q")
+
+    th = threading.Thread(target=keys_then_quit)
+    try:
+        th.start()
+        code = run_joystick(live.console, 1, fd=slave, out=output.append, duration=10.0)
+        th.join()
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert code == 0
+    assert moved.is_set(), "".join(output)[-400:]
+    assert "v +0.10 m/s  ω +0.30 rad/s" in "".join(output)
+    assert live.telemetry(1, lambda t: t.mode == "idle") is not None  # q leaves it idle
+
+
+def test_database_holds_every_pose_frame_published_and_the_offline_commands_read_it(live: LiveFleet,
+                                                                                   tmp_path: Path) -> None:
+    fleet = live.fleet
+    loc = fleet.children["localizer"]
+    os.kill(loc.proc.pid, signal.SIGTERM)  # the localizer first: its last frame is then known
+    loc.proc.wait(timeout=10)
+    with contextlib.suppress(Exception):
+        loc.pump.join(timeout=2)  # type: ignore[union-attr]
+    m = re.search(r"published (\d+) pose frames", (fleet.log_dir / "localizer.log").read_text())
+    assert m, "the localizer reports what it published"
+    published = int(m.group(1))
+    live.console.close()
+    live.console = Console(BusSettings(mode="client", connect=(live.endpoint,), fleet=live.name), "test2")
+    fleet.stop()  # the recorder writes what it has queued on SIGTERM
+    url = f"sqlite:///{fleet.run_dir / 'lab.db'}"
+    engine = db.connect(url, create=False)
+    with engine.connect() as conn:
+        pf = db.pose_frames
+        frames = [r[0] for r in conn.execute(select(pf.c.frame).where(pf.c.run == fleet.run_id).order_by(pf.c.frame))]
+        n_poses = conn.execute(select(func.count()).select_from(db.poses)).scalar()
+        acks = conn.execute(select(func.count()).select_from(db.acks)).scalar()
+        cmds = conn.execute(select(func.count()).select_from(db.commands)).scalar()
+        tel = conn.execute(select(func.count()).select_from(db.telemetry)).scalar()
+    # nothing lost: every frame from the first the recorder heard (it went live before the
+    # localizer's 3rd second) to the last the localizer published, exactly once
+    assert frames[-1] == published - 1, (frames[-1], published)
+    assert frames == list(range(frames[0], published)), "frames missing or duplicated"
+    assert frames[0] < 25 * 30
+    assert n_poses >= 3 * len(frames) - 10  # three robots in (almost) every frame
+    assert cmds >= 10 and acks >= 25 and tel > 100
+    engine.dispose()
+
+    res = runner.invoke(app, ["report", fleet.run_id, "--db", url, "--out", str(tmp_path / "report")])
+    assert res.exit_code == 0, res.output
+    pngs = sorted(p.name for p in (tmp_path / "report").glob("*.png"))
+    assert pngs == ["errors.png", "states.png", "velocities.png", "xy.png"]
+    assert all((tmp_path / "report" / p).stat().st_size > 20_000 for p in pngs)
+    assert "pose frames recorded / published" in res.output
+
+    res = runner.invoke(app, ["export", fleet.run_id, "--db", url, "--csv", str(tmp_path / "csv")])
+    assert res.exit_code == 0, res.output
+    robot1 = (tmp_path / "csv" / "robot_1.csv").read_text().splitlines()
+    assert robot1[0].startswith("t,x,y,theta,x_ref,y_ref,theta_ref")
+    assert len(robot1) == 1 + sum(1 for _ in robot1[1:])
+    data = np.loadtxt(tmp_path / "csv" / "truth_2.csv", delimiter=",", skiprows=1)
+    assert data.shape[1] == 6 and np.all(np.diff(data[:, 0]) > 0)
+    assert (tmp_path / "csv" / "poses.csv").read_text().count("\n") == n_poses + 1
+
+    rrd = tmp_path / "replay.rrd"
+    res = runner.invoke(app, ["replay", fleet.run_id, "--db", url, "--out", str(rrd)])
+    assert res.exit_code == 0, res.output
+    from rerun.chunk import RrdReader
+
+    paths = {str(c.entity_path) for c in RrdReader(rrd).stream()}
+    assert {"/world/paths/truth", "/world/paths/reference", "/world/arena"} <= paths, paths
+    assert {f"/plots/position_error/{r}" for r in IDS} <= paths, paths

@@ -1,0 +1,171 @@
+"""The recorder: a 16-robot fleet's traffic at twice its full rate, every message a row (counted);
+a failed transaction loses nothing; a restart into the same run records its gap."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+from sqlalchemy import func, select
+
+from protocol import keys
+from protocol.bus import BusSettings, Presence, Publisher, close_session, open_session
+from protocol.clock import LabClock
+from protocol.messages import (
+    Ack,
+    Body,
+    Event,
+    GroundTruth,
+    LinkStats,
+    PoseFrame,
+    RobotCommand,
+    RobotPose,
+    Telemetry,
+)
+from protocol.node import ServiceNode
+from services.console import db
+from services.console.recorder import Recorder
+from tests.conftest import Procs, Router
+
+pytestmark = pytest.mark.live
+
+N = 16
+
+
+def _telemetry(rid: int, t: float) -> Telemetry:
+    return Telemetry(robot=rid, state="RUN", mode="formation", controller="vfo_apf", pose=[0.1 * rid, t % 1, 0.3],
+                     pose_age=0.02, reference=[0.1 * rid, 0.0, 0.3], error_position=0.002, error_heading=0.01,
+                     u=[0.2, 0.1], wheel_speed=[5.0, 5.1], torque=[0.01, 0.01], battery=12.4, ir_min=0.2,
+                     link=LinkStats(kind="rs232", tx_frames=int(t * 100), rx_frames=int(t * 100)))
+
+
+def count(engine, table: str) -> int:  # noqa: ANN001
+    with engine.connect() as conn:
+        return int(conn.execute(select(func.count()).select_from(db.TABLES[table])).scalar() or 0)
+
+
+@pytest.mark.timeout(120)
+def test_recorder_keeps_up_with_16_robots_at_twice_full_rate(procs: Procs, router: Router, tmp_path: Path) -> None:
+    url = f"sqlite:///{tmp_path / 'lab.db'}"
+    rec = procs.python("-m", "services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="r16"),
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
+    clock = LabClock()
+    try:
+        presence = Presence(session, keys.alive(router.fleet, "recorder"))
+        assert presence.wait_until(bool, 20.0), "recorder not live"
+        fl = router.fleet
+        kw = {"sender": "load", "clock": clock, "block": True}  # the test counts what it sent: no transport drop
+        frames = Publisher(session, keys.poses(fl), PoseFrame, **kw)
+        truth = Publisher(session, keys.truth(fl, "1-16"), GroundTruth, **kw)
+        tel = [Publisher(session, keys.telemetry(fl, r), Telemetry, sender=f"robot_agent.{r}", clock=clock,
+                         block=True) for r in range(1, N + 1)]
+        acks = Publisher(session, keys.robot_ack(fl, 1), Ack, **kw)
+        cmds = Publisher(session, keys.robot_cmd(fl, "all"), RobotCommand, **kw)
+        events = Publisher(session, keys.events(fl, "load", "0"), Event, **kw)
+        sent = {"frames": 0, "truth": 0, "tel": 0, "acks": 0, "cmds": 0, "events": 0}
+        # 16 robots at full rate: 25 Hz frames, 50 Hz truth, 10 Hz telemetry each; here twice that
+        tick_hz, seconds = 100, 4.0
+        t_start = time.monotonic()
+        for k in range(int(tick_hz * seconds)):
+            t = clock.now()
+            if k % 2 == 0:
+                frames.put(PoseFrame(frame=sent["frames"], capture_time=t, period=0.02, processing_time=0.005,
+                                     poses=[RobotPose(id=r, x=0.1 * r, y=0.0, theta=0.0) for r in range(1, N + 1)]))
+                sent["frames"] += 1
+            truth.put(GroundTruth(t=t, bodies=[Body(robot=r, x=0.1 * r, y=0.0, theta=0.0, v=0.2, omega=0.0)
+                                               for r in range(1, N + 1)]))
+            sent["truth"] += 1
+            if k % 5 == 0:
+                for p in tel:
+                    p.put(_telemetry(int(p.key.split("/")[-2]), t))
+                    sent["tel"] += 1
+            if k % 50 == 0:
+                cmds.put(RobotCommand(cmd_id=k + 1, action="estop"))
+                acks.put(Ack(cmd_id=k + 1, robot=1, ok=True, state="ESTOP"))
+                events.put(Event(level="info", text=f"tick {k}"))
+                sent["cmds"] += 1
+                sent["acks"] += 1
+                sent["events"] += 1
+            # pace the load like the fleet does: by the clock (a rate, not synchronisation)
+            time.sleep(max(0.0, t_start + (k + 1) / tick_hz - time.monotonic()))
+        rate = sent["frames"] / (time.monotonic() - t_start)
+    finally:
+        close_session(session, timeout=1.0)
+    os.kill(rec.pid, signal.SIGTERM)  # the recorder writes what it has queued, then exits
+    out, _ = rec.communicate(timeout=20)
+    assert rec.returncode == 0, out.decode()[-2000:]
+    assert rate > 45, rate  # the load really was twice the fleet's 25 Hz
+    engine = db.connect(url, create=False)
+    assert count(engine, "pose_frames") == sent["frames"]
+    assert count(engine, "poses") == N * sent["frames"]
+    assert count(engine, "truth") == N * sent["truth"]
+    assert count(engine, "telemetry") == sent["tel"]
+    assert count(engine, "commands") == sent["cmds"]
+    assert count(engine, "acks") == sent["acks"]
+    assert count(engine, "events") == sent["events"]
+    with engine.connect() as conn:
+        fr = [r[0] for r in conn.execute(select(db.pose_frames.c.frame).order_by(db.pose_frames.c.frame))]
+    assert fr == list(range(sent["frames"]))
+
+
+def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router: Router, tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    url = f"sqlite:///{tmp_path / 'lab.db'}"
+    engine = db.connect(url)
+    settings = BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet)
+    clock = LabClock()
+    pub_node = ServiceNode("localizer", settings=settings, clock=clock, heartbeat=False)
+    node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
+    try:
+        rec = Recorder(node, engine, "rg")
+        node.announce()
+        pub = pub_node.publisher(keys.poses(router.fleet), PoseFrame, block=True)
+
+        def publish(first: int, n: int, t0: float) -> None:
+            for k in range(first, first + n):
+                pub.put(PoseFrame(frame=k, capture_time=t0 + 0.04 * k, period=0.04, processing_time=0.004,
+                                  poses=[RobotPose(id=1, x=0.0, y=0.0, theta=0.0)]))
+
+        def wait_queued(n: int) -> None:
+            sub = rec.subs["pose_frames"]
+            deadline = time.monotonic() + 5
+            while len(sub._queue) < n and time.monotonic() < deadline:
+                sub.wait_newer(sub.version, 0.2)
+
+        publish(0, 20, 100.0)
+        wait_queued(20)
+        real_begin = engine.begin
+        calls = {"n": 0}
+
+        def failing_begin():  # noqa: ANN202
+            calls["n"] += 1
+            raise RuntimeError("database is locked")
+
+        monkeypatch.setattr(engine, "begin", failing_begin)
+        with pytest.raises(RuntimeError):
+            rec.flush()
+        monkeypatch.setattr(engine, "begin", real_begin)
+        assert calls["n"] == 1 and count(engine, "pose_frames") == 0
+        assert rec.flush() == 40  # 20 frames + 20 poses: what the failed transaction held
+        assert count(engine, "pose_frames") == 20
+        node.close()
+
+        # a new recorder into the same run: the time between is a gap
+        node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
+        rec = Recorder(node, engine, "rg")
+        node.announce()
+        publish(100, 5, 100.0)
+        wait_queued(5)
+        rec.flush()
+        with engine.connect() as conn:
+            gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
+        assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 100))]
+        assert count(engine, "runs") == 1
+    finally:
+        node.close()
+        pub_node.close()

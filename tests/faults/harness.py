@@ -1,0 +1,123 @@
+"""Runs of the live fleet under faults, and what the run's database says about them.
+
+A run is ``lab chaos`` in-process (:func:`services.console.demo.run_demo`): router, localizer,
+three robot agents, recorder as separate processes on loopback, the scenario ``faults_3_circle``,
+a fault spec in every service's ``LAB_FAULTS``, timed actions (kill, restart, cut a link) during
+the run.  Measurements come from the recorder's database: state transitions (events, stamped at
+the control tick), ground truth, telemetry, heartbeats' counters.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from rich.console import Console as RichConsole
+from sqlalchemy import Engine, select
+
+from services.console import db
+from services.console.analysis import Run, load_run
+from services.console.demo import Action, DemoOptions, DemoResult, LiveContext, run_demo
+
+REPO = Path(__file__).resolve().parents[2]
+SCENARIO = REPO / "scenarios" / "faults_3_circle.yaml"
+IDS = (1, 2, 3)
+RESULTS = Path(__file__).resolve().parent / "results"  # measured figures, one JSON per test (git-ignored)
+
+
+@dataclass
+class ChaosRun:
+    result: DemoResult
+    output: str
+    engine: Engine
+    run: Run
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        assert self.result.summary is not None, self.output[-3000:]
+        return self.result.summary
+
+    def transitions(self) -> list[tuple[float, int, str, str]]:
+        """(lab time, robot, old state, new state), in time order."""
+        ev = db.events
+        with self.engine.connect() as conn:
+            rows = conn.execute(select(ev.c.fields).where(ev.c.run == self.run.run, ev.c.text.like("robot %: % -> %"))
+                                .order_by(ev.c.stamp)).all()
+        return [(float(f["t"]), int(f["robot"]), str(f["old"]), str(f["new"])) for (f,) in rows]
+
+    def entered(self, robot: int, state: str, after: float = -np.inf) -> float | None:
+        """Lab time ``robot`` first entered ``state`` at or after ``after``."""
+        for t, r, _old, new in self.transitions():
+            if r == robot and new == state and t >= after:
+                return t
+        return None
+
+    def stopped_at(self, robot: int, after: float, speed: float = 0.01) -> float | None:
+        """First ground-truth time at or after ``after`` when ``robot`` moves slower than ``speed``
+        (linear, m/s) and turns slower than 10 speed (rad/s)."""
+        s = self.run.robots[robot]
+        ok = (s.truth_t >= after) & (np.abs(s.truth_vel[:, 0]) < speed) & (np.abs(s.truth_vel[:, 1]) < 10 * speed)
+        idx = np.flatnonzero(ok)
+        return float(s.truth_t[idx[0]]) if idx.size else None
+
+    def counters(self) -> dict[str, int]:
+        return dict(self.summary["counters"])
+
+    def instance_counters(self, service: str, instance: str) -> dict[str, int]:
+        """The last heartbeat counters of one service instance (e.g. ``robot_agent``, ``"2"``)."""
+        st = db.service_stats
+        with self.engine.connect() as conn:
+            row = conn.execute(select(st.c.counters).where(st.c.run == self.run.run, st.c.service == service,
+                                                           st.c.instance == instance)
+                               .order_by(st.c.stamp.desc())).first()
+        return dict(row[0]) if row else {}
+
+    def action_time(self, name: str) -> float:
+        """Lab time of the first action whose name starts with ``name``."""
+        for t, what in self.result.log:
+            if what.startswith(name):
+                return t
+        raise KeyError(name)
+
+
+def heartbeat_after(ctx: LiveContext, service: str, instances: list[str], t_lab: float,
+                    timeout: float = 3.0) -> dict[str, dict[str, int]]:
+    """The counters of the first heartbeat of each instance stamped after lab time ``t_lab``."""
+    deadline = time.monotonic() + timeout
+    got: dict[str, dict[str, int]] = {}
+    version = 0
+    while len(got) < len(instances) and time.monotonic() < deadline:
+        for env in ctx.monitor.stats.latest_per_key().values():
+            b = env.body
+            if b.service == service and b.instance in instances and env.stamp > t_lab and b.instance not in got:
+                got[b.instance] = dict(b.counters)
+        version = ctx.monitor.stats.wait_newer(version, 0.2)
+    assert len(got) == len(instances), f"no heartbeat after {t_lab} from {set(instances) - set(got)}"
+    return got
+
+
+def chaos(tmp_path: Path, faults: dict[str, Any] | None = None, duration: float = 12.0,
+          actions: list[Action] | None = None, **kw: Any) -> ChaosRun:
+    out = RichConsole(file=io.StringIO(), width=160, force_terminal=False)
+    opts = DemoOptions(duration=duration, scenario=kw.pop("scenario", SCENARIO), port=kw.pop("port", 0), rerun="off",
+                       recordings=tmp_path, live=False, settle=kw.pop("settle", 4.0),
+                       faults=yaml.safe_dump(faults) if faults else "", camera=kw.pop("camera", "ideal"),
+                       actions=list(actions or []), **kw)
+    res = run_demo(opts, out)
+    text = out.file.getvalue()  # type: ignore[attr-defined]
+    assert res.db_url, text[-3000:]
+    engine = db.connect(res.db_url, create=False)
+    return ChaosRun(res, text, engine, load_run(engine, res.run_id))
+
+
+def report(name: str, figures: dict[str, Any]) -> None:
+    """Keep the measured figures of a test (printed with ``-s``, and written to tests/faults/results)."""
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{name}.json").write_text(json.dumps(figures, indent=1, default=float))
+    print(f"\n[{name}] " + json.dumps(figures, default=float))

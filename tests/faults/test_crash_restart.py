@@ -1,0 +1,146 @@
+"""kill -9 mid-formation: a robot agent (the others keep formation and see it go; restarted, it
+rejoins its slot), the localizer (every robot stops; restarted, they resume), the router (the
+services reconnect by themselves)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from protocol import keys
+from services.console.commands import scenario_task
+from services.console.demo import Action, LiveContext
+from tests.faults.harness import chaos, report
+
+pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
+
+
+def _children(pid: int) -> list[tuple[int, str]]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
+                if int(stat[1]) == pid:
+                    out.append((int(d.name), (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()))
+            except OSError:
+                continue
+    return out
+
+
+def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: Path) -> None:
+    marks: dict[str, float] = {}
+
+    def kill_robot3(ctx: LiveContext) -> None:
+        host = ctx.fleet.children["robots"].proc.pid
+        (pid,) = [p for p, cmd in _children(host) if "--robots 3 " in cmd + " "]
+        token = keys.alive(ctx.console.fleet, "robot_agent", "3")
+        t = time.monotonic()
+        os.kill(pid, signal.SIGKILL)
+        marks["kill"] = ctx.console.clock.now()
+        assert ctx.monitor.presence.wait_until(lambda a: token not in a, 5.0), "robot 3 still live"
+        marks["seen_gone_s"] = time.monotonic() - t
+
+    def restart_robot3(ctx: LiveContext) -> None:
+        ctx.fleet.spawn_extra("robot3", "robots", [sys.executable, "-m", "services.robot_agent", "--robots", "3",
+                                                   "--per-process", "1"])
+        assert 3 in ctx.console.wait_for_robots([3], timeout=20.0)
+        marks["restart"] = ctx.console.clock.now()
+        res = ctx.console.send(lambda cid: scenario_task(cid, ctx.scenario, ctx.t0, [3]), [3])
+        assert res.ok, res  # it takes its slot in the running formation (same reference, same t0)
+
+    run = chaos(tmp_path, None, duration=26.0, per_process=1,
+                actions=[Action(6.0, "kill -9 robot 3", kill_robot3), Action(10.0, "restart robot 3", restart_robot3)])
+    out = run.output
+    assert run.result.task is not None and run.result.task.ok, out[-3000:]
+    assert run.result.crashed == {}, run.result.crashed
+    s = run.summary
+    for r in (1, 2):  # the others kept formation: never stopped, small errors
+        assert run.entered(r, "STALE", after=marks["kill"]) is None, run.transitions()
+        m = s["robots"][str(r)]
+        assert m["max_position_error_m"] < 0.02 and m["converged"], m
+    assert marks["seen_gone_s"] < 2.5, marks  # the Zenoh lease (1 s) and the router's notice
+    e3 = run.run.robots[3]
+    e_pos, _ = e3.errors()
+    late = e3.t > e3.t[-1] - 3.0
+    assert e_pos[late].max() < 0.03, e_pos[late].max()  # back in its slot
+    assert not s["collision"]
+    report("kill_robot_agent", {"seen_gone_after_s": marks["seen_gone_s"],
+                                "others_max_error_mm": max(s["robots"][str(r)]["max_position_error_m"]
+                                                           for r in (1, 2)) * 1e3,
+                                "rejoined_final_error_mm": float(e_pos[-1]) * 1e3,
+                                "min_distance_m": s["min_robot_distance_m"]})
+
+
+def test_killing_the_localizer_stops_every_robot_and_a_restart_resumes_them(tmp_path: Path) -> None:
+    marks: dict[str, float] = {}
+
+    def kill(ctx: LiveContext) -> None:
+        marks["kill"] = ctx.console.clock.now()
+        ctx.fleet.kill("localizer", signal.SIGKILL)
+
+    def restart(ctx: LiveContext) -> None:
+        marks["restart"] = ctx.console.clock.now()
+        ctx.fleet.restart("localizer")
+        marks["live"] = ctx.console.clock.now()
+
+    run = chaos(tmp_path, None, duration=16.0,
+                actions=[Action(5.0, "kill -9 localizer", kill), Action(8.0, "restart localizer", restart)])
+    assert run.result.task is not None and run.result.task.ok, run.output[-3000:]
+    figures = {}
+    for r in (1, 2, 3):
+        t_stale = run.entered(r, "STALE", after=marks["kill"] - 0.1)
+        t_stop = run.stopped_at(r, after=marks["kill"])
+        t_run = run.entered(r, "RUN", after=marks["restart"])
+        assert t_stale is not None and t_stale - marks["kill"] < 0.2, (r, t_stale)
+        assert t_stop is not None and t_stop - marks["kill"] < 0.3, (r, t_stop)
+        assert t_run is not None, run.transitions()
+        figures[str(r)] = {"stale_after_ms": (t_stale - marks["kill"]) * 1e3,
+                           "standstill_after_ms": (t_stop - marks["kill"]) * 1e3,
+                           "resumed_after_restart_s": t_run - marks["restart"]}
+    s = run.summary
+    assert s["converged"] and not s["collision"], s["robots"]
+    report("kill_localizer", figures)
+
+
+def test_the_services_reconnect_to_a_restarted_router(tmp_path: Path) -> None:
+    marks: dict[str, float] = {}
+
+    def kill(ctx: LiveContext) -> None:
+        marks["kill"] = ctx.console.clock.now()
+        ctx.fleet.kill("router", signal.SIGKILL)
+
+    def restart(ctx: LiveContext) -> None:
+        ctx.fleet.restart("router", wait_live=False)
+        ctx.fleet._wait_port(ctx.fleet.children["router"].spec)
+        marks["restart"] = ctx.console.clock.now()
+        names = ("localizer", "recorder", "robots")
+        t = time.monotonic()
+        assert ctx.monitor.presence.wait_until(
+            lambda a: all(any(f"/alive/{n}/" in k for k in a) for n in names), 15.0), ctx.monitor.presence.alive()
+        marks["services_back_s"] = time.monotonic() - t
+
+    run = chaos(tmp_path, None, duration=18.0,
+                actions=[Action(5.0, "kill -9 router", kill), Action(7.0, "restart router", restart)])
+    assert run.result.task is not None and run.result.task.ok, run.output[-3000:]
+    assert run.result.crashed == {}, run.result.crashed
+    # the robots stopped without poses and ran again once the router was back, no restart of theirs.
+    # (the robots are clients of the router: what they published while it was down is lost, the
+    # STALE -> RUN transition after it says where they were)
+    back: dict[int, float] = {}
+    for r in (1, 2, 3):
+        resumed = [t for t, rr, old, new in run.transitions() if rr == r and old == "STALE" and new == "RUN"
+                   and t > marks["kill"]]
+        assert resumed, run.transitions()
+        back[r] = resumed[0] - marks["restart"]
+        assert back[r] < 10.0, back
+    assert run.result.estop is not None and run.result.estop.ok  # the console's session reconnected too
+    s = run.summary
+    assert s["converged"] and not s["collision"], s["robots"]
+    report("kill_router", {"services_live_again_s": marks["services_back_s"],
+                           "robots_running_again_s": max(back.values())})
