@@ -58,6 +58,22 @@ class ChaosRun:
                 return t
         return None
 
+    def spells(self, robot: int, state: str, after: float = -np.inf) -> list[float]:
+        """Durations (s) of each stay of ``robot`` in ``state`` that began at or after ``after``;
+        a stay still open at the end of the run counts up to the last transition seen."""
+        out: list[float] = []
+        began: float | None = None
+        trans = [tr for tr in self.transitions() if tr[1] == robot]
+        for t, _r, old, new in trans:
+            if new == state and t >= after:
+                began = t
+            elif old == state and began is not None:
+                out.append(t - began)
+                began = None
+        if began is not None:
+            out.append(trans[-1][0] - began)
+        return out
+
     def stopped_at(self, robot: int, after: float, speed: float = 0.01) -> float | None:
         """First ground-truth time at or after ``after`` when ``robot`` moves slower than ``speed``
         (linear, m/s) and turns slower than 10 speed (rad/s)."""
