@@ -2,14 +2,20 @@
 # local processes: it reads this file, interpolates ${VAR:-default} with its own values (loopback
 # endpoints, a free router port, the run id) and runs each `command` with `python` = its own
 # interpreter.  tests/console/test_compose.py keeps the two in step.
+#
+# Access control is on here by default: the router applies protocol/secure/router.json5
+# (user/password for every session; only the console may command robots and rigs, only the
+# localizer may publish poses), so every service is a client of the router and has its identity.
+# `lab up` runs without it unless `--secure` (LAB_SECURE=0: no router rules, identities unused).
 name: mechalab
 
 x-lab-env: &lab-env
   LAB_FLEET: ${LAB_FLEET:-lab}
-  LAB_ZENOH_MODE: ${LAB_ZENOH_MODE:-peer}
+  LAB_ZENOH_MODE: ${LAB_ZENOH_MODE:-client}
   LAB_ZENOH_CONNECT: ${LAB_ZENOH_CONNECT:-tcp/router:7447}
   LAB_ZENOH_LISTEN: ${LAB_ZENOH_LISTEN:-tcp/0.0.0.0:0}
   LAB_ZENOH_CONFIG: ${LAB_ZENOH_CONFIG:-}
+  LAB_SECURE: ${LAB_SECURE:-1}
   LAB_TIME_SCALE: ${LAB_TIME_SCALE:-1}
   LAB_EPOCH: ${LAB_EPOCH:-0}
   LAB_RUN_ID: ${LAB_RUN_ID:-compose}
@@ -44,13 +50,19 @@ services:
   localizer:
     <<: *lab-service
     command: ["python", "-m", "services.localizer"]
-    environment: *lab-env
+    environment:
+      <<: *lab-env
+      LAB_ZENOH_USER: localizer
+      LAB_ZENOH_PASSWORD: ${LAB_PW_LOCALIZER:-localizer-lab-secret}
     depends_on: [router]
 
   robots:
     <<: *lab-service
     command: ["python", "-m", "services.robot_agent", "--robots", "${LAB_ROBOTS:-1-4}"]
-    environment: *lab-env
+    environment:
+      <<: *lab-env
+      LAB_ZENOH_USER: robot
+      LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
     depends_on: [router]
 
   recorder:
@@ -58,17 +70,25 @@ services:
     command: ["python", "-m", "services.console.recorder"]
     environment:
       <<: *lab-env
+      LAB_ZENOH_USER: recorder
+      LAB_ZENOH_PASSWORD: ${LAB_PW_RECORDER:-recorder-lab-secret}
       LAB_DB: ${LAB_DB:-}
     depends_on: [router]
 
   heli:
     <<: *lab-service
     command: ["python", "-m", "services.heli"]
-    environment: *lab-env
+    environment:
+      <<: *lab-env
+      LAB_ZENOH_USER: rig
+      LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
     depends_on: [router]
 
   pkm:
     <<: *lab-service
     command: ["python", "-m", "services.pkm"]
-    environment: *lab-env
+    environment:
+      <<: *lab-env
+      LAB_ZENOH_USER: rig
+      LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
     depends_on: [router]

@@ -76,11 +76,15 @@ class BusSettings:
     shared_memory: bool = False
     lease_ms: int = 1000  # Zenoh's default is 10 s; 1 s lets a partition show within ~1 s
     config_file: Path | None = None
+    user: str | None = None  # usrpwd identity, for a router with access control (LAB_ZENOH_USER)
+    password: str | None = None
     fleet: str = "lab"
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> BusSettings:
-        """``LAB_ZENOH_{MODE,CONNECT,LISTEN,MULTICAST,SHM,LEASE_MS,CONFIG}`` and ``LAB_FLEET``."""
+        """``LAB_ZENOH_{MODE,CONNECT,LISTEN,MULTICAST,SHM,LEASE_MS,CONFIG,USER,PASSWORD}``, ``LAB_SECURE``
+        and ``LAB_FLEET``.  The identity (user, password) is used only when ``LAB_SECURE`` is on
+        (the default): a router without authentication refuses sessions that offer one."""
         env = dict(os.environ) if env is None else env
         s = cls()
         if "LAB_ZENOH_MODE" in env:
@@ -109,6 +113,10 @@ class BusSettings:
             if not path.is_file():
                 raise ConfigError(f"LAB_ZENOH_CONFIG={str(path)!r}: no such file")
             s = replace(s, config_file=path)
+        if env.get("LAB_ZENOH_USER") and _flag(env.get("LAB_SECURE", "1"), "LAB_SECURE"):
+            if not env.get("LAB_ZENOH_PASSWORD"):
+                raise ConfigError("LAB_ZENOH_USER is set but LAB_ZENOH_PASSWORD is not")
+            s = replace(s, user=env["LAB_ZENOH_USER"], password=env["LAB_ZENOH_PASSWORD"])
         if "LAB_FLEET" in env:
             from protocol.keys import chunk
 
@@ -118,6 +126,14 @@ class BusSettings:
     def to_config(self) -> zenoh.Config:
         """The Zenoh config: the json5 file (if any) as base, our settings on top."""
         conf = zenoh.Config.from_file(str(self.config_file)) if self.config_file else zenoh.Config()
+        if self.config_file:  # a credentials dictionary named relative to the config file
+            dict_file = json.loads(conf.get_json("transport/auth/usrpwd/dictionary_file"))
+            if dict_file and not Path(dict_file).is_absolute():
+                conf.insert_json5("transport/auth/usrpwd/dictionary_file",
+                                  json.dumps(str((self.config_file.parent / dict_file).resolve())))
+        if self.user:
+            conf.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            conf.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password))
         conf.insert_json5("mode", json.dumps(self.mode))
         if self.mode != "router" or self.connect != (DEFAULT_ROUTER,):
             conf.insert_json5("connect/endpoints", json.dumps([e for e in self.connect if e]))
@@ -203,6 +219,10 @@ def _decode_shared(payload: bytes, msg_type: type[Message] | tuple[type[Message]
     process hosts, each with its own subscription to the pose broadcast) share one decode of the
     same payload.  Envelopes and bodies are immutable.  Bad bytes raise every time (not cached)."""
     return decode(payload, msg_type)
+
+
+# The lab router's access-control config (``LAB_SECURE=1`` and no LAB_ZENOH_CONFIG of its own).
+ROUTER_CONFIG = Path(__file__).resolve().parent / "secure" / "router.json5"
 
 
 # --- publisher -----------------------------------------------------------------------------------

@@ -3,8 +3,9 @@
 A Python Zenoh session in router mode, so no separate binary is needed.  It listens on
 ``LAB_ROUTER_LISTEN`` (default ``tcp/127.0.0.1:7447``; comma-separated for several), connects to
 other routers in ``LAB_ROUTER_CONNECT`` (none by default), declares its own liveliness token and
-publishes a heartbeat like every service.  An access-control config (``LAB_ZENOH_CONFIG``, a
-json5 file) is applied here, where every peer's traffic passes.
+publishes a heartbeat like every service.  With ``LAB_SECURE=1`` it applies
+``protocol/secure/router.json5`` (or the json5 in ``LAB_ZENOH_CONFIG``): user/password for every
+session and the lab's access-control rules, applied here where every client's traffic passes.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import logging
 import os
 from dataclasses import replace
 
-from protocol.bus import BusSettings, _endpoints
+from protocol.bus import ROUTER_CONFIG, BusSettings, _endpoints, _flag
 from protocol.errors import ConfigError
 from protocol.node import ServiceNode, setup_logging
 
@@ -27,7 +28,10 @@ def router_settings(env: dict[str, str] | None = None, listen: str | None = None
                                                                              "LAB_ZENOH_LISTEN")})
     listen_eps = _endpoints(listen or env.get("LAB_ROUTER_LISTEN", "tcp/127.0.0.1:7447"), "LAB_ROUTER_LISTEN")
     connect_eps = _endpoints(env.get("LAB_ROUTER_CONNECT", ""), "LAB_ROUTER_CONNECT")
-    return replace(base, mode="router", listen=listen_eps, connect=connect_eps)
+    s = replace(base, mode="router", listen=listen_eps, connect=connect_eps)
+    if s.config_file is None and _flag(env.get("LAB_SECURE", "0"), "LAB_SECURE"):
+        s = replace(s, config_file=ROUTER_CONFIG)  # usrpwd + access control for everyone
+    return s
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -29,7 +29,7 @@ from protocol.gains import GAINS, LIMITS, validate_limits
 from protocol.messages import RobotCommand, Task
 from protocol.references import REFERENCE_PARAMS, validate_reference_params
 from services.console.commands import Console, SendResult, formation_offsets, task_command
-from services.console.launcher import Fleet, LaunchError, LaunchOptions
+from services.console.launcher import Fleet, LaunchError, LaunchOptions, credentials
 from services.console.status import collect_status
 from services.console.views import ack_table, status_view, summary_tables
 
@@ -89,6 +89,8 @@ def up(
     rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "save",
     quiet: Annotated[bool, typer.Option(help="do not echo service logs (kept in recordings/<run>/logs)")] = False,
     recordings: Annotated[Path, typer.Option(help="directory of runs")] = Path("recordings"),
+    secure: Annotated[bool, typer.Option(help="router access control (protocol/secure/router.json5): every "
+                                              "service authenticates; only the console commands robots")] = False,
 ) -> None:
     """Start the router and every service of compose.yaml as local processes."""
     if scenario is not None and not scenario.is_file():
@@ -96,7 +98,11 @@ def up(
     n: int | str = int(robots) if robots.isdigit() else robots
     opts = LaunchOptions(robots=n, scenario=scenario, port=port, fleet=fleet, only=tuple(only or ()),
                          without=tuple(without or ()), time_scale=time_scale, rerun=rerun, echo_logs=not quiet,
-                         recordings=recordings)
+                         recordings=recordings, secure=secure)
+    if secure:
+        user, password = credentials("console")
+        typer.echo(f"[lab] secure: commands need the console identity: export LAB_ZENOH_USER={user} "
+                   f"LAB_ZENOH_PASSWORD={password}")
     try:
         opts.robot_spec()
         code = run_fleet(opts, for_)
@@ -729,6 +735,7 @@ def chaos(
     recordings: RecOpt = Path("recordings"),
     live: Annotated[bool, typer.Option(help="show the live table")] = True,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the summary JSON here too")] = None,
+    secure: Annotated[bool, typer.Option(help="with the router's access control on")] = False,
 ) -> None:
     """Run a scenario on the live fleet under a fault spec; print converged or not, least distances,
     stops, and what was lost or rejected where."""
@@ -744,9 +751,15 @@ def chaos(
         raise fail(f"--link {link!r}: must be rs232 or cc2500")
     if not 1 <= for_ <= 3600:
         raise fail(f"--for {for_}: must be in [1, 3600] s")
+    from protocol.faults import faults_from_env
+
+    try:
+        faults_from_env({"LAB_FAULTS": faults})
+    except ConfigError as exc:
+        raise fail(f"--faults: {str(exc).removeprefix('LAB_FAULTS: ')}") from None
     try:
         res = run_demo(DemoOptions(duration=for_, scenario=scenario, port=port, rerun=rerun, recordings=recordings,
-                                   live=live, faults=faults, camera=camera, link=link), console)
+                                   live=live, faults=faults, camera=camera, link=link, secure=secure), console)
     except ConfigError as exc:
         raise fail(str(exc)) from None
     if json_out is not None and res.summary is not None:

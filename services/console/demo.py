@@ -14,7 +14,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from protocol.scenario import load_scenario
 from services.console import db
 from services.console.analysis import load_run
 from services.console.commands import Console, SendResult, scenario_task
-from services.console.launcher import Fleet, LaunchError, LaunchOptions
+from services.console.launcher import Fleet, LaunchError, LaunchOptions, credentials
 from services.console.recorder import resolve_url
 from services.console.status import StatusMonitor
 from services.console.summary import summarize
@@ -55,6 +55,7 @@ class DemoOptions:
     start_in: float = 1.0  # [s] the reference starts this long after the task is sent
     live: bool = True  # the live table
     extra_env: dict[str, str] = field(default_factory=dict)
+    secure: bool = False  # the router's access control on; the console uses its identity
     faults: str = ""  # a fault spec (YAML text or file) for every service: LAB_FAULTS
     camera: str | None = None  # LAB_CAMERA: rendered (default) | ideal
     link: str | None = None  # LAB_LINK: rs232 (default) | cc2500
@@ -131,7 +132,8 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
         if value is not None:
             env[name] = value
     lopts = LaunchOptions(robots=opts.robots or format_id_ranges(ids), scenario=opts.scenario, port=opts.port,
-                          rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env)
+                          rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env,
+                          secure=opts.secure)
     say: Callable[[str], None] = lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
     fleet = Fleet(lopts, out=say)
     result = DemoResult(code=1, run_id=fleet.run_id)
@@ -145,6 +147,9 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
         if opts.after_start is not None:
             opts.after_start(fleet)
         settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=lopts.fleet)
+        if opts.secure:
+            user, password = credentials("console")
+            settings = replace(settings, user=user, password=password)
         con = Console(settings, sender="demo", faults=faults_from_env({"LAB_FAULTS": opts.faults}))
         mon = StatusMonitor(con.session, lopts.fleet, con.clock)
         frame = _wait_camera(con.session, lopts.fleet, con.clock, ids, timeout=15.0)

@@ -18,12 +18,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO
 
 from protocol import keys
-from protocol.bus import BusSettings, Presence, close_session, open_session
+from protocol.bus import ROUTER_CONFIG, BusSettings, Presence, close_session, open_session
 from protocol.errors import ConfigError
 from protocol.keys import parse_id_ranges
 from protocol.recording import new_run_id
@@ -32,6 +32,25 @@ from services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, lo
 __all__ = ["Fleet", "LaunchError", "LaunchOptions", "free_port"]
 
 ROUTER = "router"
+CREDENTIALS = ROUTER_CONFIG.parent / "credentials.txt"
+
+
+def all_credentials() -> dict[str, str]:
+    """user -> password, from the router's credentials dictionary (``user:password`` lines)."""
+    out = {}
+    for line in CREDENTIALS.read_text().splitlines():
+        name, sep, pw = line.partition(":")
+        if sep and name.strip():
+            out[name.strip()] = pw.strip()
+    return out
+
+
+def credentials(user: str) -> tuple[str, str]:
+    """(user, password) of one identity of the shipped credentials dictionary."""
+    creds = all_credentials()
+    if user not in creds:
+        raise ConfigError(f"{CREDENTIALS}: no identity {user!r}")
+    return user, creds[user]
 
 
 class LaunchError(RuntimeError):
@@ -73,6 +92,7 @@ class LaunchOptions:
     extra_env: dict[str, str] = field(default_factory=dict)
     echo_logs: bool = True
     compose_file: Path = COMPOSE_FILE
+    secure: bool = False  # router with usrpwd + access control; every service its identity, a client
 
     def robot_spec(self) -> str:
         if isinstance(self.robots, int):
@@ -140,6 +160,13 @@ class Fleet:
                 "PYTHONUNBUFFERED": "1",
             }
         )
+        # secure: the router applies protocol/secure/router.json5 and every session is its client
+        # (peers meshing directly would bypass the router's rules); otherwise no router config
+        v["LAB_SECURE"] = "1" if self.opts.secure else "0"
+        for user, password in all_credentials().items():  # compose.yaml's ${LAB_PW_<USER>}
+            v[f"LAB_PW_{user.upper()}"] = password
+        if self.opts.secure:
+            v["LAB_ZENOH_MODE"] = "client"
         v.update(self.opts.extra_env)
         return v
 
@@ -180,6 +207,9 @@ class Fleet:
             for spec in specs[1:]:
                 self._spawn(spec)
             settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{self.port}",), fleet=self.opts.fleet)
+            if self.opts.secure:  # the launcher only watches liveliness: a guest
+                user, password = credentials("guest")
+                settings = replace(settings, user=user, password=password)
             self._session = open_session(settings)
             self.presence = Presence(self._session, keys.alive(self.opts.fleet, "*", "*"),
                                      on_change=self._on_presence)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import pytest
 from typer.testing import CliRunner
 
@@ -130,3 +132,38 @@ def test_offline_commands_name_the_runs_a_database_has(tmp_path) -> None:  # noq
     assert "run 'run-b' is not in" in res.output and "recorded runs: run-a" in " ".join(res.output.split())
     res = runner.invoke(app, ["report", "run-a", "--db", str(tmp_path / "lab.db")])
     assert res.exit_code == 1 and "has no robot data" in res.output
+
+
+# --- lab chaos -------------------------------------------------------------------------------------
+CHAOS_SCENARIO = "scenarios/faults_3_circle.yaml"
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["chaos", "nope.yaml", "--faults", "rules: []"], "no such scenario file"),
+    (["chaos", CHAOS_SCENARIO], "Missing option '--faults'"),
+    (["chaos", CHAOS_SCENARIO, "--faults", "rules: [{key: 'lab/*/poses', loss: 2}]"], "loss"),
+    (["chaos", CHAOS_SCENARIO, "--faults", "rules: [unclosed"], "--faults: not valid YAML"),
+    (["chaos", CHAOS_SCENARIO, "--faults", "rules: []", "--camera", "fisheye"], "must be rendered or ideal"),
+    (["chaos", CHAOS_SCENARIO, "--faults", "rules: []", "--link", "wifi"], "must be rs232 or cc2500"),
+    (["chaos", CHAOS_SCENARIO, "--faults", "rules: []", "--for", "0"], "must be in [1, 3600]"),
+])
+def test_chaos_refuses_bad_input_before_starting_anything(args: list[str], needle: str) -> None:
+    res = runner.invoke(app, args)
+    assert res.exit_code != 0
+    assert needle in " ".join(res.output.split()), res.output
+
+
+@pytest.mark.live
+@pytest.mark.timeout(120)
+def test_chaos_runs_a_scenario_under_faults_and_prints_and_writes_the_figures(tmp_path: Path) -> None:
+    out = tmp_path / "summary.json"
+    spec = "{seed: 3, rules: [{key: 'lab/*/poses', receiver: 'robot_agent.*', loss: 0.1}]}"
+    res = runner.invoke(app, ["chaos", CHAOS_SCENARIO, "--faults", spec, "--for", "6", "--no-live",
+                              "--recordings", str(tmp_path), "--json", str(out), "--camera", "ideal"])
+    text = " ".join(res.output.split())
+    assert res.exit_code == 0, res.output[-3000:]
+    summary = json.loads(out.read_text())
+    assert summary["frames_lost"] == 0 and not summary["collision"]
+    c = summary["counters"]
+    assert 0.03 < c["poses.fault.loss.dropped"] / c["poses.fault.packets"] < 0.2, c  # the 10 % asked for
+    assert "min distance between robot centres" in text and "pose frames recorded / published" in text, text[-2000:]

@@ -119,3 +119,29 @@ def test_bad_compose_files(tmp_path: Path) -> None:
         load_compose(f)
     with pytest.raises(ConfigError, match="not found"):
         load_compose(tmp_path / "missing.yaml")
+
+
+def test_compose_identities_are_the_routers_and_the_acl_names_them() -> None:
+    """Every service of compose.yaml has an identity of the credentials dictionary, with its
+    password as the default; the ACL's subjects name only known identities."""
+    import json
+
+    import zenoh
+
+    from protocol.bus import ROUTER_CONFIG
+    from services.console.launcher import all_credentials
+
+    creds = all_credentials()
+    doc = yaml.safe_load(COMPOSE_FILE.read_text())
+    for name, svc in doc["services"].items():
+        if name == "router":
+            continue
+        env = svc["environment"]
+        user = env["LAB_ZENOH_USER"]
+        assert user in creds, (name, user)
+        assert env["LAB_ZENOH_PASSWORD"] == f"${{LAB_PW_{user.upper()}:-{creds[user]}}}", name
+    acl = json.loads(zenoh.Config.from_file(str(ROUTER_CONFIG)).get_json("access_control"))
+    assert acl["enabled"]
+    for subject in acl["subjects"]:
+        assert set(subject["usernames"]) <= set(creds), subject
+    assert "console" not in acl["subjects"][0]["usernames"] and "localizer" not in acl["subjects"][1]["usernames"]

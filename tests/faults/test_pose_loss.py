@@ -67,3 +67,19 @@ def test_a_one_second_blackout_stops_every_robot_then_they_resume(tmp_path: Path
     s = run.summary
     assert s["converged"] and not s["collision"], s["robots"]
     report("pose_blackout_1s", figures)
+
+
+@pytest.mark.soak
+@pytest.mark.timeout(400)
+def test_soak_formation_holds_for_two_minutes_under_burst_loss_and_jitter(tmp_path: Path) -> None:
+    """The long version (make soak): 120 s of Gilbert-Elliott bursts plus 50 +- 20 ms jitter."""
+    faults = {"seed": 5, "rules": [{"key": POSES, "receiver": "robot_agent.*",
+                                    "gemodel": [GE["p"], GE["r"]], "delay_ms": 50, "jitter_ms": 20,
+                                    "distribution": "normal"}]}
+    run = chaos(tmp_path, faults, duration=120.0)
+    s = run.summary
+    assert run.result.code == 0, run.output[-3000:]
+    assert s["converged"] and not s["collision"], s["robots"]
+    worst_max = max(m["max_position_error_m"] for m in s["robots"].values())
+    assert worst_max < 0.05, s["robots"]
+    report("soak_pose_burst_jitter_120s", {"max_mm": worst_max * 1e3, "min_distance_m": s["min_robot_distance_m"]})

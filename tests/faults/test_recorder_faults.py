@@ -1,0 +1,68 @@
+"""The recorder killed (-9) and restarted three times mid-run: SQLite's transactions keep the
+database whole (integrity check; every frame row has exactly the pose rows it announces), each
+time it was down is a row in ``gaps``, and the frames it missed are those inside the gaps — no
+others."""
+
+from __future__ import annotations
+
+import signal
+import sqlite3
+from pathlib import Path
+
+import pytest
+
+from services.console.demo import Action, LiveContext
+from tests.faults.harness import chaos, report
+
+pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
+
+KILLS = (4.0, 6.13, 8.27)  # lab seconds after the task; odd phases against the 0.25 s flush
+DOWN_S = 0.8
+
+
+def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_its_gaps(tmp_path: Path) -> None:
+    killed: list[float] = []
+
+    def kill(ctx: LiveContext) -> None:
+        killed.append(ctx.console.clock.now())
+        ctx.fleet.kill("recorder", signal.SIGKILL)
+
+    def restart(ctx: LiveContext) -> None:
+        ctx.fleet.restart("recorder")
+
+    actions = []
+    for at in KILLS:
+        actions += [Action(at, "kill -9 the recorder", kill), Action(at + DOWN_S, "restart the recorder", restart)]
+    run = chaos(tmp_path, None, duration=14.0, actions=actions)
+    assert run.result.task is not None and run.result.task.ok, run.output[-3000:]
+    assert run.result.crashed == {}, run.result.crashed
+    path = run.engine.url.database
+    assert path is not None
+    con = sqlite3.connect(path)
+    try:
+        assert con.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        torn = con.execute(
+            "SELECT f.frame, f.found, (SELECT count(*) FROM poses p WHERE p.run = f.run AND p.frame = f.frame"
+            " AND p.capture_time = f.capture_time) FROM pose_frames f WHERE f.run = ?"
+            " AND f.found != (SELECT count(*) FROM poses p WHERE p.run = f.run AND p.frame = f.frame"
+            " AND p.capture_time = f.capture_time)", (run.run.run,)).fetchall()
+        assert torn == [], torn[:5]
+        gaps = con.execute("SELECT start, \"end\", reason FROM gaps WHERE run = ? ORDER BY start",
+                           (run.run.run,)).fetchall()
+        frames = [t for (t,) in con.execute("SELECT capture_time FROM pose_frames WHERE run = ? ORDER BY capture_time",
+                                            (run.run.run,))]
+    finally:
+        con.close()
+    assert len(gaps) == len(KILLS), gaps
+    for (start, end, reason), t_kill in zip(gaps, killed, strict=True):
+        assert start <= t_kill + 0.3 and end >= t_kill + DOWN_S - 0.05, (start, end, t_kill)  # covers the outage
+        assert end - start < DOWN_S + 3.0, (start, end)  # and not much more (restart takes ~1-2 s)
+        assert "not running" in reason
+        assert not [t for t in frames if start < t < end], (start, end)
+    # what it missed is what fell in the gaps: 25 frames a second, a frame either side at most
+    in_gaps = sum((end - start) * 25.0 for start, end, _ in gaps)
+    lost = run.summary["frames_lost"]
+    assert abs(lost - in_gaps) <= 2 * len(gaps), (lost, in_gaps, gaps)
+    report("recorder_kill_restart", {"kills": len(KILLS), "gaps_s": [round(e - s, 3) for s, e, _ in gaps],
+                                     "frames_lost": lost, "frames_in_gaps_at_25hz": in_gaps,
+                                     "frames_recorded": run.summary["frames_recorded"], "torn_rows": len(torn)})
