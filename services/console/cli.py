@@ -454,6 +454,76 @@ def params_list() -> None:
         console.print(t)
 
 
+# --- lab heli ------------------------------------------------------------------------------------
+HELI_ACTIONS = ("reference", "start", "stop", "adapt", "gust", "reset")
+
+
+@app.command()
+def heli(
+    action: Annotated[str, typer.Argument(help="reference | start | stop | adapt | gust | reset")],
+    kind: Annotated[str, typer.Option(help="reference: setpoint | step | ramp | sine")] = "step",
+    elevation: Annotated[float, typer.Option(help="[rad] elevation set point (sine: its centre)")] = 0.0,
+    travel: Annotated[float, typer.Option(help="[rad] travel set point (sine: its centre)")] = 0.0,
+    amplitude: Annotated[tuple[float, float], typer.Option(help="[rad] sine amplitudes: elevation travel")] = (
+        0.0, 0.0),
+    period: Annotated[float, typer.Option(help="[s] sine period")] = 20.0,
+    rate: Annotated[tuple[float, float], typer.Option(help="[rad/s] ramp rates: elevation travel")] = (0.0, 0.0),
+    method: Annotated[str, typer.Option(help="adapt: off | de | integral | integral_dist")] = "integral",
+    torque: Annotated[float, typer.Option(help="[N m] gust torque on the travel axis")] = 0.0,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Command the helicopter rig and print its acknowledgement and state."""
+    from protocol.bus import Publisher, Subscriber, close_session, open_session
+    from protocol.messages import Ack, HeliCommand, HeliReference, HeliState
+    from services.console.commands import new_cmd_id
+
+    if action not in HELI_ACTIONS:
+        raise fail(f"action {action!r}: one of {', '.join(HELI_ACTIONS)}")
+    try:
+        ref = HeliReference(kind=kind, elevation=elevation, travel=travel, amplitude=list(amplitude),
+                            period=period, rate=list(rate)) if action == "reference" else None
+        cmd = HeliCommand(cmd_id=new_cmd_id(), action=action, reference=ref,
+                          adapt=method if action == "adapt" else None, gust=torque if action == "gust" else None)
+    except ValueError as exc:
+        raise fail(f"bad heli command: {exc}") from None
+    settings = _client_settings(router, fleet)
+    from protocol.clock import clock_from_env
+    from protocol.node import sync_clock
+
+    session = open_session(settings)
+    try:
+        clock = clock_from_env()
+        sync_clock(session, settings.fleet, clock, timeout=2.0)
+        acks = Subscriber(session, keys.rig_ack(settings.fleet, "heli"), Ack, receiver="lab", clock=clock,
+                          mode="queue", order="all")
+        states = Subscriber(session, keys.rig_state(settings.fleet, "heli"), HeliState, receiver="lab", clock=clock,
+                            mode="latest")
+        pub = Publisher(session, keys.rig_cmd(settings.fleet, "heli"), HeliCommand, sender="lab", clock=clock)
+        got = None
+        for _attempt in range(3):
+            pub.put(cmd)
+            deadline = time.monotonic() + 0.6
+            while got is None and time.monotonic() < deadline:
+                for env in acks.drain():
+                    if env.body.cmd_id == cmd.cmd_id:
+                        got = env.body
+                acks.wait_newer(0, 0.05)
+            if got is not None:
+                break
+        if got is None:
+            raise fail("no acknowledgement from the heli rig (is it running? lab status)")
+        typer.echo(f"heli: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
+        env = states.latest()
+        if env is not None:
+            b = env.body
+            typer.echo(f"  t {b.t:.2f} s  elevation {b.angles[0]:+.4f}  pitch {b.angles[1]:+.4f}  travel "
+                       f"{b.angles[2]:+.4f} rad  errors {b.error[0]:+.4f} {b.error[1]:+.4f} rad  voltages "
+                       f"{b.voltages[0]:+.2f} {b.voltages[1]:+.2f} V  adapt {b.adapt}")
+    finally:
+        close_session(session)
+
+
 # --- lab stop / joystick ------------------------------------------------------------------------
 @app.command()
 def stop(

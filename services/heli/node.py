@@ -1,25 +1,125 @@
-"""Service process of the 3-DOF helicopter rig: bus wiring only (skeleton: heartbeat and its nominal loop)."""
+"""Service process of the 3-DOF helicopter rig.
+
+Runs :class:`services.heli.rig.HeliRig` — the rig's 1 kHz controller and plant — in ticks of 20
+periods at 50 Hz of lab time, so the simulated loop keeps 1 kHz exactly whatever Python's
+scheduling does; publishes ``HeliState`` every tick and acknowledges every ``HeliCommand``
+(reference, start, stop, adapt, gust, reset) on ``rig/heli/ack``.  Logs to Rerun: angles against
+the model outputs, errors, voltages and the parameter estimates.
+"""
 
 from __future__ import annotations
 
 import logging
+from typing import Any
 
+import numpy as np
+
+from protocol import keys
 from protocol.errors import ConfigError
+from protocol.messages import Ack, HeliCommand, HeliState
 from protocol.node import ServiceNode, setup_logging
+from protocol.recording import start_recording
+from services.heli.model import DT, HeliPlant
+from services.heli.rig import HeliRig
 
 log = logging.getLogger("mechalab.heli")
-RATE_HZ = 1000.0  # [Hz] nominal loop rate
+TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·DT) = 20 control periods
+RATE_HZ = 1.0 / DT
+
+
+def rerun_blueprint() -> Any:
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(rrb.Vertical(
+        rrb.TimeSeriesView(origin="/heli/angles", name="angles vs model"),
+        rrb.TimeSeriesView(origin="/heli/error", name="errors e1, e2"),
+        rrb.TimeSeriesView(origin="/heli/voltage", name="motor voltages"),
+        rrb.TimeSeriesView(origin="/heli/params", name="parameter estimates"),
+    ))
+
+
+class HeliService:
+    def __init__(self, node: ServiceNode, rig: HeliRig | None = None) -> None:
+        self.node = node
+        self.rig = rig or HeliRig(HeliPlant())
+        fleet = node.fleet
+        self.cmds = node.subscriber(keys.rig_cmd(fleet, "heli"), HeliCommand, mode="queue", order="dedupe",
+                                    name="cmd")
+        self.ack = node.publisher(keys.rig_ack(fleet, "heli"), Ack)
+        self.state = node.publisher(keys.rig_state(fleet, "heli"), HeliState, express=False)
+        self.rec = start_recording("heli", blueprint=rerun_blueprint())
+        self.executed = 0
+        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "ctrl.singular": self.rig.ctrl.singular})
+
+    def command(self, c: HeliCommand) -> tuple[bool, str]:
+        rig = self.rig
+        if c.action == "reference":
+            assert c.reference is not None
+            rig.set_reference(c.reference)
+        elif c.action == "start":
+            rig.running = True
+        elif c.action == "stop":
+            rig.running = False
+        elif c.action == "adapt":
+            assert c.adapt is not None
+            rig.set_adapt(c.adapt)
+        elif c.action == "gust":
+            rig.plant.gust = float(c.gust or 0.0)
+        elif c.action == "reset":
+            p_guess = rig.ctrl.p.copy()
+            self.rig = HeliRig(HeliPlant(), p_guess=p_guess, adapt=rig.adapt)
+        return True, ""
+
+    def tick(self) -> HeliState:
+        for env in self.cmds.drain():
+            ok, why = self.command(env.body)
+            self.executed += 1
+            self.ack.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=self._mode(), reason=why))
+        rig = self.rig
+        rig.step(round(1.0 / (TICK_HZ * rig.dt)))
+        enc = rig.plant.encoders()
+        st = HeliState(t=rig.plant.t, mode=self._mode(), adapt=rig.adapt, angles=[float(a) for a in enc],
+                       rates=[float(r) for r in rig.rates.dq], voltages=[float(v) for v in rig.volts],
+                       reference=[float(y) for y in rig.model.output], error=[float(e) for e in rig.errors],
+                       params=[float(p) for p in rig.ctrl.p])
+        self.state.put(st)
+        if self.rec is not None:
+            self._log(st)
+        return st
+
+    def _mode(self) -> str:
+        return "running" if self.rig.running else "stopped"
+
+    def _log(self, st: HeliState) -> None:
+        import rerun as rr
+
+        from protocol.rerun_log import TIMELINE
+
+        rec = self.rec
+        rec.set_time(TIMELINE, duration=st.t)
+        for i, name in enumerate(("elevation", "pitch", "travel")):
+            rec.log(f"heli/angles/{name}", rr.Scalars(st.angles[i]))
+        rec.log("heli/angles/model_elevation", rr.Scalars(st.reference[0]))
+        rec.log("heli/angles/model_travel", rr.Scalars(st.reference[1]))
+        rec.log("heli/error", rr.Scalars(np.asarray(st.error)))
+        rec.log("heli/voltage", rr.Scalars(np.asarray(st.voltages)))
+        rec.log("heli/params", rr.Scalars(np.asarray(st.params)))
+
+    def run(self) -> None:
+        for _k, _t in self.node.rate_loop("tick", TICK_HZ):
+            self.tick()
 
 
 def main(argv: list[str] | None = None) -> int:
     setup_logging("heli")
     try:
-        node = ServiceNode("heli", handle_signals=True)
+        node = ServiceNode("heli", handle_signals=True, announce=False)
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    log.info("heli up")
-    for _k, _t in node.rate_loop("main", RATE_HZ):
-        pass
+    svc = HeliService(node)
+    node.announce()
+    log.info("heli up: 1 kHz rig loop in %d-period ticks at %.0f Hz", round(1 / (TICK_HZ * DT)), TICK_HZ)
+    svc.run()
     node.close()
     return 0

@@ -1,0 +1,107 @@
+"""The rig's real-time loop, free of I/O: plant, encoders, rate estimation, reference model,
+model-following controller and (optionally) online identification, at 1 kHz simulated time.
+
+The same object runs in the tests, in ``bench/heli_loop.py`` and in the service (which steps it
+20 periods per 50 Hz tick and publishes the state)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from protocol.messages import HeliReference
+from services.heli.control import ModelFollowing
+from services.heli.ident import Identifier
+from services.heli.model import DT, HeliPlant, voltages
+from services.heli.reference import ReferenceModel, command
+
+RATE_FILTER = 120.0  # [rad/s] bandwidth of the encoder rate estimator
+
+
+@dataclass
+class RateEstimator:
+    """Critically damped 2nd-order tracking filter on the encoder angles: rates without the
+    one-count-per-period noise of a raw difference."""
+
+    omega: float = RATE_FILTER
+    q: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dq: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    started: bool = False
+
+    def update(self, meas: np.ndarray, dt: float = DT) -> None:
+        if not self.started:
+            self.q, self.started = meas.copy(), True
+            return
+        w = self.omega
+        for _ in range(2):  # two half steps: stable well past w·dt = 0.1
+            h = dt / 2
+            ddq = w * w * (meas - self.q) - 2 * w * self.dq
+            self.dq = self.dq + h * ddq
+            self.q = self.q + h * self.dq
+
+
+class HeliRig:
+    def __init__(self, plant: HeliPlant | None = None, p_guess: np.ndarray | None = None, adapt: str = "off",
+                 dt: float = DT) -> None:
+        self.plant = plant or HeliPlant()
+        self.dt = dt
+        self.model = ReferenceModel(dt=dt)
+        p0 = self.plant.p.copy() if p_guess is None else np.asarray(p_guess, float)
+        self.ctrl = ModelFollowing(p0.copy())
+        self.ctrl.set_model(self.model.A, self.model.B)
+        self.rates = RateEstimator()
+        self.adapt = "off"
+        self.ident: Identifier | None = None
+        self.set_adapt(adapt, p0)
+        self.reference = HeliReference(kind="setpoint", elevation=0.0, travel=0.0)
+        self.t_ref = 0.0
+        self.ref_start = (0.0, 0.0)
+        self.running = True
+        self.u = (0.0, 0.0)
+        enc = self.plant.encoders()
+        self.model.reset(float(enc[0]), float(enc[2]))
+        self.rates.update(enc)
+
+    def set_adapt(self, method: str, p0: np.ndarray | None = None) -> None:
+        """off | de | integral | integral_dist (integral with disturbance terms)."""
+        if method not in ("off", "de", "integral", "integral_dist"):
+            raise ValueError(f"adapt {method!r}")
+        self.adapt = method
+        start = self.ctrl.p if p0 is None else p0
+        self.ident = None if method == "off" else Identifier(start, "de" if method == "de" else "integral",
+                                                             extended=method == "integral_dist", dt=self.dt)
+
+    def set_reference(self, ref: HeliReference, t: float | None = None) -> None:
+        self.reference = ref
+        self.t_ref = self.plant.t if t is None else t
+        self.ref_start = (float(self.model.output[0]), float(self.model.output[1]))
+
+    def state_estimate(self) -> np.ndarray:
+        return np.concatenate([self.rates.q, self.rates.dq])
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            enc = self.plant.encoders()
+            self.rates.update(enc, self.dt)
+            s = np.concatenate([enc, self.rates.dq])
+            um = command(self.reference, self.plant.t, self.t_ref, self.ref_start)
+            if self.running:
+                u1, u2 = self.ctrl(s, self.model.x, um)
+            else:
+                u1, u2 = 0.0, 0.0
+            vf, vb = voltages(u1, u2)
+            self.u = (vf + vb, vf - vb)  # what was applied, after saturation
+            if self.ident is not None and self.running:
+                self.ident.feed(enc, self.rates.dq, *self.u)
+                self.ctrl.p = self.ident.p
+                self.ctrl.dist = self.ident.disturbance
+            self.plant.step(vf, vb, self.dt)
+            self.model.step(um)
+            self.volts = (vf, vb)
+
+    @property
+    def errors(self) -> np.ndarray:
+        """[e1, e2]: model outputs minus the encoders' elevation and travel."""
+        enc = self.plant.encoders()
+        return np.array([self.model.x[0] - enc[0], self.model.x[4] - enc[2]])

@@ -1,0 +1,227 @@
+"""The helicopter rig: open-loop physics against hand calculation, the derived control law
+against finite differences and its imposed error dynamics, tracking with the true parameters,
+and the adaptive controllers from a 30 % wrong initial guess (the seed's finding, measured)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol.messages import HeliReference
+from services.heli.control import ModelFollowing, derive, hurwitz_gains
+from services.heli.model import ELEV_MIN, PITCH_STOP, HeliPhysics, HeliPlant, accelerations, hover_u1, wrong_params
+from services.heli.reference import ReferenceModel
+from services.heli.rig import HeliRig
+
+P = HeliPhysics().params()
+SINE = HeliReference(kind="sine", elevation=0.1, travel=0.0, amplitude=[0.1, 0.6], period=12.0)
+
+
+def test_parameters_and_hover_voltage_by_hand() -> None:
+    ph = HeliPhysics()
+    # p1 = (-(Mf+Mb) g La + Mc g Lc)/Je = (-1.38*9.81*0.62 + 1.69*9.81*0.44)/0.86
+    assert P[0] == pytest.approx((-1.38 * 9.81 * 0.62 + 1.69 * 9.81 * 0.44) / 0.86)
+    assert P[3] == pytest.approx(0.5 * 0.62 / 0.86) and P[9] == pytest.approx(-0.5 * 0.62 / 0.82)
+    assert P[4] == 0.0  # equal rotor masses: no pitch offset torque
+    assert hover_u1(P) == pytest.approx(3.54, abs=0.01)  # the reference's "u1 ≈ 3.5 V"
+    assert ph.J_e > 0
+    plant = HeliPlant(state=np.zeros(6))
+    u = hover_u1(plant.p)
+    for _ in range(2000):
+        plant.step(u / 2, u / 2)
+    assert np.abs(plant.state).max() < 1e-9  # hovers: nothing moves in 2 s
+
+
+def _period(signal: np.ndarray, dt: float) -> float:
+    z = np.flatnonzero((signal[:-1] < 0) & (signal[1:] >= 0))
+    return float(np.diff(z).mean() * dt)
+
+
+@pytest.mark.parametrize("axis, init, omega2", [(1, 0.05, -P[5]), (0, 0.03, -P[1])])
+def test_free_swing_periods_match_the_linearization(axis: int, init: float, omega2: float) -> None:
+    """Pitch about level: θ̈ ≈ p6 θ; elevation about 0 at hover thrust: ε̈ ≈ p2 ε (p1 cos ε and
+    the thrust cancel to first order).  Period 2π/√(−p)."""
+    s0 = np.zeros(6)
+    s0[axis] = init
+    plant = HeliPlant(state=s0)
+    u = hover_u1(plant.p)
+    xs = []
+    for _ in range(12000):
+        plant.step(u / 2, u / 2)
+        xs.append(plant.state[axis])
+    expected = 2 * np.pi / np.sqrt(omega2)
+    assert _period(np.array(xs), 1e-3) == pytest.approx(expected, rel=0.01), expected
+
+
+def test_stops_saturation_and_encoders() -> None:
+    plant = HeliPlant(state=np.zeros(6))
+    for _ in range(3000):
+        plant.step(24.0, -24.0)  # full pitch torque
+    assert abs(plant.state[1]) == pytest.approx(PITCH_STOP) and abs(plant.state[4]) < 1e-9
+    rest = HeliPlant()
+    for _ in range(500):
+        rest.step(0.0, 0.0)
+    assert rest.state[0] == pytest.approx(ELEV_MIN)  # on the table
+    high = HeliPlant(state=np.zeros(6))
+    high.step(100.0, 100.0)
+    low = HeliPlant(state=np.zeros(6))
+    low.step(24.0, 24.0)
+    assert np.allclose(high.state, low.state)  # the amplifier clips at 24 V
+    plant.state[:3] = [0.1234, -0.05, 2.0]
+    enc = plant.encoders()
+    assert np.abs(enc - plant.state[:3]).max() <= np.pi / 4096 + 1e-12
+    assert enc[2] / (2 * np.pi / 8192) == pytest.approx(round(enc[2] / (2 * np.pi / 8192)))
+
+
+def test_derived_d2_is_the_closed_form_and_gains_are_hurwitz() -> None:
+    import sympy as sp
+
+    d = derive()
+    e, th, de = sp.symbols("e th de")
+    xm = sp.symbols("xm1:9")
+    p = sp.symbols("p1:11")
+    s11, s12 = sp.symbols("s11 s12")
+    d1 = sp.Symbol("d1")
+    r1 = -p[0] * sp.cos(e) - p[1] * sp.sin(e) - p[2] * de - d1 + xm[2]
+    v1 = -s12 * (xm[1] - de) - s11 * (xm[0] - e)
+    closed = -p[7] * p[9] * (r1 - v1) / (p[3] * sp.cos(th) ** 2)
+    assert sp.simplify(d.D2 - closed) == 0
+    for poles in ([2.0, 2.0], [1.5] * 4, [0.5, 1.0, 2.0, 3.0]):
+        g = hurwitz_gains(poles)
+        roots = np.roots(np.r_[1.0, g[::-1]])
+        assert np.all(roots.real < 0)
+
+
+def _ideal_closed_loop(s0: np.ndarray, xm0: np.ndarray, um: np.ndarray, T: float, dt: float = 1e-4
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The law on the true state (no encoders, no stops), the model exact: (t, states, model states)."""
+    ctrl = ModelFollowing(P.copy())
+    model = ReferenceModel(dt=dt)
+    ctrl.set_model(model.A, model.B)
+    model.x = xm0.copy()
+    s = s0.copy()
+    ts, ss, xs = [], [], []
+    for k in range(round(T / dt)):
+        ts.append(k * dt)
+        ss.append(s.copy())
+        xs.append(model.x.copy())
+        u1, u2 = ctrl(s, model.x, um)
+
+        def f(x: np.ndarray, u1: float = u1, u2: float = u2) -> np.ndarray:
+            return np.concatenate([x[3:], accelerations(P, x, u1, u2)])
+
+        k1 = f(s)
+        k2 = f(s + dt / 2 * k1)
+        k3 = f(s + dt / 2 * k2)
+        k4 = f(s + dt * k3)
+        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        model.step(um)
+    return np.array(ts), np.array(ss), np.array(xs)
+
+
+@settings(max_examples=12, deadline=None)
+@given(e0=st.floats(-0.2, 0.2), th0=st.floats(-0.3, 0.3), dth0=st.floats(-0.5, 0.5), ph0=st.floats(-1, 1),
+       dph0=st.floats(-0.3, 0.3), xe=st.floats(-0.2, 0.3), xp=st.floats(-1, 1))
+def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamics(
+        e0: float, th0: float, dth0: float, ph0: float, dph0: float, xe: float, xp: float) -> None:
+    s0 = np.array([e0, th0, ph0, 0.0, dth0, dph0])
+    xm0 = np.zeros(8)
+    xm0[0], xm0[4] = xe, xp
+    um = np.array([xe + 0.1, xp - 0.2])
+    dt = 1e-4
+    t, s, xm = _ideal_closed_loop(s0, xm0, um, 0.02, dt)
+    ctrl = ModelFollowing(P.copy())
+    model = ReferenceModel()
+    ctrl.set_model(model.A, model.B)
+    errs = np.array([ctrl.errors(a, b) for a, b in zip(s, xm, strict=True)])
+    e1, de1, e2, de2, h2, h3 = errs.T
+    k = len(t) // 2
+    # finite differences of the simulated e2 against the derived expressions
+    fd2 = (e2[k + 1] - 2 * e2[k] + e2[k - 1]) / dt**2
+    fd3 = (h2[k + 1] - h2[k - 1]) / (2 * dt)
+    assert fd2 == pytest.approx(h2[k], abs=1e-4 + 1e-3 * abs(h2[k]))
+    assert fd3 == pytest.approx(h3[k], abs=1e-3 + 1e-3 * abs(h3[k]))
+    s1, s2 = ctrl.sigma1, ctrl.sigma2
+    dd_e1 = (de1[k + 1] - de1[k - 1]) / (2 * dt)
+    assert dd_e1 + s1[1] * de1[k] + s1[0] * e1[k] == pytest.approx(0.0, abs=1e-4 + 1e-3 * abs(dd_e1))
+    d4 = (h3[k + 1] - h3[k - 1]) / (2 * dt)
+    imposed = -s2[3] * h3[k] - s2[2] * h2[k] - s2[1] * de2[k] - s2[0] * e2[k]
+    assert d4 == pytest.approx(imposed, abs=1e-3 + 2e-3 * abs(imposed))
+
+
+def _run(adapt: str, guess: np.ndarray | None, ref: HeliReference, T: float, **plant_kw: float
+         ) -> tuple[np.ndarray, HeliRig]:
+    rig = HeliRig(HeliPlant(**plant_kw), p_guess=guess, adapt=adapt)
+    rig.set_reference(ref)
+    out = []
+    for k in range(int(T / 1e-3)):
+        rig.step()
+        if k % 10 == 0:
+            out.append((rig.plant.t, *rig.errors))
+    return np.array(out), rig
+
+
+def _rms(e: np.ndarray, after: float) -> np.ndarray:
+    late = e[e[:, 0] > after]
+    return np.sqrt((late[:, 1:] ** 2).mean(axis=0))
+
+
+def test_true_parameters_track_steps_to_zero_error() -> None:
+    e, rig = _run("off", None, HeliReference(kind="step", elevation=0.15, travel=1.0), 30.0)
+    assert np.abs(e[-200:, 1:]).max() < 3 * np.pi / 4096  # within a few encoder counts at the end
+    assert abs(rig.plant.state[0] - 0.15) < 0.005 and abs(rig.plant.state[2] - 1.0) < 0.01
+
+
+@pytest.fixture(scope="module")
+def adaptive_runs() -> dict[str, tuple[np.ndarray, HeliRig]]:
+    guess = wrong_params(P, 0.3, seed=1)
+    runs = {"true": _run("off", None, SINE, 60.0), "wrong": _run("off", guess, SINE, 60.0)}
+    for m in ("integral", "de"):
+        runs[m] = _run(m, guess, SINE, 60.0)
+    return runs
+
+
+def test_true_parameters_track_sinusoids(adaptive_runs: dict[str, tuple[np.ndarray, HeliRig]]) -> None:
+    rms = _rms(adaptive_runs["true"][0], 30.0)
+    assert rms[0] < 0.002 and rms[1] < 0.005, rms  # rad: ~0.1° elevation, ~0.3° travel
+
+
+def test_integral_operator_adaptation_recovers_the_true_parameter_performance_and_beats_de(
+        adaptive_runs: dict[str, tuple[np.ndarray, HeliRig]]) -> None:
+    rms = {k: float(np.linalg.norm(_rms(e, 30.0))) for k, (e, _) in adaptive_runs.items()}
+    assert rms["wrong"] > 5 * rms["true"], rms  # the 30 % wrong guess really hurts
+    assert rms["integral"] <= 2.0 * rms["true"], rms
+    assert rms["integral"] < rms["de"], rms
+    p_hat = adaptive_runs["integral"][1].ident.p  # type: ignore[union-attr]
+    rel = np.abs(p_hat / np.where(P == 0, 1, P) - 1)
+    assert rel[[0, 1, 3, 9]].max() < 0.1 and rel[[5, 7]].max() < 0.15, rel
+    assert abs(p_hat[4]) < 0.2  # p5 = 0 (equal rotor masses)
+
+
+def test_disturbance_variant_adapts_under_a_gust_and_dry_friction() -> None:
+    guess = wrong_params(P, 0.3, seed=1)
+    e_plain, _ = _run("integral", guess, SINE, 60.0, gust=0.3, coulomb_travel=0.05)
+    e_dist, rig = _run("integral_dist", guess, SINE, 60.0, gust=0.3, coulomb_travel=0.05)
+    rms_plain, rms_dist = _rms(e_plain, 30.0), _rms(e_dist, 30.0)
+    assert rig.ident is not None and np.isfinite(e_dist).all()
+    # the gust is a constant travel acceleration 0.3/J_phi: the disturbance term estimates it
+    assert rig.ident.disturbance[2] == pytest.approx(0.3 / HeliPhysics().J_p, rel=0.3), rig.ident.disturbance
+    # and halves the travel error.  (Measured, left as found: the elevation error grows, to ~0.12 rad
+    # RMS — under a steady gust the pitch sits biased, sinθ·u1 is nearly constant and trades off
+    # against the disturbance term in the travel regression.)
+    assert rms_dist[1] < 0.6 * rms_plain[1], (rms_dist, rms_plain)
+
+
+def test_singular_cases_fall_back_safely() -> None:
+    ctrl = ModelFollowing(P.copy())
+    model = ReferenceModel()
+    ctrl.set_model(model.A, model.B)
+    xm = np.zeros(8)
+    xm[0] = P[0] / ctrl.sigma1[0] + 0.01  # r1 - v1 ≈ 0: the elevation loop asks for u1 ≈ 0 (D2 ≈ 0)
+    u1, u2 = ctrl(np.array([0.0, 0.2, 0.0, 0.0, 0.1, 0.0]), xm, np.zeros(2))
+    assert np.isfinite([u1, u2]).all() and u1 > 0 and u2 < 0  # hover thrust, levelling the pitch
+    u1, u2 = ctrl(np.array([0.0, np.deg2rad(89.0), 0.0, 0.0, 0.0, 0.0]), np.zeros(8), np.zeros(2))
+    assert np.isfinite([u1, u2]).all() and u2 < 0
+    assert ctrl.singular == 2
