@@ -472,6 +472,18 @@ class Subscriber(Generic[M]):
                 self._cv.wait(remaining)
             return self._version
 
+    def wait_latest(self, pred: Callable[[Envelope[M]], bool], timeout: float) -> Envelope[M] | None:
+        """The first latest message for which ``pred`` holds, waiting up to ``timeout`` wall
+        seconds (None if none did)."""
+        deadline = time.monotonic() + timeout
+        version = 0
+        while time.monotonic() < deadline:
+            version = self.wait_newer(version, deadline - time.monotonic())
+            env = self.latest()
+            if env is not None and pred(env):
+                return env
+        return None
+
     def fault_counts(self) -> dict[str, int]:
         """What the fault layer did on this subscription, summed over its keys."""
         out: dict[str, int] = {}

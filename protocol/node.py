@@ -232,16 +232,11 @@ def sync_clock(session: Any, fleet: str, clock: LabClock, timeout: float = 1.5) 
     sub: Subscriber[ServiceStats] = Subscriber(session, keys.stats(fleet), ServiceStats, receiver="console",
                                                clock=clock, mode="latest")
     try:
-        deadline = time.monotonic() + timeout
-        version = 0
-        while time.monotonic() < deadline:
-            version = sub.wait_newer(version, deadline - time.monotonic())
-            env = sub.latest()
-            text = env.body.info.get("clock") if env is not None else None
-            if text:
-                epoch, scale = (float(v) for v in text.split())
-                clock.adopt(scale, epoch)
-                return True
-        return False
+        env = sub.wait_latest(lambda e: bool(e.body.info.get("clock")), timeout)
+        if env is None:
+            return False
+        epoch, scale = (float(v) for v in env.body.info["clock"].split())
+        clock.adopt(scale, epoch)
+        return True
     finally:
         sub.undeclare()

@@ -108,14 +108,8 @@ def _wait_camera(session: Any, fleet: str, clock: Any, ids: list[int], timeout: 
     sub: Subscriber[PoseFrame] = Subscriber(session, poses_key(fleet), PoseFrame, receiver="demo", clock=clock,
                                             mode="latest")
     try:
-        deadline = time.monotonic() + timeout
-        version = 0
-        while time.monotonic() < deadline:
-            version = sub.wait_newer(version, deadline - time.monotonic())
-            env = sub.latest()
-            if env is not None and set(ids) <= {p.id for p in env.body.poses}:
-                return env.body
-        return None
+        env = sub.wait_latest(lambda e: set(ids) <= {p.id for p in e.body.poses}, timeout)
+        return None if env is None else env.body
     finally:
         sub.undeclare()
 

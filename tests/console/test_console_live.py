@@ -67,6 +67,11 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveFleet]:
     fleet.start()
     lf = LiveFleet(fleet)
     try:
+        # live is not enough: the first frame with every robot in it comes after the localizer's
+        # first renders, later on a loaded machine (the tests below need the robots out of STALE)
+        from services.console.demo import _wait_camera
+
+        assert _wait_camera(lf.console.session, lf.name, lf.console.clock, IDS, timeout=30.0) is not None
         yield lf
     finally:
         lf.console.close()
