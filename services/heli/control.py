@@ -26,6 +26,8 @@ from typing import Any
 import numpy as np
 import sympy as sp
 
+from services.heli.model import hover_u1
+
 U1_MIN = 0.5  # [V] below this the travel law is not used
 COS_MIN = np.cos(np.deg2rad(75.0))
 
@@ -123,8 +125,8 @@ class ModelFollowing:
         u1 = float(f["u1"](*a)) if abs(np.cos(th)) > COS_MIN else float("nan")
         if not np.isfinite(u1) or abs(u1) < U1_MIN:
             self.singular += 1
-            hover = -(self.p[0] * np.cos(s[0]) + self.p[1] * np.sin(s[0]) + self.dist[0]) / self.p[3]
-            return float(max(hover, U1_MIN)), float((-8.0 * th - 2.0 * s[4]) / self.p[7])
+            hover = hover_u1(self.p, float(s[0]), float(self.dist[0]))
+            return max(hover, U1_MIN), float((-8.0 * th - 2.0 * s[4]) / self.p[7])
         e2, de2 = xm[4] - s[2], xm[5] - s[5]
         h2, h3 = f["h2"](*a), f["h3"](*a)
         v2 = -self.sigma2[3] * h3 - self.sigma2[2] * h2 - self.sigma2[1] * de2 - self.sigma2[0] * e2

@@ -65,7 +65,7 @@ class Identifier:
                  window: float = 0.5, every: int = 10, lam: float = 0.9995) -> None:
         if method not in ("de", "integral"):
             raise ValueError(f"method {method!r}: de or integral")
-        self.method, self.extended, self.dt, self.every = method, extended, dt, every
+        self.method, self.dt, self.every = method, dt, every
         self.p0 = np.asarray(p0, float)
         self.ext = [False, False, extended]  # which axes carry the constant column
         self.rls = [RLS(np.append(self.p0[idx], 0.0) if self.ext[ax] else self.p0[idx].copy(), lam)
@@ -112,7 +112,6 @@ class Identifier:
             return
         # integral operator: velocity columns carry q itself (their integral is a difference of q)
         cols = self._cols(q, np.zeros(3), u1, u2)
-        i1 = []
         for ax, c in enumerate(cols):
             self._c1[ax] = self._c1[ax] + 0.5 * self.dt * (c + self._prev[ax])
             self._prev[ax] = c
@@ -125,7 +124,6 @@ class Identifier:
         for ax in range(3):
             w = self._c1[ax] - old[ax]  # I1 of each column over [t-T, t]
             w[VELOCITY_COLUMN[ax]] = q_t[ax] - q_tT[ax]  # I1[q̇] = Δ_T q
-            i1.append(w)
             self._c2[ax] = self._c2[ax] + 0.5 * self.dt * (w + self._prev_i1[ax])
             self._prev_i1[ax] = w
         self._hist_c2.append([c.copy() for c in self._c2])

@@ -15,7 +15,7 @@ external gust torque on the travel axis.  Integrated with RK4 at 1 kHz simulated
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -67,9 +67,10 @@ class HeliPhysics:
         ])
 
 
-def hover_u1(p: np.ndarray, elevation: float = 0.0) -> float:
-    """u1 = V_f + V_b that holds ε at ``elevation`` with level pitch (ε̈ = 0, ε̇ = 0)."""
-    return float(-(p[0] * np.cos(elevation) + p[1] * np.sin(elevation)) / p[3])
+def hover_u1(p: np.ndarray, elevation: float = 0.0, offset: float = 0.0) -> float:
+    """u1 = V_f + V_b that holds ε at ``elevation`` with level pitch (ε̈ = 0, ε̇ = 0); ``offset``
+    is a constant elevation acceleration besides the model's (an estimated disturbance)."""
+    return float(-(p[0] * np.cos(elevation) + p[1] * np.sin(elevation) + offset) / p[3])
 
 
 def accelerations(p: np.ndarray, s: np.ndarray, u1: float, u2: float, extra: np.ndarray | None = None
@@ -148,4 +149,4 @@ def wrong_params(p: np.ndarray, factor: float = 0.3, seed: int = 0) -> np.ndarra
 
 
 __all__ = ["COUNTS", "DT", "ELEV_MAX", "ELEV_MIN", "PITCH_STOP", "V_MAX", "HeliPhysics", "HeliPlant",
-           "accelerations", "hover_u1", "replace", "voltages", "wrong_params"]
+           "accelerations", "hover_u1", "voltages", "wrong_params"]

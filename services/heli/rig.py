@@ -58,7 +58,7 @@ class HeliRig:
         self.t_ref = 0.0
         self.ref_start = (0.0, 0.0)
         self.running = True
-        self.u = (0.0, 0.0)
+        self.volts = (0.0, 0.0)  # [V] front, back: what was applied last, after saturation
         enc = self.plant.encoders()
         self.model.reset(float(enc[0]), float(enc[2]))
         self.rates.update(enc)
@@ -77,8 +77,11 @@ class HeliRig:
         self.t_ref = self.plant.t if t is None else t
         self.ref_start = (float(self.model.output[0]), float(self.model.output[1]))
 
-    def state_estimate(self) -> np.ndarray:
-        return np.concatenate([self.rates.q, self.rates.dq])
+    @property
+    def u(self) -> tuple[float, float]:
+        """(u1, u2) applied last."""
+        vf, vb = self.volts
+        return vf + vb, vf - vb
 
     def step(self, n: int = 1) -> None:
         for _ in range(n):
@@ -90,15 +93,13 @@ class HeliRig:
                 u1, u2 = self.ctrl(s, self.model.x, um)
             else:
                 u1, u2 = 0.0, 0.0
-            vf, vb = voltages(u1, u2)
-            self.u = (vf + vb, vf - vb)  # what was applied, after saturation
+            self.volts = voltages(u1, u2)
             if self.ident is not None and self.running:
                 self.ident.feed(enc, self.rates.dq, *self.u)
                 self.ctrl.p = self.ident.p
                 self.ctrl.dist = self.ident.disturbance
-            self.plant.step(vf, vb, self.dt)
+            self.plant.step(*self.volts, self.dt)
             self.model.step(um)
-            self.volts = (vf, vb)
 
     @property
     def errors(self) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from protocol.messages import HeliReference
@@ -95,8 +95,9 @@ def test_derived_d2_is_the_closed_form_and_gains_are_hurwitz() -> None:
 
 
 def _ideal_closed_loop(s0: np.ndarray, xm0: np.ndarray, um: np.ndarray, T: float, dt: float = 1e-4
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The law on the true state (no encoders, no stops), the model exact: (t, states, model states)."""
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """The law on the true state (no encoders, no stops), the model exact: (t, states, model
+    states, control periods the law spent in its singular fallback)."""
     ctrl = ModelFollowing(P.copy())
     model = ReferenceModel(dt=dt)
     ctrl.set_model(model.A, model.B)
@@ -118,7 +119,7 @@ def _ideal_closed_loop(s0: np.ndarray, xm0: np.ndarray, um: np.ndarray, T: float
         k4 = f(s + dt * k3)
         s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         model.step(um)
-    return np.array(ts), np.array(ss), np.array(xs)
+    return np.array(ts), np.array(ss), np.array(xs), ctrl.singular
 
 
 @settings(max_examples=12, deadline=None)
@@ -131,7 +132,10 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
     xm0[0], xm0[4] = xe, xp
     um = np.array([xe + 0.1, xp - 0.2])
     dt = 1e-4
-    t, s, xm = _ideal_closed_loop(s0, xm0, um, 0.02, dt)
+    t, s, xm, singular = _ideal_closed_loop(s0, xm0, um, 0.02, dt)
+    # the imposed dynamics are the regular law's; where the elevation loop asks for |u1| < U1_MIN
+    # (e.g. the model 0.375 rad below the arm) the safe fallback acts instead — its own test below
+    assume(singular == 0)
     ctrl = ModelFollowing(P.copy())
     model = ReferenceModel()
     ctrl.set_model(model.A, model.B)
