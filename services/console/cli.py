@@ -23,13 +23,13 @@ from rich.markup import escape
 from rich.table import Table
 
 from protocol import keys
-from protocol.bus import BusSettings
+from protocol.bus import BusSettings, credentials
 from protocol.errors import ConfigError
 from protocol.gains import GAINS, LIMITS, validate_limits
 from protocol.messages import RobotCommand, Task
 from protocol.references import REFERENCE_PARAMS, validate_reference_params
 from services.console.commands import Console, SendResult, formation_offsets, task_command
-from services.console.launcher import Fleet, LaunchError, LaunchOptions, credentials
+from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.status import collect_status
 from services.console.views import ack_table, status_view, summary_tables
 
@@ -504,11 +504,10 @@ def heli(
         for _attempt in range(3):
             pub.put(cmd)
             deadline = time.monotonic() + 0.6
-            while got is None and time.monotonic() < deadline:
-                for env in acks.drain():
-                    if env.body.cmd_id == cmd.cmd_id:
-                        got = env.body
-                acks.wait_newer(0, 0.05)
+            while got is None and (left := deadline - time.monotonic()) > 0:
+                env = acks.get(left)  # an ack of an older command is skipped
+                if env is not None and env.body.cmd_id == cmd.cmd_id:
+                    got = env.body
             if got is not None:
                 break
         if got is None:

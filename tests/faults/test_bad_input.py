@@ -98,8 +98,9 @@ def test_malformed_messages_on_every_subscribed_key_are_counted_and_change_nothi
     t0 = live.monitor.clock.now()
     deadline = time.monotonic() + 10
     before = live.counters(t0)
+    version = 0
     while len(before) < 6 and time.monotonic() < deadline:  # a fresh heartbeat of every service
-        live.monitor.stats.wait_newer(0, 0.5)
+        version = live.monitor.stats.wait_newer(version, 0.5)
         before = live.counters(t0)
     tel0 = {r: live.monitor.tel.latest_per_key()[keys.telemetry(live.name, r)].body for r in IDS}
     assert all(t.state == "IDLE" for t in tel0.values()), tel0
@@ -124,7 +125,7 @@ def test_malformed_messages_on_every_subscribed_key_are_counted_and_change_nothi
     deadline = time.monotonic() + 15
     after = live.counters()
     while not caught_up(after) and time.monotonic() < deadline:
-        live.monitor.stats.wait_newer(0, 0.5)
+        version = live.monitor.stats.wait_newer(version, 0.5)
         after = live.counters()
     deltas = {f"{who}:{sub}": rejected(after, who, sub) - rejected(before, who, sub) for who, sub, _ in WATCHED}
     for who, sub, reach in WATCHED:

@@ -41,12 +41,13 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
         assert "heli: reference ok" in lab("reference", "--kind", "step", "--elevation", "0.1", "--travel", "0.5")
         t0 = time.monotonic()
         last = None
+        version = 0
         while time.monotonic() - t0 < 25.0:
             for env in states.drain():
                 last = env.body
             if last is not None and abs(last.angles[0] - 0.1) < 0.01 and abs(last.angles[2] - 0.5) < 0.02:
                 break
-            states.wait_newer(0, 0.2)
+            version = states.wait_newer(version, 0.2)
         assert last is not None and abs(last.angles[0] - 0.1) < 0.01 and abs(last.angles[2] - 0.5) < 0.02, last
         assert "heli: adapt ok" in lab("adapt", "--method", "integral")
         assert "heli: gust ok" in lab("gust", "--torque", "0.1")
