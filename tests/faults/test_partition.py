@@ -18,7 +18,7 @@ from services.console.demo import Action, LiveContext
 from services.console.launcher import Fleet
 from tests.conftest import free_port
 from tests.faults.harness import chaos, report
-from tests.helpers.netns import Island, netns_unavailable
+from tests.helpers.netns import Island, provisioned
 
 CUT_S = 2.0
 pytestmark = [pytest.mark.live, pytest.mark.netns, pytest.mark.timeout(180)]
@@ -26,14 +26,8 @@ pytestmark = [pytest.mark.live, pytest.mark.netns, pytest.mark.timeout(180)]
 
 @pytest.fixture
 def island() -> Iterator[Island]:
-    reason = netns_unavailable()
-    if reason:
-        pytest.skip(reason)
-    isl = Island.create()
-    try:
+    with provisioned(Island.create) as isl:
         yield isl
-    finally:
-        isl.destroy()
 
 
 def test_a_partitioned_robot_stops_is_seen_gone_and_rejoins(tmp_path: Path, island: Island) -> None:

@@ -6,7 +6,10 @@ import os
 import random
 import shutil
 import subprocess
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
+from typing import Protocol, TypeVar
 
 
 def _ip(*args: str) -> None:
@@ -28,6 +31,35 @@ def netns_unavailable() -> str | None:
     return None
 
 
+def _fresh() -> tuple[str, str]:
+    """A name tag and a /24 (``10.x.y``) unlikely to collide with another test's."""
+    tag = f"{os.getpid() % 10000}{random.randrange(100):02d}"
+    return tag, f"10.{random.randrange(64, 250)}.{random.randrange(1, 250)}"
+
+
+class _Topology(Protocol):
+    def destroy(self) -> None: ...
+
+
+T = TypeVar("T", bound=_Topology)
+
+
+@contextmanager
+def provisioned(create: Callable[[], T]) -> Iterator[T]:
+    """The topology ``create()`` makes, for one test (skipped where namespaces can't be made),
+    destroyed afterwards whatever happens."""
+    import pytest
+
+    reason = netns_unavailable()
+    if reason:
+        pytest.skip(reason)
+    topo = create()
+    try:
+        yield topo
+    finally:
+        topo.destroy()
+
+
 @dataclass
 class HostPair:
     """Namespaces ``a`` and ``b`` with addresses ``addr_a``/``addr_b`` on one /24, link up."""
@@ -41,8 +73,7 @@ class HostPair:
 
     @classmethod
     def create(cls) -> HostPair:
-        tag = f"{os.getpid() % 10000}{random.randrange(100):02d}"
-        net = f"10.{random.randrange(64, 250)}.{random.randrange(1, 250)}"
+        tag, net = _fresh()
         hp = cls(f"mlA{tag}", f"mlB{tag}", f"vA{tag}", f"vB{tag}", f"{net}.1", f"{net}.2")
         _ip("netns", "add", hp.a)
         _ip("netns", "add", hp.b)
@@ -85,8 +116,7 @@ class Island:
 
     @classmethod
     def create(cls) -> Island:
-        tag = f"{os.getpid() % 10000}{random.randrange(100):02d}"
-        net = f"10.{random.randrange(64, 250)}.{random.randrange(1, 250)}"
+        tag, net = _fresh()
         isl = cls(f"mlI{tag}", f"vR{tag}", f"vI{tag}", f"{net}.1", f"{net}.2")
         _ip("netns", "add", isl.ns)
         try:

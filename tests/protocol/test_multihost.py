@@ -14,21 +14,15 @@ from collections.abc import Iterator
 import pytest
 
 from tests.conftest import Procs
-from tests.helpers.netns import HostPair, netns_unavailable
+from tests.helpers.netns import HostPair, provisioned
 
 pytestmark = [pytest.mark.live, pytest.mark.netns]
 
 
 @pytest.fixture
 def hosts() -> Iterator[HostPair]:
-    reason = netns_unavailable()
-    if reason:
-        pytest.skip(reason)
-    hp = HostPair.create()
-    try:
+    with provisioned(HostPair.create) as hp:
         yield hp
-    finally:
-        hp.destroy()
 
 
 def _run_in(procs: Procs, hp: HostPair, ns: str, args: list[str], env: dict[str, str], **kw) -> subprocess.Popen:  # noqa: ANN003
