@@ -123,6 +123,11 @@ class BusSettings:
             s = replace(s, fleet=chunk(env["LAB_FLEET"], "LAB_FLEET"))
         return s
 
+    def with_identity(self, user: str) -> BusSettings:
+        """These settings as ``user`` of the shipped credentials (``lab up --secure``'s router)."""
+        name, password = credentials(user)
+        return replace(self, user=name, password=password)
+
     def to_config(self) -> zenoh.Config:
         """The Zenoh config: the json5 file (if any) as base, our settings on top."""
         conf = zenoh.Config.from_file(str(self.config_file)) if self.config_file else zenoh.Config()
@@ -221,8 +226,28 @@ def _decode_shared(payload: bytes, msg_type: type[Message] | tuple[type[Message]
     return decode(payload, msg_type)
 
 
-# The lab router's access-control config (``LAB_SECURE=1`` and no LAB_ZENOH_CONFIG of its own).
+# The lab router's access-control config (``LAB_SECURE=1`` and no LAB_ZENOH_CONFIG of its own)
+# and the usrpwd dictionary it names.
 ROUTER_CONFIG = Path(__file__).resolve().parent / "secure" / "router.json5"
+CREDENTIALS = ROUTER_CONFIG.parent / "credentials.txt"
+
+
+def all_credentials() -> dict[str, str]:
+    """user -> password, from the router's credentials dictionary (``user:password`` lines)."""
+    out = {}
+    for line in CREDENTIALS.read_text().splitlines():
+        name, sep, pw = line.partition(":")
+        if sep and name.strip():
+            out[name.strip()] = pw.strip()
+    return out
+
+
+def credentials(user: str) -> tuple[str, str]:
+    """(user, password) of one identity of the shipped credentials dictionary."""
+    creds = all_credentials()
+    if user not in creds:
+        raise ConfigError(f"{CREDENTIALS}: no identity {user!r}")
+    return user, creds[user]
 
 
 # --- publisher -----------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +33,7 @@ from protocol.scenario import load_scenario
 from services.console import db
 from services.console.analysis import load_run
 from services.console.commands import Console, SendResult, scenario_task
-from services.console.launcher import Fleet, LaunchError, LaunchOptions, credentials
+from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.recorder import resolve_url
 from services.console.status import StatusMonitor
 from services.console.summary import summarize
@@ -142,8 +142,7 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
             opts.after_start(fleet)
         settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=lopts.fleet)
         if opts.secure:
-            user, password = credentials("console")
-            settings = replace(settings, user=user, password=password)
+            settings = settings.with_identity("console")
         con = Console(settings, sender="demo", faults=faults_from_env({"LAB_FAULTS": opts.faults}))
         mon = StatusMonitor(con.session, lopts.fleet, con.clock)
         frame = _wait_camera(con.session, lopts.fleet, con.clock, ids, timeout=15.0)

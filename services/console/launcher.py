@@ -18,12 +18,12 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO
 
 from protocol import keys
-from protocol.bus import ROUTER_CONFIG, BusSettings, Presence, close_session, open_session
+from protocol.bus import BusSettings, Presence, all_credentials, close_session, open_session
 from protocol.errors import ConfigError
 from protocol.keys import parse_id_ranges
 from protocol.recording import new_run_id
@@ -32,25 +32,6 @@ from services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, lo
 __all__ = ["Fleet", "LaunchError", "LaunchOptions", "free_port"]
 
 ROUTER = "router"
-CREDENTIALS = ROUTER_CONFIG.parent / "credentials.txt"
-
-
-def all_credentials() -> dict[str, str]:
-    """user -> password, from the router's credentials dictionary (``user:password`` lines)."""
-    out = {}
-    for line in CREDENTIALS.read_text().splitlines():
-        name, sep, pw = line.partition(":")
-        if sep and name.strip():
-            out[name.strip()] = pw.strip()
-    return out
-
-
-def credentials(user: str) -> tuple[str, str]:
-    """(user, password) of one identity of the shipped credentials dictionary."""
-    creds = all_credentials()
-    if user not in creds:
-        raise ConfigError(f"{CREDENTIALS}: no identity {user!r}")
-    return user, creds[user]
 
 
 class LaunchError(RuntimeError):
@@ -208,8 +189,7 @@ class Fleet:
                 self._spawn(spec)
             settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{self.port}",), fleet=self.opts.fleet)
             if self.opts.secure:  # the launcher only watches liveliness: a guest
-                user, password = credentials("guest")
-                settings = replace(settings, user=user, password=password)
+                settings = settings.with_identity("guest")
             self._session = open_session(settings)
             self.presence = Presence(self._session, keys.alive(self.opts.fleet, "*", "*"),
                                      on_change=self._on_presence)

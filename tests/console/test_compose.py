@@ -128,8 +128,7 @@ def test_compose_identities_are_the_routers_and_the_acl_names_them() -> None:
 
     import zenoh
 
-    from protocol.bus import ROUTER_CONFIG
-    from services.console.launcher import all_credentials
+    from protocol.bus import ROUTER_CONFIG, all_credentials
 
     creds = all_credentials()
     doc = yaml.safe_load(COMPOSE_FILE.read_text())

@@ -20,7 +20,7 @@ from protocol.clock import clock_from_env
 from protocol.errors import ConfigError
 from protocol.messages import PoseFrame, RobotCommand, RobotPose
 from services.console.commands import Console
-from services.console.launcher import Fleet, LaunchOptions, credentials
+from services.console.launcher import Fleet, LaunchOptions
 from tests.faults.harness import report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
@@ -43,8 +43,8 @@ def _settings(fleet: Fleet, user: str | None, password: str | None = None) -> Bu
     s = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=fleet.opts.fleet)
     if user is None:
         return s
-    u, pw = credentials(user)
-    return replace(s, user=u, password=password or pw)
+    s = s.with_identity(user)
+    return s if password is None else replace(s, password=password)
 
 
 def test_only_the_console_commands_and_only_the_localizer_publishes_poses(secure_fleet: Fleet) -> None:
@@ -74,11 +74,11 @@ def test_only_the_console_commands_and_only_the_localizer_publishes_poses(secure
                                 poses=[RobotPose(id=1, x=before[1][0] + 1.0, y=before[1][1], theta=0.0)]))
         # telemetry runs at 10 Hz: the next two reports would show a forged pose had one got through
         t_end = time.monotonic() + 0.3
-        tel1 = console.telemetry_of(1)
+        version = 0
         while time.monotonic() < t_end:
             tel1 = console.telemetry_of(1)
             assert tel1 is not None and abs(tel1.pose[0] - before[1][0]) < 0.01, (tel1, before[1])
-            console.telemetry.wait_newer(0, 0.1)
+            version = console.telemetry.wait_newer(version, 0.1)
         # the console's own commands still work, under the same rules
         t0 = time.monotonic()
         res = console.estop()
