@@ -78,7 +78,25 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveFleet]:
         fleet.stop()
 
 
+def _localizer_steady(live: LiveFleet, timeout: float = 20.0) -> None:
+    """Until the localizer's frame loop reports its nominal rate: its rate is measured over the last
+    200 ticks, so on a loaded machine the first renders' missed deadlines (measured: 17 in its
+    first 3 s) show for 8 s after it starts."""
+    from protocol.bus import Subscriber
+    from protocol.messages import ServiceStats
+
+    stats = Subscriber(live.console.session, keys.stats(live.name, "localizer", "0"), ServiceStats,
+                       receiver="test", clock=live.console.clock, mode="latest")
+    try:
+        env = stats.wait_latest(lambda e: any(lp.name == "frame" and lp.achieved_hz >= 24.0 for lp in e.body.loops),
+                                timeout)
+        assert env is not None, "the localizer never reached 24 Hz"
+    finally:
+        stats.undeclare()
+
+
 def test_status_shows_services_robots_and_the_camera(live: LiveFleet) -> None:
+    _localizer_steady(live)
     code, out = live.lab("status")
     assert code == 0, out
     for needle in ("localizer", "recorder", "robots (3 agents live)", "3 robots found"):
