@@ -114,18 +114,27 @@ class Console:
         return sorted(int(i) for _, i in map(keys.parse_alive, found) if i.isdigit())
 
     def wait_for_robots(self, ids: list[int] | None = None, timeout: float = 3.0) -> list[int]:
-        """Robots live now, after waiting up to ``timeout`` for ``ids`` (or for any) to appear."""
-        live = self.live_robots()
+        """Robots live now, after waiting up to ``timeout`` for ``ids`` (or for any) to appear.
+        The liveliness query decides; it is asked again until the deadline, since on a loaded
+        machine one answer can miss its 1 s timeout while the tokens are there."""
         want = set(ids or [])
-        if (want and want <= set(live)) or (not want and live):
-            return live
 
-        def ready(alive: set[str]) -> bool:
-            have = {int(i) for _, i in map(keys.parse_alive, alive) if i.isdigit()}
+        def enough(have: set[int]) -> bool:
             return want <= have if want else bool(have)
 
-        self.robots.wait_until(ready, timeout)
-        return self.live_robots()
+        def tokens_enough(alive: set[str]) -> bool:
+            return enough({int(i) for _, i in map(keys.parse_alive, alive) if i.isdigit()})
+
+        deadline = time.monotonic() + timeout
+        live = self.live_robots()
+        while not enough(set(live)) and (left := deadline - time.monotonic()) > 0:
+            seen = self.robots.alive()
+            if tokens_enough(seen):  # the tokens say yes, the query said no: ask again on a change or in 0.25 s
+                self.robots.wait_until(lambda a, s=seen: a != s, min(left, 0.25))
+            else:  # wake as soon as the watched tokens show
+                self.robots.wait_until(tokens_enough, left)
+            live = self.live_robots()
+        return live
 
     def telemetry_of(self, robot: int, timeout: float = 1.5) -> Telemetry | None:
         key = keys.telemetry(self.fleet, robot)
