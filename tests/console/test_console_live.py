@@ -241,6 +241,7 @@ def test_database_holds_every_pose_frame_published_and_the_offline_commands_read
         pf = db.pose_frames
         frames = [r[0] for r in conn.execute(select(pf.c.frame).where(pf.c.run == fleet.run_id).order_by(pf.c.frame))]
         n_poses = conn.execute(select(func.count()).select_from(db.poses)).scalar()
+        found = [r[0] for r in conn.execute(select(pf.c.found).where(pf.c.run == fleet.run_id).order_by(pf.c.frame))]
         acks = conn.execute(select(func.count()).select_from(db.acks)).scalar()
         cmds = conn.execute(select(func.count()).select_from(db.commands)).scalar()
         tel = conn.execute(select(func.count()).select_from(db.telemetry)).scalar()
@@ -249,7 +250,11 @@ def test_database_holds_every_pose_frame_published_and_the_offline_commands_read
     assert frames[-1] == published - 1, (frames[-1], published)
     assert frames == list(range(frames[0], published)), "frames missing or duplicated"
     assert frames[0] < 25 * 30
-    assert n_poses >= 3 * len(frames) - 10  # three robots in (almost) every frame
+    # three robots in every frame from the first in which the camera saw all three (the first
+    # renders of a starting fleet may miss robots whose ground truth has not arrived yet)
+    first_full = found.index(3)
+    assert first_full < 25 * 10 and all(f == 3 for f in found[first_full:]), found
+    assert n_poses == sum(found)
     assert cmds >= 10 and acks >= 25 and tel > 100
     engine.dispose()
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import msgpack
 import pytest
+import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -51,7 +52,9 @@ class Live:
                      keys.events(self.name, "rogue", "0"), keys.stats(self.name, "rogue", "0"),
                      keys.rig_state(self.name, "heli"), keys.rig_cmd(self.name, "heli"),
                      keys.rig_cmd(self.name, "pkm"), keys.radio(self.name, 1, 1)]
-        self.pubs = {k: self.session.declare_publisher(k) for k in self.keys}
+        # BLOCK: the rogue's messages are never dropped for congestion on the way (the count below is exact)
+        self.pubs = {k: self.session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK)
+                     for k in self.keys}
         self.sent = 0
 
     def counters(self, min_stamp: float = -1.0) -> dict[str, dict[str, int]]:
@@ -128,8 +131,7 @@ def test_malformed_messages_on_every_subscribed_key_are_counted_and_change_nothi
         version = live.monitor.stats.wait_newer(version, 0.5)
         after = live.counters()
     deltas = {f"{who}:{sub}": rejected(after, who, sub) - rejected(before, who, sub) for who, sub, _ in WATCHED}
-    for who, sub, reach in WATCHED:
-        assert deltas[f"{who}:{sub}"] == n * reach, (n, deltas)
+    assert deltas == {f"{who}:{sub}": n * reach for who, sub, reach in WATCHED}, n
     assert live.fleet.crashed == {}, live.fleet.crashed
     assert all(c.proc.poll() is None for c in live.fleet.children.values())
     # nothing changed state: every robot still IDLE, where it was
