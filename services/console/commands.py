@@ -172,7 +172,7 @@ class Console:
         robot) and collect the acks, retrying the silent ones."""
         cmd_id = new_cmd_id()
         cmd: RobotCommand = build(cmd_id)
-        expected = self.live_robots() if targets is None else sorted(targets)
+        expected = self.wait_for_robots(None, timeout=3.0) if targets is None else sorted(targets)
         res = SendResult(cmd_id, expected)
         t0 = time.monotonic()
         if targets is None:
@@ -194,14 +194,15 @@ class Console:
         """Broadcast e-stop (or its release) every ``interval`` until every live robot acked."""
         cmd_id = new_cmd_id()
         cmd = RobotCommand(cmd_id=cmd_id, action="release" if release else "estop")
-        res = SendResult(cmd_id, self.live_robots())
         t0 = time.monotonic()
+        self.publisher_for("all").put(cmd)  # first, before anything that can wait
+        res = SendResult(cmd_id, self.wait_for_robots(None, timeout=min(timeout, 1.5)))
         while time.monotonic() - t0 < timeout:
-            self.publisher_for("all").put(cmd)
             self._collect(res, t0, time.monotonic() + interval)
             if not res.missing:
                 break
             res.attempts += 1
+            self.publisher_for("all").put(cmd)
         return res
 
     # --- what to send -------------------------------------------------------------------------------
