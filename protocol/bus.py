@@ -24,6 +24,7 @@ Zenoh pitfalls designed around here:
 from __future__ import annotations
 
 import functools
+import itertools
 import json
 import logging
 import os
@@ -251,6 +252,18 @@ def credentials(user: str) -> tuple[str, str]:
 
 
 # --- publisher -----------------------------------------------------------------------------------
+# Sequence numbers continue per (sender, key) for the whole process: a second publisher with the
+# same identity (one CLI call after another in one interpreter) must not restart at 0, or a
+# subscriber's duplicate filter drops its first messages as repeats of the earlier publisher's.
+_SEQ: dict[tuple[str, str], itertools.count[int]] = {}
+_SEQ_LOCK = threading.Lock()
+
+
+def _sequence(sender: str, key: str) -> itertools.count[int]:
+    with _SEQ_LOCK:
+        return _SEQ.setdefault((sender, key), itertools.count())
+
+
 class Publisher(Generic[M]):
     """Typed publisher: stamps sender, incarnation, sequence number and lab time, then encodes."""
 
@@ -270,7 +283,7 @@ class Publisher(Generic[M]):
         self.msg_type = msg_type
         self.sender = sender
         self.clock = clock
-        self.seq = 0
+        self._seq = _sequence(sender, key)
         self._lock = threading.Lock()
         self._pub = session.declare_publisher(
             key,
@@ -284,8 +297,7 @@ class Publisher(Generic[M]):
         if not isinstance(msg, self.msg_type):
             raise ProtocolError(f"{self.key}: publisher of {self.msg_type.__name__} got {type(msg).__name__}")
         with self._lock:
-            seq = self.seq
-            self.seq += 1
+            seq = next(self._seq)
         raw = encode(msg, sender=self.sender, seq=seq, stamp=self.clock.now() if stamp is None else stamp,
                      incarnation=INCARNATION)
         self._pub.put(raw)

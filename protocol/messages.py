@@ -309,6 +309,10 @@ class PkmState(Message):
     condition: Real = 0.0  # Jacobian condition index (1/cond)
     served: Count = 0
     hits: Count = 0
+    misses: Count = 0  # planned contacts that did not happen, and balls no contact could be planned for
+    guard: Count = 0  # visual periods the workspace/singularity guard braked
+    joint_hz: Real = 0.0  # achieved loop rates, in rig time
+    visual_hz: Real = 0.0
 
 
 # --- service plumbing -----------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.console import Console as RichConsole
@@ -474,8 +474,7 @@ def heli(
     fleet: FleetOpt = None,
 ) -> None:
     """Command the helicopter rig and print its acknowledgement and state."""
-    from protocol.bus import Publisher, Subscriber, close_session, open_session
-    from protocol.messages import Ack, HeliCommand, HeliReference, HeliState
+    from protocol.messages import HeliCommand, HeliReference, HeliState
     from services.console.commands import new_cmd_id
 
     if action not in HELI_ACTIONS:
@@ -487,19 +486,31 @@ def heli(
                           adapt=method if action == "adapt" else None, gust=torque if action == "gust" else None)
     except ValueError as exc:
         raise fail(f"bad heli command: {exc}") from None
-    settings = _client_settings(router, fleet)
+    got, env = _rig_command(_client_settings(router, fleet), "heli", cmd, HeliState)
+    typer.echo(f"heli: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
+    if env is not None:
+        b = env.body
+        typer.echo(f"  t {b.t:.2f} s  elevation {b.angles[0]:+.4f}  pitch {b.angles[1]:+.4f}  travel "
+                   f"{b.angles[2]:+.4f} rad  errors {b.error[0]:+.4f} {b.error[1]:+.4f} rad  voltages "
+                   f"{b.voltages[0]:+.2f} {b.voltages[1]:+.2f} V  adapt {b.adapt}")
+
+
+def _rig_command(settings: Any, rig: str, cmd: Any, state_type: type) -> tuple[Any, Any]:
+    """Send ``cmd`` to a rig until acknowledged (3 tries of 0.6 s); the ack and the latest state."""
+    from protocol.bus import Publisher, Subscriber, close_session, open_session
     from protocol.clock import clock_from_env
+    from protocol.messages import Ack
     from protocol.node import sync_clock
 
     session = open_session(settings)
     try:
         clock = clock_from_env()
         sync_clock(session, settings.fleet, clock, timeout=2.0)
-        acks = Subscriber(session, keys.rig_ack(settings.fleet, "heli"), Ack, receiver="lab", clock=clock,
+        acks = Subscriber(session, keys.rig_ack(settings.fleet, rig), Ack, receiver="lab", clock=clock,
                           mode="queue", order="all")
-        states = Subscriber(session, keys.rig_state(settings.fleet, "heli"), HeliState, receiver="lab", clock=clock,
+        states = Subscriber(session, keys.rig_state(settings.fleet, rig), state_type, receiver="lab", clock=clock,
                             mode="latest")
-        pub = Publisher(session, keys.rig_cmd(settings.fleet, "heli"), HeliCommand, sender="lab", clock=clock)
+        pub = Publisher(session, keys.rig_cmd(settings.fleet, rig), type(cmd), sender="lab", clock=clock)
         got = None
         for _attempt in range(3):
             pub.put(cmd)
@@ -511,16 +522,64 @@ def heli(
             if got is not None:
                 break
         if got is None:
-            raise fail("no acknowledgement from the heli rig (is it running? lab status)")
-        typer.echo(f"heli: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
-        env = states.latest()
-        if env is not None:
-            b = env.body
-            typer.echo(f"  t {b.t:.2f} s  elevation {b.angles[0]:+.4f}  pitch {b.angles[1]:+.4f}  travel "
-                       f"{b.angles[2]:+.4f} rad  errors {b.error[0]:+.4f} {b.error[1]:+.4f} rad  voltages "
-                       f"{b.voltages[0]:+.2f} {b.voltages[1]:+.2f} V  adapt {b.adapt}")
+            raise fail(f"no acknowledgement from the {rig} rig (is it running? lab status)")
+        return got, states.latest() or states.wait_latest(lambda e: True, 0.5)  # one state (50 Hz) after the ack
     finally:
         close_session(session)
+
+
+PKM_ACTIONS = ("serve", "track", "hit", "stop", "home")
+
+
+@app.command()
+def pkm(
+    action: Annotated[str, typer.Argument(help="serve | track | hit | stop | home")],
+    count: Annotated[int, typer.Option(help="serve: balls to launch")] = 1,
+    interval: Annotated[float, typer.Option(help="[s] serve: time between balls")] = 2.2,
+    spread: Annotated[float, typer.Option(help="[m] serve: random spread of the apex")] = 0.08,
+    path: Annotated[bool, typer.Option(help="serve: carry the ball on a path instead (tracking tests)")] = False,
+    speed: Annotated[float, typer.Option(help="[m/s] --path: ball speed")] = 0.5,
+    radius: Annotated[float, typer.Option(help="[m] --path: circle radius / line amplitude")] = 0.15,
+    axis: Annotated[str, typer.Option(help="--path: circle | x | y")] = "circle",
+    target: Annotated[tuple[float, float, float] | None, typer.Option(
+        help="[m] track: ball position wanted in the camera frame")] = None,
+    n: Annotated[float, typer.Option(help="track: periods for the error to vanish (λ = 1/(nT))")] = 4.0,
+    velocity: Annotated[tuple[float, float, float] | None, typer.Option(
+        help="[m/s] hit: relative ball velocity wanted at impact, camera frame")] = None,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """Command the parallel robot rig (Robotenis) and print its acknowledgement and state."""
+    from protocol.messages import PkmCommand, PkmState
+    from services.console.commands import new_cmd_id
+
+    if action not in PKM_ACTIONS:
+        raise fail(f"action {action!r}: one of {', '.join(PKM_ACTIONS)}")
+    axes = {"circle": 0.0, "x": 1.0, "y": 2.0}
+    if axis not in axes:
+        raise fail(f"axis {axis!r}: one of circle, x, y")
+    params: dict[str, float] = {}
+    if action == "serve":
+        params = ({"path": 1.0, "speed": speed, "radius": radius, "axis": axes[axis]} if path else
+                  {"count": float(count), "interval": interval, "spread": spread})
+    elif action == "track":
+        params = {"n": n}
+    try:
+        cmd = PkmCommand(cmd_id=new_cmd_id(), action=action, params=params,
+                         target=list(target) if target is not None and action == "track" else None,
+                         velocity=list(velocity) if velocity is not None and action == "hit" else None)
+    except ValueError as exc:
+        raise fail(f"bad pkm command: {exc}") from None
+    got, env = _rig_command(_client_settings(router, fleet), "pkm", cmd, PkmState)
+    typer.echo(f"pkm: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
+    if env is not None:
+        b = env.body
+        e = [1e3 * x for x in b.error]
+        ball = "none" if b.ball is None else " ".join(f"{x:+.3f}" for x in b.ball)
+        typer.echo(f"  t {b.t:.2f} s  mode {b.mode}  ee {b.ee[0]:+.3f} {b.ee[1]:+.3f} {b.ee[2]:+.3f} m  ball (camera) "
+                   f"{ball}  error {e[0]:+.1f} {e[1]:+.1f} {e[2]:+.1f} mm  condition {b.condition:.2f}")
+        typer.echo(f"  served {b.served}  hits {b.hits}  misses {b.misses}  guard {b.guard}  loops "
+                   f"{b.joint_hz:.0f} Hz joint, {b.visual_hz:.1f} Hz visual")
 
 
 # --- lab stop / joystick ------------------------------------------------------------------------

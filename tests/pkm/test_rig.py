@@ -1,0 +1,142 @@
+"""The whole rig in simulated time: static tracking of a carried ball at up to 1 m/s (error in mm),
+hit success rate and the paddle velocity at impact over many served balls, the guard keeping the
+robot in the safe set whatever the ball does, model error, and the loop rates achieved."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol.messages import PkmCommand
+from services.pkm.camera import R_CW
+from services.pkm.dynamics import PkmParams
+from services.pkm.kinematics import KAPPA_MIN, WS_RADIUS, WS_Z, condition_index
+from services.pkm.node import command, state_of
+from services.pkm.rig import CAMERA_HZ, JOINT_DT, PkmRig
+
+
+def _track(speed: float, axis: str = "circle", seconds: float = 4.0, **kw: object) -> dict[str, float]:
+    rig = PkmRig(**kw)  # type: ignore[arg-type]
+    rig.step(200)
+    rig.set_mode("track")
+    rig.carry(speed, 0.15, axis)
+    err, joint = [], []
+    while rig.t < seconds:
+        rig.step(20)
+        if rig.t > 1.0:  # after the acquisition transient
+            err.append(np.linalg.norm(rig.true_error))
+            p, _ = rig.ee()
+            joint.append(np.linalg.norm(rig.seg.eval(rig.t)[0] - p))
+    e = np.array(err) * 1e3
+    return {"median_mm": float(np.median(e)), "rms_mm": float(np.sqrt((e ** 2).mean())), "max_mm": float(e.max()),
+            "joint_mm": float(np.median(joint) * 1e3), "guard": rig.guard, "saturated": rig.saturated}
+
+
+@pytest.mark.parametrize(("speed", "axis", "median", "worst"), [(0.0, "circle", 3.0, 8.0), (0.5, "circle", 3.0, 8.0),
+                                                               (1.0, "circle", 5.0, 12.0), (1.0, "x", 5.0, 12.0)])
+def test_static_tracking_of_a_carried_ball(speed: float, axis: str, median: float, worst: float) -> None:
+    r = _track(speed, axis)
+    print(f"track {axis} at {speed} m/s: error median {r['median_mm']:.2f} rms {r['rms_mm']:.2f} max "
+          f"{r['max_mm']:.2f} mm; joint loop tracks the plan to {r['joint_mm']:.2f} mm")
+    assert r["median_mm"] < median and r["max_mm"] < worst
+    assert r["joint_mm"] < 1.0 and r["guard"] == 0 and r["saturated"] == 0
+
+
+def test_tracking_with_a_20_percent_wrong_dynamic_model() -> None:
+    r = _track(1.0, plant_params=PkmParams().scaled(1.20))
+    print(f"plant 20 % heavier than the model: error median {r['median_mm']:.2f} max {r['max_mm']:.2f} mm, "
+          f"joint {r['joint_mm']:.2f} mm")
+    assert r["median_mm"] < 5.0 and r["joint_mm"] < 1.5
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_hit_rate_and_paddle_velocity_over_served_balls(seed: int) -> None:
+    n = 25
+    rig = PkmRig(seed=seed)
+    rig.step(200)
+    rig.set_mode("hit")
+    rig.serve(n, 2.2)
+    while rig.t < n * 2.2 + 0.5:
+        rig.step(40)
+    outcomes = [r.outcome for r in rig.records]
+    assert len(outcomes) == n and rig.served == n  # one outcome per ball
+    hits = [r for r in rig.records if r.outcome == "hit"]
+    dv = np.array([np.linalg.norm(r.paddle_velocity - r.desired_paddle_velocity) for r in hits])
+    want = np.array([np.linalg.norm(r.desired_paddle_velocity) for r in hits])
+    rel = np.array([np.linalg.norm(r.relative - r.desired_relative) for r in hits])
+    print(f"seed {seed}: {len(hits)}/{n} hit; |v_paddle − v_wanted| median {np.median(dv):.3f} m/s, p90 "
+          f"{np.percentile(dv, 90):.3f}, max {dv.max():.3f} (wanted speed median {np.median(want):.2f} m/s); relative "
+          f"velocity error median {np.median(rel):.3f} m/s; offset from the paddle centre median "
+          f"{np.median([r.offset for r in hits]) * 1e3:.1f} mm")
+    assert len(hits) >= 0.9 * n
+    assert np.median(dv) < 0.15 and np.percentile(dv, 90) < 0.5
+    assert rig.saturated == 0
+
+
+def test_hit_with_a_chosen_relative_velocity() -> None:
+    """The dynamic case's point: the relative velocity at impact is the one asked for."""
+    want = R_CW @ np.array([0.3, 0.0, 1.3])  # ball closing at 1.3 m/s, the paddle 0.3 m/s slower along x
+    rig = PkmRig(seed=4)
+    rig.step(200)
+    rig.set_mode("hit", dp_hit=want)
+    rig.serve(8, 2.2)
+    while rig.t < 8 * 2.2 + 0.5:
+        rig.step(40)
+    hits = [r for r in rig.records if r.outcome == "hit"]
+    rel = np.array([r.relative for r in hits])
+    print(f"{len(hits)}/8 hit ({[r.outcome for r in rig.records]}); relative velocity at impact median {np.round(np.median(rel, axis=0), 2)} "
+          f"(wanted {np.round(want, 2)}) m/s, camera frame")
+    assert len(hits) >= 7
+    assert np.linalg.norm(np.median(rel, axis=0) - want) < 0.2
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.floats(-0.3, 0.3), st.floats(-0.3, 0.3), st.floats(0.1, 0.45), st.floats(0.3, 1.5),
+       st.sampled_from(["circle", "x", "y"]), st.floats(0.2, 0.6))
+def test_guard_keeps_the_robot_in_the_safe_set(cx: float, cy: float, radius: float, speed: float, axis: str,
+                                               depth: float) -> None:
+    """Whatever path the ball takes — far out of the workspace included — the end effector never
+    leaves the bounded workspace and never gets near a singularity."""
+    rig = PkmRig(seed=2)
+    rig.step(100)
+    rig.set_mode("track")
+    rig.carry(speed, radius, axis, depth)
+    rig.ball.path["cx"] += cx
+    rig.ball.path["cy"] += cy
+    worst_r, worst_z, worst_k = 0.0, 0.0, 1.0
+    while rig.t < 2.5:
+        rig.step(20)
+        p, _ = rig.ee()
+        worst_r = max(worst_r, float(np.hypot(p[0], p[1])) - WS_RADIUS)
+        worst_z = max(worst_z, WS_Z[0] - p[2], p[2] - WS_Z[1])
+        worst_k = min(worst_k, condition_index(p))
+    assert worst_r < 0.005 and worst_z < 0.005 and worst_k > KAPPA_MIN - 0.03, (worst_r, worst_z, worst_k)
+
+
+def test_loop_rates_achieved() -> None:
+    rig = PkmRig()
+    rig.step(round(3.0 / JOINT_DT))
+    assert rig.ticks / rig.t == pytest.approx(1 / JOINT_DT, rel=1e-9)
+    assert rig.visual_ticks / rig.t == pytest.approx(CAMERA_HZ, rel=0.005)
+    assert rig.frames == rig.visual_ticks
+    st_ = state_of(rig)
+    print(f"rates in rig time: joint {st_.joint_hz:.1f} Hz, visual {st_.visual_hz:.2f} Hz")
+
+
+def test_console_commands_on_the_rig() -> None:
+    rig = PkmRig()
+    assert command(rig, PkmCommand(cmd_id=1, action="serve", params={"path": 1, "speed": 0.5})) == (True, "")
+    assert rig.ball.mode == "path"
+    assert command(rig, PkmCommand(cmd_id=2, action="track", target=[0.0, 0.0, 0.3], params={"n": 6}))[0]
+    assert rig.mode == "track" and rig.ctrl.n == 6 and np.allclose(rig.target, [0, 0, 0.3])
+    assert command(rig, PkmCommand(cmd_id=3, action="track", params={"n": 0.1})) == (False, "n must be 1..100 periods")
+    assert command(rig, PkmCommand(cmd_id=4, action="serve", params={"count": 0}))[0] is False
+    assert command(rig, PkmCommand(cmd_id=5, action="hit", velocity=[0.0, 0.0, -2.0]))[0]
+    assert rig.mode == "hit" and np.allclose(rig.dp_hit, [0, 0, -2.0])
+    assert command(rig, PkmCommand(cmd_id=6, action="stop"))[0] and rig.mode == "stopped"
+    rig.step(2000)
+    p0, v0 = rig.ee()
+    assert np.linalg.norm(v0) < 1e-3  # stopped: it holds still
+    assert command(rig, PkmCommand(cmd_id=7, action="home"))[0] and rig.mode == "home"
