@@ -24,7 +24,7 @@ from rich.table import Table
 
 from protocol import keys
 from protocol.bus import BusSettings, credentials
-from protocol.errors import ConfigError
+from protocol.errors import ConfigError, ScenarioError
 from protocol.gains import GAINS, LIMITS, validate_limits
 from protocol.messages import RobotCommand, Task
 from protocol.references import REFERENCE_PARAMS, validate_reference_params
@@ -733,6 +733,18 @@ def report(
         engine, data = _load(db_url, run, recordings)
     except ConfigError as exc:
         raise fail(str(exc)) from None
+    if (data.scenario or {}).get("kind") == "manipulator":  # a live swarm: the seed 001 panels
+        from services.manipulator.figures import recorded_swarm, write_figures
+
+        try:
+            t, X, U, L, dist, p = recorded_swarm(engine, data.run, data.scenario or {})
+        except (ValueError, ScenarioError) as exc:
+            raise fail(str(exc), 1) from None
+        console.print(f"swarm run {data.run}: {len(t)} steps every member reported, t = {t[0]:.2f}…{t[-1]:.2f} s, "
+                      f"L {L[0]:.1f} → {L[-1]:.2f}")
+        for f in write_figures(t, X, U, L, dist, p, out or recordings / data.run / "report", data.run):
+            console.print(str(f), highlight=False)
+        return
     if not data.robots:
         raise fail(f"run {data.run} has no robot data to plot", 1)
     files = write_report(data, out or recordings / data.run / "report")
@@ -791,13 +803,18 @@ def sim(
     duration: Annotated[float | None, typer.Option(help="simulated seconds (default: the scenario's)")] = None,
     camera: Annotated[str | None, typer.Option(help="ideal | noisy | rendered (default: the scenario's)")] = None,
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+    report_dir: Annotated[Path | None, typer.Option("--report", help="manipulator swarm: write the seed's figure "
+                                                                  "panels (PNG) here")] = None,
 ) -> None:
     """Run a scenario offline on a virtual clock: same plant, firmware and controllers as live."""
     from rich.progress import Progress
 
-    from protocol.errors import ScenarioError
     from protocol.scenario import load_scenario
     from services.console.sim import run_scenario, write_json, write_rrd
+    from services.manipulator.scenario import scenario_kind
+
+    if scenario_kind(scenario) == "manipulator":
+        return _sim_swarm(scenario, duration, json_out, rrd, report_dir, quiet)
 
     if camera is not None and camera not in ("ideal", "noisy", "rendered"):
         raise fail(f"--camera {camera!r}: must be ideal, noisy or rendered")
@@ -819,6 +836,56 @@ def sim(
     if rrd:
         write_rrd(result, sc, rrd)
         console.print(f"recording: {rrd}  (open with: rerun {rrd})")
+
+
+def swarm_table(m: dict[str, Any]) -> list[Table]:
+    robots = Table(title=f"manipulator swarm {m['scenario']}: {m['duration_s']:.0f} s simulated")
+    for col in ("robot", "final error [m]", f"inside r = {m['target_radius_m']} m", "orientation errors [rad]"):
+        robots.add_column(escape(col), justify="right")
+    for i, (e, ok, a) in enumerate(zip(m["final_error_m"], m["inside_target"], m["final_orientation_error_rad"],
+                                       strict=True)):
+        robots.add_row(f"A{i}", f"{e:.3f}", "yes" if ok else "no", " ".join(f"{x:.3f}" for x in a))
+    swarm = Table(show_header=False, title="Lyapunov function and constraints")
+    swarm.add_row("L start / end", f"{m['L_start']:.1f} / {m['L_end']:.3f}")
+    swarm.add_row("L increases between samples; max L̇", f"{m['L_increases']}; {m['Ldot_max']:.2e}")
+    swarm.add_row("smallest avoidance values (all > 0: inside D(L))",
+                  " ".join(f"{k} {v:.3f}" for k, v in m["min_margins"].items()))
+    swarm.add_row("formation distortion: max / after 10 s median, max / final",
+                  f"{m['distortion_max_m']:.2f} / {m['distortion_median_after_transient_m']:.3f}, "
+                  f"{m['distortion_max_after_transient_m']:.2f} / {m['distortion_final_m']:.3f} m")
+    swarm.add_row("RK4 steps (rejected), smallest step", f"{m['rk4_steps']} ({m['rejected_steps']}), "
+                  f"{m['min_step_s']:.1e} s")
+    swarm.add_row("wall time", f"{m['wall_s']:.1f} s")
+    return [robots, swarm]
+
+
+def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: Path | None, report_dir: Path | None,
+               quiet: bool) -> None:
+    from rich.progress import Progress
+
+    from services.manipulator.figures import write_figures
+    from services.manipulator.scenario import load_manipulator_scenario
+    from services.manipulator.sim import run_swarm, write_json, write_rrd
+
+    try:
+        sc = load_manipulator_scenario(path)
+    except ScenarioError as exc:
+        raise fail(str(exc)) from None
+    total = duration or sc.duration
+    with Progress(console=err_console, disable=quiet, transient=True) as prog:
+        task = prog.add_task(f"simulating {sc.name}", total=total)
+        run = run_swarm(sc, duration, progress=lambda t: prog.update(task, completed=t))
+    for table in swarm_table(run.metrics()):
+        console.print(table)
+    if json_out:
+        write_json(run, json_out)
+        console.print(f"metrics: {json_out}")
+    if rrd:
+        write_rrd(run, rrd)
+        console.print(f"recording: {rrd}  (open with: rerun {rrd})")
+    if report_dir:
+        for f in write_figures(run.t, run.X, run.U, run.L, run.distortion, run.params, report_dir, sc.name):
+            console.print(str(f), highlight=False)
 
 
 # --- lab demo ---------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ telemetry      robot, stamp, state, mode, controller, pose (x, y, theta), pose_a
                (x_ref, y_ref, theta_ref), e_pos, e_head, u_v, u_w, wheel speeds, torques,
                battery, ir_min, link kind and counters (tx, rx, rejected, crc_errors, seq_gaps, lost)
 events         stamp, level, text, fields (JSON)
-rig_states     rig (heli | pkm), stamp, state (JSON)
+rig_states     rig (heli | pkm | manip), stamp, state (JSON; manip: one swarm member's ManipulatorState)
 service_stats  one heartbeat (1 Hz) of a service: service, instance, cpu, rss, loops, counters (JSON)
 gaps           the recorder was not recording: start, end (lab s), reason
 =============  ================================================================================

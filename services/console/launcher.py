@@ -269,11 +269,24 @@ class Fleet:
                     raise LaunchError(self._crash_text(self.children[n]))
         if "robots" in names:  # and every robot it hosts (a robots service may spread over processes)
             want = {keys.alive(self.opts.fleet, "robot_agent", str(i)) for i in parse_id_ranges(self.opts.robot_spec())}
+            manip = self._manipulator_ids()
+            if manip is not None:  # a manipulator swarm: one agent process per member, its ids
+                want = {keys.alive(self.opts.fleet, "manipulator", str(i)) for i in manip}
             remaining = max(0.0, deadline - time.monotonic())
             if not self.presence.wait_until(lambda alive: want <= alive, remaining):
                 missing = sorted(keys.parse_alive(k)[1] for k in want - self.presence.alive())
                 raise LaunchError(f"robots {', '.join(missing)} not live after {self.opts.ready_timeout:.0f} s")
         self.out(f"[lab] all {len(names)} services live (run {self.run_id}, router tcp/127.0.0.1:{self.port})")
+
+    def _manipulator_ids(self) -> list[int] | None:
+        """The swarm's ids when the scenario is ``kind: manipulator`` (None otherwise)."""
+        if self.opts.scenario is None:
+            return None
+        from services.manipulator.scenario import load_manipulator_scenario, scenario_kind
+
+        if scenario_kind(self.opts.scenario) != "manipulator":
+            return None
+        return [r.id for r in load_manipulator_scenario(self.opts.scenario).robots]
 
     def _on_presence(self, key: str, up: bool) -> None:
         if not up and not self._stopping:

@@ -29,6 +29,7 @@ from protocol.messages import (
     Event,
     GroundTruth,
     HeliState,
+    ManipulatorState,
     PkmState,
     PoseFrame,
     RobotCommand,
@@ -82,6 +83,8 @@ def to_rows(run: str, table: str, envs: list[Any]) -> dict[str, list[dict[str, A
     elif table == "rig_states":
         out["rig_states"] = [{**base(e), "rig": "heli" if isinstance(e.body, HeliState) else "pkm",
                               "state": e.body.model_dump(mode="json")} for e in envs]
+    elif table == "manip_states":  # the manipulator swarm, rig "manip" (one row per robot state)
+        out["rig_states"] = [{**base(e), "rig": "manip", "state": e.body.model_dump(mode="json")} for e in envs]
     return out
 
 
@@ -119,6 +122,7 @@ class Recorder:
             "service_stats": node.subscriber(keys.stats(fleet), ServiceStats, name="rec_stats", **kw),
             "rig_states": node.subscriber(keys.rig_state(fleet, "*"), (HeliState, PkmState),  # type: ignore[arg-type]
                                           name="rec_rigs", **kw),
+            "manip_states": node.subscriber(keys.manipulator(fleet, "*"), ManipulatorState, name="rec_manip", **kw),
         }
         self.last_stamp: float | None = None
         self._pending: dict[str, list[Any]] = {}  # table -> envelopes not yet written

@@ -1,0 +1,210 @@
+"""Live manipulator swarm: one process per 2-link mobile manipulator (``python -m
+services.manipulator --scenario F --robot ID``), and the host that ``lab up --scenario`` starts in
+the ``robots`` service when the scenario is ``kind: manipulator``.
+
+Each agent owns its 9-state and integrates it with the same RK4 step control as ``lab sim``
+(``swarm.Integrator`` with only its own row moving), at TICK_HZ of lab time, from what it has
+*received*: every other member's last ``ManipulatorState`` (its state, its accelerations, its lab
+time), carried to the present with the model (1) — nothing else about the others. It publishes
+its own state every tick. It starts moving once it has heard from every member of the swarm.
+
+What differs from the centralised simulation, by construction: the others' states arrive one tick
+(and a network hop) late and are extrapolated, so L̇ ≤ 0 holds only up to that error; the test
+compares the live trajectories with ``lab sim``'s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+from protocol import keys
+from protocol.errors import ConfigError, ScenarioError
+from protocol.messages import ManipulatorState
+from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
+from services.manipulator.swarm import Integrator, controls, lyapunov, rhs
+
+log = logging.getLogger("mechalab.manipulator")
+TICK_HZ = 20.0  # [Hz] of lab time
+
+
+class SwarmMember:
+    """One agent's numerical core, free of I/O.
+
+    Lock-step: the swarm's time is the step count k × dt. The agent advances its own row from
+    step k to k + 1 only when it holds every other member's state *of step k*, and over that step
+    moves the others at the rate their state and accelerations give (model (1)); it then
+    publishes its step k + 1. So no agent runs more than one step ahead of another, the result does
+    not depend on network timing, and it differs from ``lab sim``'s centralised RK4 only by
+    moving the others at constant velocity within a 10 ms step (their positions and angles at the
+    rates (1) gives; their velocities held — extrapolating those too can carry a velocity past its
+    bound in the agent's view, and a follower's U barrier then throws the leader)."""
+
+    def __init__(self, sc: ManipulatorScenario, robot: int) -> None:
+        ids = [r.id for r in sc.robots]
+        if robot not in ids:
+            raise ConfigError(f"robot {robot} is not in scenario {sc.name} (ids {ids})")
+        self.sc, self.robot, self.ids = sc, robot, ids
+        self.i = ids.index(robot)
+        self.p = sc.params_()
+        self.dt = sc.dt
+        self.X = sc.initial_state()  # the others' rows are replaced by what arrives
+        self.k = 0
+        self.inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {r: {} for r in ids if r != robot}
+        self.integ = Integrator(self.p, sc.dt, rows=np.array([self.i]))
+        self.u = controls(self.X, self.p)[self.i]
+        self.L = float(lyapunov(self.X, self.p))  # L of the last step at which every state was here
+
+    def receive(self, robot: int, t: float, state: list[float], control: list[float]) -> None:
+        if robot in self.inbox:
+            step = round(t / self.dt)
+            if step >= self.k:
+                self.inbox[robot][step] = (np.asarray(state, float), np.asarray(control, float))
+
+    @property
+    def ready(self) -> bool:
+        """Every other member's state of the current step is here."""
+        return all(self.k in box for box in self.inbox.values())
+
+    def message(self) -> tuple[float, np.ndarray, np.ndarray]:
+        """(swarm time, own state, own accelerations) of the current step."""
+        return self.k * self.dt, self.X[self.i].copy(), self.u.copy()
+
+    def advance(self) -> None:
+        """One step, k → k + 1 (call when :attr:`ready`)."""
+        rates = np.zeros_like(self.X)
+        U = np.zeros((len(self.ids), 4))
+        for robot, box in self.inbox.items():
+            j = self.ids.index(robot)
+            self.X[j], U[j] = box[self.k]
+        self.L = float(lyapunov(self.X, self.p))
+        rates[:] = rhs(self.X, U, self.p)
+        rates[:, 5:] = 0.0  # the others' velocities held over the step
+        self.integ.others_rate = rates
+        self.X = self.integ.advance(self.X)
+        self.k += 1
+        for box in self.inbox.values():
+            for old in [s for s in box if s < self.k]:
+                del box[old]
+        ahead = self.X.copy()  # the others one step on, for the accelerations we publish
+        mask = np.arange(len(self.ids)) != self.i
+        ahead[mask] = self.X[mask] + self.dt * rates[mask]
+        self.u = controls(ahead, self.p)[self.i]
+
+    def lyapunov(self) -> float:
+        """L of the swarm at the last step this agent held every member's exact state."""
+        return self.L
+
+
+class ManipulatorAgent:
+    """A :class:`SwarmMember` on the bus, paced by lab time: at each tick it runs the steps the
+    lab clock calls for (swarm time = lab time since the whole swarm was heard), one exchange with
+    the others per step, and republishes its newest state (a member that starts late catches up)."""
+
+    def __init__(self, node: ServiceNode, sc: ManipulatorScenario, robot: int) -> None:
+        self.node = node
+        self.member = SwarmMember(sc, robot)
+        self.sub = node.subscriber(keys.manipulator(node.fleet, "*"), ManipulatorState, mode="queue", order="all",
+                                   name="swarm")
+        self.pub = node.publisher(keys.manipulator(node.fleet, robot), ManipulatorState)
+        self.t0: float | None = None
+        node.add_stats_hook(lambda: {"manip.step": self.member.k, "manip.rk4_steps": self.member.integ.steps,
+                                     "manip.rejected": self.member.integ.rejected,
+                                     "manip.forced": self.member.integ.forced})
+
+    def _take(self) -> None:
+        for env in self.sub.drain():
+            b = env.body
+            self.member.receive(b.robot, b.t, b.state, b.control)
+
+    def _publish(self) -> None:
+        t, x, u = self.member.message()
+        self.pub.put(ManipulatorState(robot=self.member.robot, t=t, state=[float(v) for v in x],
+                                      control=[float(v) for v in u], lyapunov=self.member.lyapunov()))
+
+    def tick(self, now: float, deadline: float) -> None:
+        """Run the steps due by lab time ``now``, waiting for the others until wall ``deadline``."""
+        m = self.member
+        self._take()
+        if self.t0 is None:
+            if not m.ready:  # step 0 of everyone not here yet: keep announcing ours
+                self._publish()
+                return
+            self.t0 = now
+            log.info("robot %d: heard the whole swarm, moving", m.robot)
+        due = int((now - self.t0) / m.dt)
+        version = 0
+        while m.k < due and time.monotonic() < deadline and not self.node.stop_event.is_set():
+            self._take()
+            if m.ready:
+                m.advance()
+                self._publish()
+            else:
+                version = self.sub.wait_newer(version, max(0.0, min(0.01, deadline - time.monotonic())))
+        self._publish()  # again: whoever missed it
+
+    def run(self) -> None:
+        period = 1.0 / TICK_HZ
+        for _k, t in self.node.rate_loop("swarm", TICK_HZ):
+            self.tick(t, time.monotonic() + 0.8 * period / self.node.clock.time_scale)
+
+
+def agent_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m services.manipulator")
+    ap.add_argument("--scenario", required=True)
+    ap.add_argument("--robot", type=int, required=True)
+    a = ap.parse_args(argv)
+    setup_logging(f"manip{a.robot}")
+    try:
+        sc = load_manipulator_scenario(a.scenario)
+        node = ServiceNode("manipulator", str(a.robot), handle_signals=True, announce=False)
+        agent = ManipulatorAgent(node, sc, a.robot)
+    except (ConfigError, ScenarioError) as exc:
+        log.error("%s", exc)
+        return 2
+    node.announce()
+    agent.run()
+    node.close()
+    return 0
+
+
+def host_main(scenario: str) -> int:
+    """The ``robots`` service for a manipulator scenario: one agent process per swarm member."""
+    stop = stop_on_signals(threading.Event(), "robots")
+    try:
+        sc = load_manipulator_scenario(scenario)
+    except ScenarioError as exc:
+        log.error("%s", exc)
+        return 2
+    node = ServiceNode("robots", "manip", stop_event=stop)
+    env = dict(os.environ)
+    kids = [subprocess.Popen([sys.executable, "-m", "services.manipulator", "--scenario", scenario, "--robot",
+                              str(r.id)], env=env) for r in sc.robots]
+    log.info("manipulator swarm %s: %d agent processes", sc.name, len(kids))
+    died = False
+    while not stop.wait(0.5):
+        if any(k.poll() is not None for k in kids):
+            died = True
+            log.error("an agent process exited: %s", [k.poll() for k in kids])
+            break
+    for k in kids:
+        if k.poll() is None:
+            k.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + 5.0
+    for k in kids:
+        try:
+            k.wait(max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            k.kill()
+            k.wait()
+    node.close()
+    return 1 if died else 0
