@@ -5,6 +5,7 @@ dynamics, and energy conservation of the plant."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -104,7 +105,7 @@ def test_condition_index_and_the_safe_set() -> None:
     assert 0.4 < k_home <= 1.0
     # toward the reach limit (arms and forearms aligned) the index falls to 0
     ks = [condition_index(np.array([0.0, 0.0, z])) for z in (-0.8, -0.9, -0.95, -0.98, -0.988)]
-    assert all(a > b for a, b in zip(ks, ks[1:], strict=False)) and ks[-1] < 0.13  # falls as √ of the distance to full extension
+    assert all(a > b for a, b in itertools.pairwise(ks)) and ks[-1] < 0.13  # √ of the distance to full extension
     assert condition_index(np.array([0.0, 0.0, -1.2])) == 0.0  # out of reach
     assert safe(HOME)
     assert not in_workspace(np.array([WS_RADIUS + 0.01, 0.0, -0.7])) and not safe(np.array([0.0, 0.0, -0.5]))
@@ -129,7 +130,7 @@ def test_lagrange_inverse_dynamics_matches_virtual_work_and_forward_dynamics(
     pp = PkmParams()
     garm = pp.arm_mass * pp.arm_com + 0.5 * pp.forearm_mass * 0.30
     joint = -garm * GRAVITY * np.cos(q) + pp.viscous * dq + pp.coulomb * np.tanh(dq / 0.05)
-    vw = P[P_IARM] * ddq + joint + J.T @ (P[P_MPLAT] * (ddp + [0, 0, GRAVITY]) - f)
+    vw = P[P_IARM] * ddq + joint + J.T @ (P[P_MPLAT] * (ddp + np.array([0.0, 0.0, GRAVITY])) - f)
     assert np.allclose(tau, vw, rtol=1e-9, atol=1e-9)
     back = np.empty(3)
     assert forward_dynamics(q, dq, tau, P, f, back)

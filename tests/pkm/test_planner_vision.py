@@ -76,7 +76,7 @@ def test_fig9_a_target_beyond_the_limits_is_not_reached_but_the_limits_hold() ->
     target = HOME.copy()
     reached = []
     for k, dx in enumerate(steps):
-        target = target + [dx, 0.0, 0.0]
+        target = target + np.array([dx, 0.0, 0.0])
         seg = pl.plan(k * T, target, T)
         vmax, amax, jmax = _check_segment(seg)
         assert vmax <= MVS and amax <= MAS * (1 + 1e-12) and jmax <= MJS * (1 + 1e-12)
@@ -116,7 +116,7 @@ def test_filter_predicts_across_the_vision_delay() -> None:
     for k in range(40):
         f.update(k * T, out[k, :3] + rng.normal(0, [1e-3, 1e-3, 4e-3]), R)
         if k >= 10:
-            p, v = f.at((k + 2) * T)
+            p, _v = f.at((k + 2) * T)
             errs.append(np.linalg.norm(p - out[k + 2, :3]))
     print(f"2-frame prediction error: median {np.median(errs) * 1e3:.2f} mm, max {np.max(errs) * 1e3:.2f} mm")
     assert np.median(errs) < 3.5e-3 and np.max(errs) < 10e-3
@@ -150,17 +150,17 @@ def test_visual_law_gain_and_joint_velocity_limit() -> None:
     p_b = HOME + np.array([0.0, 0.0, -0.35])
     target = to_camera(p_b, HOME)
     # small error: full gain, v_c = v_b − λ Rᵀ e
-    cmd = ctrl.law(HOME, p_b + [0.01, 0.0, 0.0], np.array([0.3, 0, 0]), target, np.zeros(3), J)
+    cmd = ctrl.law(HOME, p_b + np.array([0.01, 0.0, 0.0]), np.array([0.3, 0, 0]), target, np.zeros(3), J)
     assert cmd.lam == pytest.approx(ctrl.lam0) and not cmd.limited
     assert np.allclose(cmd.v, [0.3 + ctrl.lam0 * 0.01, 0, 0])
     # large error: λ lowered so that no joint exceeds its velocity limit
-    cmd = ctrl.law(HOME, p_b + [0.4, 0.3, 0.0], np.zeros(3), target, np.zeros(3), J)
+    cmd = ctrl.law(HOME, p_b + np.array([0.4, 0.3, 0.0]), np.zeros(3), target, np.zeros(3), J)
     dq = np.linalg.solve(J, cmd.v)
     assert cmd.limited and cmd.lam < ctrl.lam0 and np.abs(dq).max() <= ctrl.margin * ctrl.dq_max + 1e-9
     # a kinematic closed loop with the full gain: the error falls as e^{−λt}
     p_c, e0 = HOME.copy(), None
-    for k in range(12):
-        c = ctrl.law(p_c, p_b, np.zeros(3), target + [0.02, 0, 0], np.zeros(3), J)
+    for _ in range(12):
+        c = ctrl.law(p_c, p_b, np.zeros(3), target + np.array([0.02, 0.0, 0.0]), np.zeros(3), J)
         e0 = e0 if e0 is not None else np.linalg.norm(c.error)
         p_c = p_c + c.v * T
     ratio = np.linalg.norm(c.error) / e0

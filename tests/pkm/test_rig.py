@@ -86,7 +86,8 @@ def test_hit_with_a_chosen_relative_velocity() -> None:
         rig.step(40)
     hits = [r for r in rig.records if r.outcome == "hit"]
     rel = np.array([r.relative for r in hits])
-    print(f"{len(hits)}/8 hit ({[r.outcome for r in rig.records]}); relative velocity at impact median {np.round(np.median(rel, axis=0), 2)} "
+    print(f"{len(hits)}/8 hit ({[r.outcome for r in rig.records]}); relative velocity at impact median "
+          f"{np.round(np.median(rel, axis=0), 2)} "
           f"(wanted {np.round(want, 2)}) m/s, camera frame")
     assert len(hits) >= 7
     assert np.linalg.norm(np.median(rel, axis=0) - want) < 0.2
@@ -137,6 +138,6 @@ def test_console_commands_on_the_rig() -> None:
     assert rig.mode == "hit" and np.allclose(rig.dp_hit, [0, 0, -2.0])
     assert command(rig, PkmCommand(cmd_id=6, action="stop"))[0] and rig.mode == "stopped"
     rig.step(2000)
-    p0, v0 = rig.ee()
+    _p0, v0 = rig.ee()
     assert np.linalg.norm(v0) < 1e-3  # stopped: it holds still
     assert command(rig, PkmCommand(cmd_id=7, action="home"))[0] and rig.mode == "home"

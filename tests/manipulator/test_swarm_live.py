@@ -1,0 +1,81 @@
+"""The swarm live: ``lab up``'s launcher with a ``kind: manipulator`` scenario starts one agent
+process per manipulator (the robot agent's manipulator variant); each integrates only its own
+state from the others' messages. The trajectories agree with ``lab sim``'s, L falls, every
+avoidance function stays positive, the recorder stores the states and ``lab report`` draws the
+seed's panels from the database."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from protocol import keys
+from protocol.bus import BusSettings, Subscriber, close_session, open_session
+from protocol.clock import clock_from_env
+from protocol.messages import ManipulatorState
+from services.console.cli import app
+from services.console.launcher import Fleet, LaunchOptions
+from services.manipulator.scenario import load_manipulator_scenario
+from services.manipulator.sim import run_swarm
+from services.manipulator.swarm import domain_margins, terms
+
+pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
+ROOT = Path(__file__).resolve().parents[2]
+SCENARIO = ROOT / "scenarios/manip_arrowhead_4.yaml"
+SWARM_T = 8.0  # [s] of swarm time to run live
+
+
+def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
+    sc = load_manipulator_scenario(SCENARIO)
+    p = sc.params_()
+    fleet = Fleet(LaunchOptions(port=0, rerun="off", recordings=tmp_path, echo_logs=False, fleet=f"s{os.getpid()}",
+                                only=("robots", "recorder"), scenario=SCENARIO), out=lambda s: None)
+    fleet.start()
+    session = None
+    seen: dict[int, dict[int, ManipulatorState]] = {r.id: {} for r in sc.robots}
+    try:
+        session = open_session(BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",),
+                                           fleet=fleet.opts.fleet))
+        sub = Subscriber(session, keys.manipulator(fleet.opts.fleet, "*"), ManipulatorState, receiver="t",
+                         clock=clock_from_env(), mode="queue", order="all", maxlen=100_000)
+        live = {k for k in fleet.presence.alive() if "/manipulator/" in k} if fleet.presence else set()
+        assert len(live) == len(sc.robots), live  # one agent process per manipulator
+        t0 = time.monotonic()
+        version = 0
+        while time.monotonic() - t0 < 60.0:
+            for env in sub.drain():
+                seen[env.body.robot][round(env.body.t / sc.dt)] = env.body
+            if all(max(s, default=0) * sc.dt >= SWARM_T for s in seen.values()):
+                break
+            version = sub.wait_newer(version, 0.5)
+        wall = time.monotonic() - t0
+    finally:
+        if session is not None:
+            close_session(session)
+        fleet.stop()
+    common = sorted(set.intersection(*(set(s) for s in seen.values())))
+    assert common and common[-1] * sc.dt >= SWARM_T, {r: max(s, default=0) for r, s in seen.items()}
+    k_end = common[-1]
+    print(f"live swarm: {k_end * sc.dt:.2f} s of swarm time in {wall:.1f} s wall "
+          f"({k_end * sc.dt / wall:.2f}x real time)")
+    # the distributed trajectory is the centralised one
+    run = run_swarm(sc, k_end * sc.dt, every=1)
+    X_live = np.array([seen[r.id][k_end].state for r in sc.robots])
+    diff = np.abs(X_live[:, :2] - run.X[-1][:, :2]).max()
+    print(f"live vs lab sim at t = {k_end * sc.dt:.2f} s: {diff * 100:.2f} cm")
+    assert diff < 0.05
+    Ls = [seen[sc.robots[0].id][k].lyapunov for k in common[1:]]
+    assert Ls[-1] < 0.5 * Ls[0]
+    worst = min(min(domain_margins(terms(np.array([seen[r.id][k].state for r in sc.robots]), p)).values())
+                for k in common[::10])
+    assert worst > 0, worst
+    # the recorder stored every member's states; lab report draws the panels from the database
+    res = CliRunner().invoke(app, ["report", fleet.run_id, "--recordings", str(tmp_path),
+                                   "--out", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    assert "swarm run" in res.output and (tmp_path / "rep" / "b_formation.png").is_file()
