@@ -30,8 +30,9 @@ from protocol import keys
 from protocol.errors import ConfigError, ScenarioError
 from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.recording import start_recording
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
-from services.manipulator.swarm import Integrator, controls, lyapunov, rhs
+from services.manipulator.swarm import Integrator, controls, lyapunov, rhs, terms
 
 log = logging.getLogger("mechalab.manipulator")
 TICK_HZ = 20.0  # [Hz] of lab time
@@ -117,6 +118,7 @@ class ManipulatorAgent:
                                    name="swarm")
         self.pub = node.publisher(keys.manipulator(node.fleet, robot), ManipulatorState)
         self.t0: float | None = None
+        self.rec = start_recording(f"manipulator{robot}")
         node.add_stats_hook(lambda: {"manip.step": self.member.k, "manip.rk4_steps": self.member.integ.steps,
                                      "manip.rejected": self.member.integ.rejected,
                                      "manip.forced": self.member.integ.forced})
@@ -151,6 +153,23 @@ class ManipulatorAgent:
             else:
                 version = self.sub.wait_newer(version, max(0.0, min(0.01, deadline - time.monotonic())))
         self._publish()  # again: whoever missed it
+        if self.rec is not None:
+            self._log()
+
+    def _log(self) -> None:
+        """This member's bodies, end effector and ghost target in the shared swarm view."""
+        import rerun as rr
+
+        from protocol.rerun_log import TIMELINE
+
+        m = self.member
+        t = terms(m.X, m.p)
+        self.rec.set_time(TIMELINE, duration=m.k * m.dt)
+        base = f"swarm/A{m.i}"
+        self.rec.log(f"{base}/bodies", rr.Points2D(t.C[m.i], radii=m.p.radii, colors=[[90, 160, 230]]))
+        self.rec.log(f"{base}/end_effector", rr.Points2D([m.X[m.i, :2]], radii=0.15, labels=[f"A{m.i}"]))
+        self.rec.log(f"{base}/target", rr.Points2D([t.P[m.i]], radii=m.p.target_radius, colors=[[60, 200, 90]]))
+        self.rec.log(f"plots/lyapunov/A{m.i}", rr.Scalars(m.lyapunov()))
 
     def run(self) -> None:
         period = 1.0 / TICK_HZ
