@@ -156,7 +156,8 @@ class Scenario(_Strict):
         return float(lx), float(ly)
 
 
-def _describe(exc: ValidationError, where: str) -> str:
+def describe_validation_error(exc: ValidationError, where: str) -> str:
+    """The first three errors of a scenario's validation, each as '<file>: <key path>: <what>'."""
     parts = []
     for err in exc.errors(include_url=False)[:3]:
         loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".") or "<top>"
@@ -173,7 +174,7 @@ def parse_scenario(data: Any, where: str = "scenario") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_describe(exc, where)) from None
+        raise ScenarioError(describe_validation_error(exc, where)) from None
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -32,6 +32,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from protocol.errors import ScenarioError
+from protocol.scenario import describe_validation_error
 from services.manipulator.swarm import SwarmParams, ghost_walls
 
 Pos = Annotated[float, Field(gt=0.0)]
@@ -168,24 +169,13 @@ class ManipulatorScenario(_Strict):
         return np.array([r.state for r in self.robots], float)
 
 
-def _describe(exc: ValidationError, where: str) -> str:
-    parts = []
-    for err in exc.errors(include_url=False)[:3]:
-        loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".") or "<top>"
-        msg = err["msg"].removeprefix("Value error, ")
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        parts.append(f"{where}: {loc}: {msg}")
-    return "; ".join(parts)
-
-
 def parse_manipulator_scenario(data: Any, where: str = "scenario") -> ManipulatorScenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: a scenario is a mapping, got {type(data).__name__}")
     try:
         return ManipulatorScenario.model_validate(data)
     except ValidationError as exc:
-        raise ScenarioError(_describe(exc, where)) from None
+        raise ScenarioError(describe_validation_error(exc, where)) from None
 
 
 def scenario_kind(path: str | Path) -> str:

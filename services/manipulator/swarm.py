@@ -255,7 +255,6 @@ class Partials:
 def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None) -> Partials:
     N = len(X)
     t = t or terms(X, p)
-    r = p.radii
     d = X[:, :2]
     F, B, C = t.F, t.B, t.C
     off = ~np.eye(N, dtype=bool)
@@ -296,7 +295,6 @@ def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None) -> Partials:
     g[:, 2] -= F * (p.xi[0] / t.S[:, 0] ** 2 - p.xi[1] / t.S[:, 1] ** 2) * np.sign(th3)
     # g_i4 … g_i7: ∂L/∂(velocity) / velocity
     g[:, 3:] = 1.0 + F[:, None] * p.beta[None, :] / t.U ** 2
-    _ = r
     return Partials(f, g, t)
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, TABLE_Z, Ball, Impact, flight_path
-from services.pkm.camera import R_CW, Camera, Detection, detect, to_camera, to_world
+from services.pkm.camera import FOCAL, R_CW, Camera, Detection, detect, to_camera, to_world
 from services.pkm.dynamics import PkmParams, PkmPlant
 from services.pkm.estimator import BallFilter
 from services.pkm.joint import computed_torque, joint_reference
@@ -197,10 +197,15 @@ class PkmRig:
         self.true_error = np.zeros(3)  # the same with the true ball (for the figures)
         self.lam = 0.0
         self.limited = 0  # visual periods λ was lowered by the joint velocity limit
-        self.seg: Segment | None = self.planner.seg
         self.qd = self.q_meas.copy()
         self.dqd = np.zeros(3)
         self.ddqd = np.zeros(3)
+
+    @property
+    def seg(self) -> Segment:
+        """The planner's running segment (what the joint loop follows)."""
+        assert self.planner.seg is not None
+        return self.planner.seg
 
     # --- commands --------------------------------------------------------------------------------
     def set_mode(self, mode: str, target: np.ndarray | None = None, dp_hit: np.ndarray | None = None) -> None:
@@ -255,7 +260,6 @@ class PkmRig:
         dt = JOINT_DT
         self.q_prev, self.q_meas = self.q_meas, self._encoders()
         self.dq_meas = 0.5 * self.dq_meas + 0.5 * (self.q_meas - self.q_prev) / dt  # 2-tap smoothing
-        assert self.seg is not None
         p_d, v_d, a_d, _j = self.seg.eval(self.t)
         qd, dqd, ddqd = np.empty(3), np.empty(3), np.empty(3)
         if joint_reference(p_d, v_d, a_d, qd, dqd, ddqd):
@@ -314,8 +318,6 @@ class PkmRig:
     @staticmethod
     def _meas_cov(det: Detection) -> np.ndarray:
         """Detector covariance in world axes: lateral σ = z σ_px/f, depth σ = z² σ_d/(f·2r)."""
-        from services.pkm.camera import FOCAL
-
         z = det.depth
         lat = z * SIGMA_PX / FOCAL
         dep = z * z * (2.0 * SIGMA_PX) / (FOCAL * 2.0 * BALL_RADIUS)
@@ -329,7 +331,6 @@ class PkmRig:
         fk(self.q_meas, p_c)
         J = np.empty((3, 3))
         jacobian(p_c, self.q_meas, J)
-        assert self.seg is not None
         p_plan, v_plan, _a, _j = self.seg.eval(t)
         v_star = np.zeros(3)
         fresh = self.filter.ready and t - self.last_seen < 0.1 + DELAY_FRAMES * T
@@ -351,12 +352,10 @@ class PkmRig:
                     self._close_attempt("miss", v_plan)  # the ball is past the paddle
             else:
                 v_star = self._home_velocity(p_plan, READY)
-        seg = self.planner.plan(t, p_plan + 0.5 * (v_plan + v_star) * T, T)
-        self.guarded = self._unsafe(seg)
-        if self.guarded:  # brake: aim for v* = 0, within the planner's limits
+        self.guarded = self._unsafe(self.planner.plan(t, p_plan + 0.5 * (v_plan + v_star) * T, T))
+        if self.guarded:  # brake: aim for v* = 0, within the planner's limits (replaces the segment)
             self.guard += 1
-            seg = self.planner.plan(t, p_plan + 0.5 * v_plan * T, T)
-        self.seg = seg
+            self.planner.plan(t, p_plan + 0.5 * v_plan * T, T)
 
     def _law(self, t: float, p_c: np.ndarray, p_b: np.ndarray, v_b: np.ndarray, p_star: np.ndarray,
              dp_star: np.ndarray, J: np.ndarray) -> np.ndarray:
