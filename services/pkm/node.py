@@ -14,6 +14,7 @@ import logging
 import math
 from typing import Any
 
+import cv2
 import numpy as np
 
 from protocol import keys
@@ -27,7 +28,7 @@ from services.pkm.rig import JOINT_DT, PkmRig
 
 log = logging.getLogger("mechalab.pkm")
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·JOINT_DT) = 40 joint periods
-CAMERA_LOG_EVERY = 2  # log every 2nd tick's camera frame to Rerun (25 Hz)
+CAMERA_LOG_EVERY = 5  # log every 5th tick's camera frame to Rerun (10 Hz), JPEG, only with a ball in play
 
 
 def rerun_blueprint() -> Any:
@@ -167,8 +168,10 @@ class PkmService:
             rec.log(f"pkm/error/{axis}", rr.Scalars(1e3 * e))
         rec.log("pkm/speed", rr.Scalars(float(np.linalg.norm(st.ee_velocity))))
         rec.log("pkm/condition", rr.Scalars(st.condition))
-        if self.ticks % CAMERA_LOG_EVERY == 0:
-            rec.log("pkm/camera/image", rr.Image(rig.camera.image))
+        if self.ticks % CAMERA_LOG_EVERY == 0 and rig.ball.mode != "off":  # ~6 kB a frame, not 77 kB
+            ok, jpg = cv2.imencode(".jpg", rig.camera.image, [cv2.IMWRITE_JPEG_QUALITY, 80])
+            if ok:
+                rec.log("pkm/camera/image", rr.EncodedImage(contents=jpg.tobytes(), media_type="image/jpeg"))
             d = rig.frame_detection
             if d is not None:
                 rec.log("pkm/camera/ball", rr.Points2D([[d.u, d.v]], radii=[d.diameter / 2], colors=[[255, 80, 80]],

@@ -38,7 +38,7 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert sorted(p.name for p in (run_dir / "report").glob("*.png")) == ["errors.png", "states.png",
                                                                           "velocities.png", "xy.png"]
     rrds = sorted(run_dir.glob("*.rrd"))
-    assert [p.name for p in rrds] == ["heli.rrd", "localizer.rrd", "robots-1-4.rrd"]
+    assert [p.name for p in rrds] == ["heli.rrd", "localizer.rrd", "pkm.rrd", "robots-1-4.rrd"]
     for rrd in rrds:
         reader = RrdReader(rrd)
         assert [r.recording_id for r in reader.recordings()] == [run_dir.name], rrd
