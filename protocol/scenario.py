@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
@@ -39,6 +39,7 @@ from protocol.references import validate_reference_params
 __all__ = ["ROBOT_RADIUS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "load_scenario"]
 
 ROBOT_RADIUS = 0.085  # [m] MTV3 body, Ø170 mm
+M = TypeVar("M", bound=BaseModel)
 
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 
@@ -168,24 +169,33 @@ def describe_validation_error(exc: ValidationError, where: str) -> str:
     return "; ".join(parts)
 
 
-def parse_scenario(data: Any, where: str = "scenario") -> Scenario:
+def validate_mapping(model: type[M], data: Any, where: str) -> M:
+    """``data`` (a scenario's YAML) validated as ``model``; one :class:`ScenarioError` naming the keys."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: a scenario is a mapping, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(describe_validation_error(exc, where)) from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+def read_yaml(path: str | Path) -> Any:
+    """A scenario file's YAML, or a :class:`ScenarioError` saying why not."""
     p = Path(path)
     try:
         text = p.read_text()
     except FileNotFoundError:
         raise ScenarioError(f"{p}: no such scenario file") from None
     try:
-        data = yaml.safe_load(text)
+        return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ScenarioError(f"{p}: not valid YAML ({exc})") from None
-    return parse_scenario(data, str(p))
+
+
+def parse_scenario(data: Any, where: str = "scenario") -> Scenario:
+    return validate_mapping(Scenario, data, where)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file."""
+    return parse_scenario(read_yaml(path), str(path))

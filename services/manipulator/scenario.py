@@ -29,10 +29,9 @@ from typing import Annotated, Any, Literal
 
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from protocol.errors import ScenarioError
-from protocol.scenario import describe_validation_error
+from protocol.scenario import read_yaml, validate_mapping
 from services.manipulator.swarm import SwarmParams, ghost_walls
 
 Pos = Annotated[float, Field(gt=0.0)]
@@ -170,12 +169,7 @@ class ManipulatorScenario(_Strict):
 
 
 def parse_manipulator_scenario(data: Any, where: str = "scenario") -> ManipulatorScenario:
-    if not isinstance(data, dict):
-        raise ScenarioError(f"{where}: a scenario is a mapping, got {type(data).__name__}")
-    try:
-        return ManipulatorScenario.model_validate(data)
-    except ValidationError as exc:
-        raise ScenarioError(describe_validation_error(exc, where)) from None
+    return validate_mapping(ManipulatorScenario, data, where)
 
 
 def scenario_kind(path: str | Path) -> str:
@@ -188,11 +182,4 @@ def scenario_kind(path: str | Path) -> str:
 
 
 def load_manipulator_scenario(path: str | Path) -> ManipulatorScenario:
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}: no such scenario file") from None
-    except yaml.YAMLError as exc:
-        raise ScenarioError(f"{p}: not valid YAML ({exc})") from None
-    return parse_manipulator_scenario(data, str(p))
+    return parse_manipulator_scenario(read_yaml(path), str(path))

@@ -72,19 +72,20 @@ def _joint_terms(q: np.ndarray, dq: np.ndarray, P: np.ndarray, k: int) -> float:
 
 
 @njit(cache=True)
+def _platform(q: np.ndarray, dq: np.ndarray, p: np.ndarray, J: np.ndarray, w: np.ndarray) -> bool:
+    """Platform position p, Jacobian J and acceleration bias w at (q, dq) — both dynamics need them."""
+    if not fk(q, p) or not jacobian(p, q, J):
+        return False
+    return accel_bias(p, q, dq, J @ dq, w)
+
+
+@njit(cache=True)
 def inverse_dynamics(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, P: np.ndarray, f_ext: np.ndarray,
                      tau: np.ndarray, lam: np.ndarray) -> bool:
     """τ for joint accelerations ``ddq`` at state (q, dq), by the Lagrange multipliers ``lam``
     (written out too: they are the forearm forces /2b)."""
-    p = np.empty(3)
-    if not fk(q, p):
-        return False
-    J = np.empty((3, 3))
-    if not jacobian(p, q, J):
-        return False
-    dp = J @ dq
-    w = np.empty(3)
-    if not accel_bias(p, q, dq, dp, w):
+    p, J, w = np.empty(3), np.empty((3, 3)), np.empty(3)
+    if not _platform(q, dq, p, J, w):
         return False
     ddp = J @ ddq + w
     A = np.empty((3, 3))
@@ -109,15 +110,8 @@ def inverse_dynamics(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, P: np.ndarr
 def forward_dynamics(q: np.ndarray, dq: np.ndarray, tau: np.ndarray, P: np.ndarray, f_ext: np.ndarray,
                      ddq: np.ndarray) -> bool:
     """θ̈ under torques ``tau`` (joint-space form of the same equations)."""
-    p = np.empty(3)
-    if not fk(q, p):
-        return False
-    J = np.empty((3, 3))
-    if not jacobian(p, q, J):
-        return False
-    dp = J @ dq
-    w = np.empty(3)
-    if not accel_bias(p, q, dq, dp, w):
+    p, J, w = np.empty(3), np.empty((3, 3)), np.empty(3)
+    if not _platform(q, dq, p, J, w):
         return False
     m = P[P_MPLAT]
     Mj = m * (J.T @ J)
