@@ -272,8 +272,9 @@ def _send_task(router: str | None, fleet: str | None, robots: str | None, what: 
     with open_console(router, fleet) as con:
         try:
             targets = resolve_targets(con, robots)
-            ids = targets if targets is not None else con.live_robots()
-            res = con.send(lambda cid: build(con, cid, ids), targets, retries=retries)
+            # one roster for what the command says (a formation's offsets) and whose acks are due
+            ids = targets if targets is not None else con.wait_for_robots(None, timeout=3.0)
+            res = con.send(lambda cid: build(con, cid, ids), targets, retries=retries, roster=ids)
         except ConfigError as exc:
             raise fail(str(exc)) from None
         report_send(res, what)

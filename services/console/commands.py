@@ -114,13 +114,17 @@ class Console:
         return sorted(int(i) for _, i in map(keys.parse_alive, found) if i.isdigit())
 
     def wait_for_robots(self, ids: list[int] | None = None, timeout: float = 3.0) -> list[int]:
-        """Robots live now, after waiting up to ``timeout`` for ``ids`` (or for any) to appear.
-        The liveliness query decides; it is asked again until the deadline, since on a loaded
-        machine one answer can miss its 1 s timeout while the tokens are there."""
+        """Robots live now, after waiting up to ``timeout`` for ``ids`` (or, without ids, for every
+        robot whose token this console watches) to appear. The liveliness query decides; it is
+        asked again until the deadline, since on a loaded machine one answer can miss its 1 s
+        timeout — or come back with only some of the tokens — while the tokens are there."""
         want = set(ids or [])
 
+        def watched() -> set[int]:
+            return {int(i) for _, i in map(keys.parse_alive, self.robots.alive()) if i.isdigit()}
+
         def enough(have: set[int]) -> bool:
-            return want <= have if want else bool(have)
+            return want <= have if want else bool(have) and watched() <= have
 
         def tokens_enough(alive: set[str]) -> bool:
             return enough({int(i) for _, i in map(keys.parse_alive, alive) if i.isdigit()})
@@ -166,13 +170,17 @@ class Console:
                 res.acks[a.robot] = a
                 res.latency[a.robot] = time.monotonic() - sent_at
 
-    def send(self, build: Any, targets: list[int] | None = None, retries: int = 3, timeout: float = 0.6
-             ) -> SendResult:
+    def send(self, build: Any, targets: list[int] | None = None, retries: int = 3, timeout: float = 0.6,
+             roster: list[int] | None = None) -> SendResult:
         """Send ``build(cmd_id)`` (a RobotCommand) to ``targets`` (None: broadcast to every live
-        robot) and collect the acks, retrying the silent ones."""
+        robot — ``roster`` if the caller already asked who that is) and collect the acks,
+        retrying the silent ones."""
         cmd_id = new_cmd_id()
         cmd: RobotCommand = build(cmd_id)
-        expected = self.wait_for_robots(None, timeout=3.0) if targets is None else sorted(targets)
+        if targets is not None:
+            expected = sorted(targets)
+        else:
+            expected = sorted(roster) if roster is not None else self.wait_for_robots(None, timeout=3.0)
         res = SendResult(cmd_id, expected)
         t0 = time.monotonic()
         if targets is None:
