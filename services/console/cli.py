@@ -814,13 +814,12 @@ def sim(
     from services.console.sim import run_scenario, write_json, write_rrd
     from services.manipulator.scenario import scenario_kind
 
-    if scenario_kind(scenario) == "manipulator":
-        return _sim_swarm(scenario, duration, json_out, rrd, report_dir, quiet)
-
     if camera is not None and camera not in ("ideal", "noisy", "rendered"):
         raise fail(f"--camera {camera!r}: must be ideal, noisy or rendered")
     if duration is not None and not 0 < duration <= 3600:
         raise fail(f"--duration {duration}: must be in (0, 3600] s")
+    if scenario_kind(scenario) == "manipulator":
+        return _sim_swarm(scenario, duration, json_out, rrd, report_dir, quiet)
     try:
         sc = load_scenario(scenario)
     except ScenarioError as exc:

@@ -78,3 +78,5 @@ def test_lab_sim_writes_the_figure_panels(tmp_path: Path) -> None:
     assert {"/swarm/bodies", "/swarm/end_effectors", "/swarm/obstacles", "/plots/lyapunov"} <= paths
     bad = runner.invoke(app, ["sim", str(tmp_path / "m.json")])
     assert bad.exit_code != 0
+    bad = runner.invoke(app, ["sim", str(ROOT / "scenarios/manip_arrowhead_4.yaml"), "--duration", "-5"])
+    assert bad.exit_code == 2 and "must be in (0, 3600]" in bad.output
