@@ -64,6 +64,7 @@ class SwarmMember:
         self.integ = Integrator(self.p, sc.dt, rows=np.array([self.i]))
         self.u = controls(self.X, self.p)[self.i]
         self.L = float(lyapunov(self.X, self.p))  # L of the last step at which every state was here
+        self.previous: tuple[float, np.ndarray, np.ndarray] | None = None  # the message of step k − 1
 
     def receive(self, robot: int, t: float, state: list[float], control: list[float]) -> None:
         if robot in self.inbox:
@@ -84,6 +85,7 @@ class SwarmMember:
         """One step, k → k + 1 (call when :attr:`ready`)."""
         rates = np.zeros_like(self.X)
         U = np.zeros((len(self.ids), 4))
+        self.previous = self.message()
         for robot, box in self.inbox.items():
             j = self.ids.index(robot)
             self.X[j], U[j] = box[self.k]
@@ -128,8 +130,8 @@ class ManipulatorAgent:
             b = env.body
             self.member.receive(b.robot, b.t, b.state, b.control)
 
-    def _publish(self) -> None:
-        t, x, u = self.member.message()
+    def _publish(self, msg: tuple[float, np.ndarray, np.ndarray] | None = None) -> None:
+        t, x, u = msg or self.member.message()
         self.pub.put(ManipulatorState(robot=self.member.robot, t=t, state=[float(v) for v in x],
                                       control=[float(v) for v in u], lyapunov=self.member.lyapunov()))
 
@@ -152,7 +154,11 @@ class ManipulatorAgent:
                 self._publish()
             else:
                 version = self.sub.wait_newer(version, max(0.0, min(0.01, deadline - time.monotonic())))
-        self._publish()  # again: whoever missed it
+        # again, whoever missed it: the current step and the one before — a member still waiting for
+        # step k − 1 (its copy was dropped on the way) is never more than one step behind
+        if self.member.previous is not None:
+            self._publish(self.member.previous)
+        self._publish()
         if self.rec is not None:
             self._log()
 

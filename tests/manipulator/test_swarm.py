@@ -183,3 +183,28 @@ def test_lock_step_agents_match_the_centralised_integration() -> None:
     assert diff < 0.05 and all(m.integ.forced == 0 for m in members)
     # all views agree on L at each step (the others' exact states)
     assert len({round(m.lyapunov(), 9) for m in members}) == 1
+
+
+def test_lock_step_recovers_a_lost_message_from_the_republished_previous_step() -> None:
+    """A member whose copy of a peer's step k was dropped waits at k while the others reach k + 1;
+    what the others republish (their current and previous step) unblocks it."""
+    sc = S1
+    a, b, c, d = (SwarmMember(sc, r.id) for r in sc.robots)
+    members = [a, b, c, d]
+    for m in members:
+        for o in members:
+            if o is not m and not (m is b and o is a):  # b never gets a's step 0
+                m.receive(o.robot, *o.message())
+    assert not b.ready
+    for m in (a, c, d):
+        assert m.ready
+        m.advance()
+    for o in (a, c, d):  # their republish: the current step alone does not help b ...
+        b.receive(o.robot, *o.message())
+    assert not b.ready
+    for o in (a, c, d):  # ... the previous one does
+        assert o.previous is not None
+        b.receive(o.robot, *o.previous)
+    assert b.ready
+    b.advance()
+    assert b.k == a.k == 1
