@@ -50,7 +50,9 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
         while time.monotonic() - t0 < 60.0:
             for env in sub.drain():
                 seen[env.body.robot][round(env.body.t / sc.dt)] = env.body
-            if all(max(s, default=0) * sc.dt >= SWARM_T for s in seen.values()):
+            # every member's state at one common step: a copy the test's subscriber missed (publishers
+            # drop under congestion) is filled by the next steps, the agents run on to the scenario's end
+            if max(set.intersection(*(set(s) for s in seen.values())), default=0) * sc.dt >= SWARM_T:
                 break
             version = sub.wait_newer(version, 0.5)
         wall = time.monotonic() - t0
