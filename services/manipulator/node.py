@@ -2,15 +2,14 @@
 services.manipulator --scenario F --robot ID``), and the host that ``lab up --scenario`` starts in
 the ``robots`` service when the scenario is ``kind: manipulator``.
 
-Each agent owns its 9-state and integrates it with the same RK4 step control as ``lab sim``
-(``swarm.Integrator`` with only its own row moving), at TICK_HZ of lab time, from what it has
-*received*: every other member's last ``ManipulatorState`` (its state, its accelerations, its lab
-time), carried to the present with the model (1) — nothing else about the others. It publishes
-its own state every tick. It starts moving once it has heard from every member of the swarm.
-
-What differs from the centralised simulation, by construction: the others' states arrive one tick
-(and a network hop) late and are extrapolated, so L̇ ≤ 0 holds only up to that error; the test
-compares the live trajectories with ``lab sim``'s.
+Each agent owns its 9-state. Lock-step on the swarm's step k: it advances from k to k + 1 only
+when it holds every other member's ``ManipulatorState`` of step k, publishes its step k + 1, and
+republishes its previous step (a copy dropped on the way is never more than one step behind).
+Over the step it integrates the closed loop (1) + (15) of the whole swarm from the states it
+received — the others' accelerations are those of the law (15), which every member runs, at
+their received states — and keeps its own row; at k + 1 the others' rows are again replaced by
+their messages. So the result neither depends on network timing nor differs from ``lab sim``'s:
+the test finds the live trajectories equal to the centralised ones to the last bit.
 """
 
 from __future__ import annotations
@@ -32,7 +31,7 @@ from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
-from services.manipulator.swarm import Integrator, controls, lyapunov, rhs, terms
+from services.manipulator.swarm import Integrator, controls, lyapunov, terms
 
 log = logging.getLogger("mechalab.manipulator")
 TICK_HZ = 20.0  # [Hz] of lab time
@@ -41,14 +40,19 @@ TICK_HZ = 20.0  # [Hz] of lab time
 class SwarmMember:
     """One agent's numerical core, free of I/O.
 
-    Lock-step: the swarm's time is the step count k × dt. The agent advances its own row from
-    step k to k + 1 only when it holds every other member's state *of step k*, and over that step
-    moves the others at the rate their state and accelerations give (model (1)); it then
-    publishes its step k + 1. So no agent runs more than one step ahead of another, the result does
-    not depend on network timing, and it differs from ``lab sim``'s centralised RK4 only by
-    moving the others at constant velocity within a 10 ms step (their positions and angles at the
-    rates (1) gives; their velocities held — extrapolating those too can carry a velocity past its
-    bound in the agent's view, and a follower's U barrier then throws the leader)."""
+    Lock-step: the swarm's time is the step count k × dt. The agent advances from step k to
+    k + 1 only when it holds every other member's state *of step k*; the step is the closed loop
+    of the whole swarm (the same ``Integrator`` as ``lab sim``, step control at the barriers
+    included) from those states, of which it keeps its own row. No agent runs more than one step
+    ahead of another.
+
+    Why the whole swarm and not its own row with the others extrapolated: (15) couples every
+    robot's acceleration to every other's state inside the step, so moving the others at their
+    step-k rates (the first design here) left the distributed trajectory 3.7 cm from the
+    centralised one after 8 s, and its step control had to accept steps at which an avoidance
+    function involving a peer had fallen (that peer's actual step was not known); predicting the
+    peers by the law they run costs nothing more — evaluating (15) for one row needs the pairwise
+    terms of all of them — and makes the distributed closed loop the continuous-time one."""
 
     def __init__(self, sc: ManipulatorScenario, robot: int) -> None:
         ids = [r.id for r in sc.robots]
@@ -60,17 +64,18 @@ class SwarmMember:
         self.dt = sc.dt
         self.X = sc.initial_state()  # the others' rows are replaced by what arrives
         self.k = 0
-        self.inbox: dict[int, dict[int, tuple[np.ndarray, np.ndarray]]] = {r: {} for r in ids if r != robot}
-        self.integ = Integrator(self.p, sc.dt, rows=np.array([self.i]))
+        self.inbox: dict[int, dict[int, np.ndarray]] = {r: {} for r in ids if r != robot}
+        self.integ = Integrator(self.p, sc.dt)
         self.u = controls(self.X, self.p)[self.i]
         self.L = float(lyapunov(self.X, self.p))  # L of the last step at which every state was here
         self.previous: tuple[float, np.ndarray, np.ndarray] | None = None  # the message of step k − 1
 
-    def receive(self, robot: int, t: float, state: list[float], control: list[float]) -> None:
+    def receive(self, robot: int, t: float, state: list[float]) -> None:
+        """A peer's state at swarm time ``t`` (older steps than the current one are dropped)."""
         if robot in self.inbox:
             step = round(t / self.dt)
             if step >= self.k:
-                self.inbox[robot][step] = (np.asarray(state, float), np.asarray(control, float))
+                self.inbox[robot][step] = np.asarray(state, float)
 
     @property
     def ready(self) -> bool:
@@ -83,25 +88,16 @@ class SwarmMember:
 
     def advance(self) -> None:
         """One step, k → k + 1 (call when :attr:`ready`)."""
-        rates = np.zeros_like(self.X)
-        U = np.zeros((len(self.ids), 4))
         self.previous = self.message()
         for robot, box in self.inbox.items():
-            j = self.ids.index(robot)
-            self.X[j], U[j] = box[self.k]
+            self.X[self.ids.index(robot)] = box[self.k]
         self.L = float(lyapunov(self.X, self.p))
-        rates[:] = rhs(self.X, U, self.p)
-        rates[:, 5:] = 0.0  # the others' velocities held over the step
-        self.integ.others_rate = rates
         self.X = self.integ.advance(self.X)
         self.k += 1
         for box in self.inbox.values():
             for old in [s for s in box if s < self.k]:
                 del box[old]
-        ahead = self.X.copy()  # the others one step on, for the accelerations we publish
-        mask = np.arange(len(self.ids)) != self.i
-        ahead[mask] = self.X[mask] + self.dt * rates[mask]
-        self.u = controls(ahead, self.p)[self.i]
+        self.u = controls(self.X, self.p)[self.i]
 
     def lyapunov(self) -> float:
         """L of the swarm at the last step this agent held every member's exact state."""
@@ -122,13 +118,12 @@ class ManipulatorAgent:
         self.t0: float | None = None
         self.rec = start_recording(f"manipulator{robot}")
         node.add_stats_hook(lambda: {"manip.step": self.member.k, "manip.rk4_steps": self.member.integ.steps,
-                                     "manip.rejected": self.member.integ.rejected,
-                                     "manip.forced": self.member.integ.forced})
+                                     "manip.rejected": self.member.integ.rejected})
 
     def _take(self) -> None:
         for env in self.sub.drain():
             b = env.body
-            self.member.receive(b.robot, b.t, b.state, b.control)
+            self.member.receive(b.robot, b.t, b.state)
 
     def _publish(self, msg: tuple[float, np.ndarray, np.ndarray] | None = None) -> None:
         t, x, u = msg or self.member.message()

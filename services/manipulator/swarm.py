@@ -353,25 +353,12 @@ def closed_loop(X: np.ndarray, p: SwarmParams) -> np.ndarray:
     return rhs(X, controls(X, p), p)
 
 
-def rk4(X: np.ndarray, p: SwarmParams, dt: float, rows: np.ndarray | None = None,
-        others_rate: np.ndarray | None = None) -> np.ndarray:
-    """One RK4 step of the closed loop. ``rows``: integrate only these robots; the others move at
-    ``others_rate`` (their Ẋ as received, constant over the step; held if None) — a live agent."""
-    mask = None
-    if rows is not None:
-        mask = np.zeros(len(X), bool)
-        mask[rows] = True
-
-    def f(Z: np.ndarray) -> np.ndarray:
-        dZ = closed_loop(Z, p)
-        if mask is not None:
-            dZ[~mask] = 0.0 if others_rate is None else others_rate[~mask]
-        return dZ
-
-    k1 = f(X)
-    k2 = f(X + 0.5 * dt * k1)
-    k3 = f(X + 0.5 * dt * k2)
-    k4 = f(X + dt * k3)
+def rk4(X: np.ndarray, p: SwarmParams, dt: float) -> np.ndarray:
+    """One RK4 step of the closed loop."""
+    k1 = closed_loop(X, p)
+    k2 = closed_loop(X + 0.5 * dt * k1, p)
+    k3 = closed_loop(X + 0.5 * dt * k2, p)
+    k4 = closed_loop(X + dt * k3, p)
     return X + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
@@ -386,20 +373,9 @@ def ghost_walls(centre: np.ndarray, heading: float, front: float, side: float, b
     return np.array([[*fr, *fl], [*fl, *bl], [*fr, *br]])
 
 
-def margins_min(t: Terms, rows: np.ndarray | None = None) -> np.ndarray:
-    """The smallest avoidance value of each kind (see :func:`domain_margins`); with ``rows``, only
-    of the functions that involve those robots (what an agent's own motion can change)."""
-    if rows is None:
-        return np.array(list(domain_margins(t).values()))
-    N = len(t.F)
-    mine = np.zeros(N, bool)
-    mine[rows] = True
-    pair = (mine[:, None] | mine[None, :]) & ~np.eye(N, dtype=bool)
-    q = t.Q[1:] if mine[0] else t.Q[mine & (np.arange(N) > 0)]
-    big = np.inf
-    return np.array([t.W[mine].min(), t.FO[mine].min() if t.FO.size else big, t.LS[mine].min(), t.U[mine].min(),
-                     t.S[mine].min(), t.MO[pair].min() if pair.any() else big, t.R[pair].min() if pair.any() else big,
-                     q.min() if q.size else big])
+def margins_min(t: Terms) -> np.ndarray:
+    """The smallest avoidance value of each kind (see :func:`domain_margins`)."""
+    return np.array(list(domain_margins(t).values()))
 
 
 @dataclass
@@ -411,14 +387,11 @@ class Integrator:
     so its velocity bound |ω3| < 1 is felt only very near the bound) and a fixed step steps
     across them. A step is accepted only if every avoidance function stays positive and none
     shrinks below half of its value; otherwise it is halved (and grown back by 1.25 after
-    accepted steps, up to the nominal). ``rows`` as in :func:`rk4`."""
+    accepted steps, up to the nominal)."""
 
     p: SwarmParams
     dt: float
-    rows: np.ndarray | None = None
-    others_rate: np.ndarray | None = None  # with ``rows``: the others' Ẋ over the next span
     h: float = 0.0
-    forced: int = 0  # steps accepted at the smallest size although a check failed (agents only)
     rejected: int = 0
     steps: int = 0
     min_h: float = math.inf
@@ -428,18 +401,14 @@ class Integrator:
         span = self.dt if span is None else span
         h = self.h or self.dt
         t = 0.0
-        m0 = margins_min(terms(X, self.p), self.rows)
+        m0 = margins_min(terms(X, self.p))
         while t < span - 1e-12:
             step = min(h, span - t)
-            Xn = rk4(X, self.p, step, self.rows, self.others_rate)
+            Xn = rk4(X, self.p, step)
             ok = bool(np.isfinite(Xn).all())
             if ok:
-                m1 = margins_min(terms(Xn, self.p), self.rows)
-                # a function already ≤ 0 (an agent's view after the others moved) must not get worse
-                ok = bool(np.all((m1 > 0.0) | (m1 >= m0)) and np.all((m1 >= 0.5 * m0) | (m1 >= m0)))
-            if not ok and self.rows is not None and step <= self.dt * 2.0 ** -12:
-                ok = bool(np.isfinite(Xn).all())  # an agent's view after the others moved: go on, counted
-                self.forced += int(ok)
+                m1 = margins_min(terms(Xn, self.p))
+                ok = bool(np.all(m1 > 0.0) and np.all(m1 >= 0.5 * m0))
             if not ok:
                 self.rejected += 1
                 h = step * 0.5

@@ -160,29 +160,31 @@ def test_scenario_files_and_their_errors() -> None:
         parse_manipulator_scenario({**raw, "max_distance": {"0-1": 1, "1-0": 1}, "colour": "red"})
 
 
-def test_lock_step_agents_match_the_centralised_integration() -> None:
-    """Four SwarmMembers, each integrating only its own row from the others' messages, agree
-    with the whole-swarm RK4 after 10 s to centimetres."""
+def test_lock_step_agents_reproduce_the_centralised_integration_exactly() -> None:
+    """Four SwarmMembers, each keeping only its own row and taking the others' from their
+    messages (delivered in a shuffled order, with duplicates and stale copies), reproduce the
+    whole-swarm RK4 of ``lab sim`` bit for bit over 10 s — step control at the barriers included."""
     from services.manipulator.sim import run_swarm
 
     sc = S1
+    rng = np.random.default_rng(3)
     members = [SwarmMember(sc, r.id) for r in sc.robots]
     for _ in range(round(10.0 / sc.dt)):
-        for m in members:
-            for o in members:
-                if o is not m:
-                    m.receive(o.robot, *o.message())
+        mail = [(m, o.robot, *o.message()[:2]) for m in members for o in members if o is not m]
+        mail += [(m, o.robot, *o.previous[:2]) for m in members for o in members
+                 if o is not m and o.previous is not None]  # the republished previous step: stale, ignored
+        for j in rng.permutation(len(mail)):
+            m, robot, t, x = mail[j]
+            m.receive(robot, t, x)
         assert all(m.ready for m in members)
         for m in members:
             m.advance()
     D = np.array([m.X[m.i] for m in members])
     run = run_swarm(sc, 10.0)
-    diff = np.abs(D[:, :2] - run.X[-1][:, :2]).max()
-    print(f"distributed vs centralised after 10 s: {diff * 100:.2f} cm; forced steps "
-          f"{sum(m.integ.forced for m in members)}")
-    assert diff < 0.05 and all(m.integ.forced == 0 for m in members)
-    # all views agree on L at each step (the others' exact states)
-    assert len({round(m.lyapunov(), 9) for m in members}) == 1
+    assert np.array_equal(D, run.X[-1]), np.abs(D - run.X[-1]).max()
+    # every member's view of the whole swarm is the same, and so is its L
+    assert all(np.array_equal(m.X, members[0].X) for m in members)
+    assert len({m.lyapunov() for m in members}) == 1
 
 
 def test_lock_step_recovers_a_lost_message_from_the_republished_previous_step() -> None:
@@ -194,17 +196,17 @@ def test_lock_step_recovers_a_lost_message_from_the_republished_previous_step() 
     for m in members:
         for o in members:
             if o is not m and not (m is b and o is a):  # b never gets a's step 0
-                m.receive(o.robot, *o.message())
+                m.receive(o.robot, *o.message()[:2])
     assert not b.ready
     for m in (a, c, d):
         assert m.ready
         m.advance()
     for o in (a, c, d):  # their republish: the current step alone does not help b ...
-        b.receive(o.robot, *o.message())
+        b.receive(o.robot, *o.message()[:2])
     assert not b.ready
     for o in (a, c, d):  # ... the previous one does
         assert o.previous is not None
-        b.receive(o.robot, *o.previous)
+        b.receive(o.robot, *o.previous[:2])
     assert b.ready
     b.advance()
     assert b.k == a.k == 1

@@ -68,9 +68,9 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
     # the distributed trajectory is the centralised one
     run = run_swarm(sc, k_end * sc.dt, every=1)
     X_live = np.array([seen[r.id][k_end].state for r in sc.robots])
-    diff = np.abs(X_live[:, :2] - run.X[-1][:, :2]).max()
-    print(f"live vs lab sim at t = {k_end * sc.dt:.2f} s: {diff * 100:.2f} cm")
-    assert diff < 0.05
+    diff = np.abs(X_live - run.X[-1]).max()
+    print(f"live vs lab sim at t = {k_end * sc.dt:.2f} s: largest difference of any state {diff:.3g}")
+    assert diff == 0.0  # lock-step on the same closed loop: bit for bit, whatever the network did
     Ls = [seen[sc.robots[0].id][k].lyapunov for k in common[1:]]
     assert Ls[-1] < 0.5 * Ls[0]
     worst = min(min(domain_margins(terms(np.array([seen[r.id][k].state for r in sc.robots]), p)).values())
