@@ -1,13 +1,18 @@
 """msgpack codec: envelope + typed body.
 
-Wire layout, one msgpack array of seven items::
+Wire layout, one msgpack array of seven items followed by the CRC-32 of those bytes::
 
-    [tag: str, version: int, sender: str, incarnation: int, seq: int, stamp: float, body: map]
+    [tag: str, version: int, sender: str, incarnation: int, seq: int, stamp: float, body: map] crc32
+
+The CRC (zlib's, 4 bytes big-endian) is there because the fault layer corrupts payloads, as a
+radio or a bad cable would: without it about half of all single-bit flips still decode to a
+valid message with a wrong value in it (measured on a pose frame: 868 of 1944), which a
+controller would act on. CRC-32 detects every burst of up to 32 bits.
 
 ``incarnation`` is a random 32-bit number drawn when the sending process starts; with ``seq`` it
 lets a receiver order messages of one sender and notice that the sender restarted (its ``seq``
 begins again).  Decoding checks the size, the msgpack syntax, the envelope, the tag, the schema
-version and then the body against its model; any failure is one :class:`ProtocolError` whose text
+version and then the body against its model (after the checksum); any failure is one :class:`ProtocolError` whose text
 says what was wrong.  No pickle, no eval, no msgpack extension types.
 
 Example::
@@ -23,6 +28,7 @@ from __future__ import annotations
 
 import math
 import re
+import zlib
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -32,9 +38,10 @@ from pydantic import ValidationError
 from protocol.errors import ProtocolError
 from protocol.messages import MESSAGE_TYPES, Message
 
-__all__ = ["MAX_MESSAGE_BYTES", "Envelope", "decode", "encode"]
+__all__ = ["MAX_MESSAGE_BYTES", "Envelope", "decode", "encode", "seal"]
 
 MAX_MESSAGE_BYTES = 256 * 1024  # [B] a pose frame of 254 robots is ~10 kB; camera images never ride the bus
+CRC_BYTES = 4
 _SENDER = re.compile(r"^[A-Za-z0-9_.\-/]{1,64}$")
 
 M = TypeVar("M", bound=Message)
@@ -66,10 +73,17 @@ def encode(msg: Message, *, sender: str, seq: int, stamp: float, incarnation: in
     if not math.isfinite(stamp):
         raise ProtocolError(f"stamp {stamp} is not finite")
     body = msg.model_dump(mode="python")
-    raw = msgpack.packb([msg.TAG, msg.VERSION, sender, incarnation, seq, float(stamp), body], use_bin_type=True)
+    raw = seal(msgpack.packb([msg.TAG, msg.VERSION, sender, incarnation, seq, float(stamp), body],
+                             use_bin_type=True))
     if len(raw) > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"{msg.TAG} encodes to {len(raw)} bytes > MAX_MESSAGE_BYTES={MAX_MESSAGE_BYTES}")
     return raw
+
+
+def seal(packed: bytes) -> bytes:
+    """``packed`` with its CRC-32 trailer: what goes on the wire (tools and tests that build raw
+    envelopes by hand seal them to reach the checks behind the checksum)."""
+    return packed + zlib.crc32(packed).to_bytes(CRC_BYTES, "big")
 
 
 def _no_ext(code: int, data: bytes) -> Any:
@@ -83,9 +97,15 @@ def decode(raw: bytes | bytearray | memoryview, expect: type[M] | tuple[type[M],
         raise ProtocolError("empty payload")
     if n > MAX_MESSAGE_BYTES:
         raise ProtocolError(f"payload of {n} bytes > MAX_MESSAGE_BYTES={MAX_MESSAGE_BYTES}")
+    data = bytes(raw)
+    if n <= CRC_BYTES:
+        raise ProtocolError(f"payload of {n} bytes is shorter than an envelope and its checksum")
+    packed, crc = data[:-CRC_BYTES], int.from_bytes(data[-CRC_BYTES:], "big")
+    if zlib.crc32(packed) != crc:
+        raise ProtocolError("checksum mismatch: the payload was corrupted on the way (or is not a mechalab message)")
     try:
         obj = msgpack.unpackb(
-            bytes(raw),
+            packed,
             raw=False,
             use_list=True,
             strict_map_key=True,

@@ -22,6 +22,7 @@ from hypothesis import strategies as st
 from protocol import keys
 from protocol.bus import BusSettings, close_session, open_session
 from protocol.clock import clock_from_env
+from protocol.codec import seal
 from protocol.scenario import ScenarioError, load_scenario, parse_scenario
 from services.console.launcher import Fleet, LaunchOptions
 from services.console.status import StatusMonitor
@@ -36,8 +37,9 @@ garbage = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size
 TAGS = ["PoseFrame", "RobotCommand", "GroundTruth", "Telemetry", "Ack", "Event", "ServiceStats", "HeliState",
         "RadioFrame", "Nope"]
 envelopes = st.tuples(st.sampled_from(TAGS), st.integers(-1, 3), st.text(max_size=10), st.integers(-1, 2**40),
-                      st.integers(-1, 2**40), st.floats(), garbage).map(lambda t: msgpack.packb(list(t)))
-malformed = st.one_of(st.binary(max_size=400), garbage.map(lambda g: msgpack.packb(g)), envelopes)
+                      st.integers(-1, 2**40), st.floats(), garbage).map(lambda t: seal(msgpack.packb(list(t))))
+# random bytes fail the checksum; sealed garbage and envelopes reach the parser behind it
+malformed = st.one_of(st.binary(max_size=400), garbage.map(lambda g: seal(msgpack.packb(g))), envelopes)
 
 
 class Live:

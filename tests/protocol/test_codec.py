@@ -1,4 +1,5 @@
-"""Codec: round trip of every message type; every kind of bad input is one clear ProtocolError."""
+"""Codec: round trip of every message type; every kind of bad input is one clear ProtocolError;
+every single-bit corruption and every truncation is caught by the checksum."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import math
 import msgpack
 import pytest
 
-from protocol.codec import MAX_MESSAGE_BYTES, decode, encode
+from protocol.codec import MAX_MESSAGE_BYTES, decode, encode, seal
 from protocol.errors import ProtocolError
 from protocol.messages import MESSAGE_TYPES, Ack, PoseFrame, RobotCommand, RobotPose
 from tests.helpers.samples import samples
@@ -32,16 +33,18 @@ def test_every_type_has_a_sample_and_unique_tag() -> None:
 
 def _raw(tag="ack", version=1, sender="s", inc=0, seq=0, stamp=0.0, body=None) -> bytes:  # noqa: ANN001
     body = {"cmd_id": 1, "ok": True, "state": "RUN"} if body is None else body
-    return msgpack.packb([tag, version, sender, inc, seq, stamp, body], use_bin_type=True)
+    return seal(msgpack.packb([tag, version, sender, inc, seq, stamp, body], use_bin_type=True))
 
 
 @pytest.mark.parametrize(
     ("raw", "needle"),
     [
         (b"", "empty payload"),
-        (b"\xc1", "not a msgpack message"),
-        (msgpack.packb({"a": 1}), "envelope must be an array of 7"),
-        (msgpack.packb([1, 2, 3]), "array of 3"),
+        (b"\xc1", "shorter than an envelope and its checksum"),
+        (msgpack.packb(["ack", 1, "s", 0, 0, 0.0, {}]), "checksum mismatch"),  # an unsealed envelope
+        (seal(b"\xc1"), "not a msgpack message"),
+        (seal(msgpack.packb({"a": 1})), "envelope must be an array of 7"),
+        (seal(msgpack.packb([1, 2, 3])), "array of 3"),
         (_raw(tag="nope"), "unknown message tag 'nope'"),
         (_raw(version=2), "newer than this build understands"),
         (_raw(version=0), "schema version must be a positive int"),
@@ -56,8 +59,8 @@ def _raw(tag="ack", version=1, sender="s", inc=0, seq=0, stamp=0.0, body=None) -
         (_raw(body={"cmd_id": -3, "ok": True, "state": "RUN"}), "field 'cmd_id'"),
         (_raw(body={"cmd_id": 1, "ok": True, "state": "RUN", "extra": 1}), "field 'extra'"),
         (_raw(body={"cmd_id": 1, "ok": True}), "field 'state'"),
-        (msgpack.packb(["ack", 1, "s", 0, 0, 0.0, {}]) + b"\x00", "not a msgpack message"),
-        (msgpack.packb(msgpack.ExtType(5, b"xx")), "extension type 5"),
+        (seal(msgpack.packb(["ack", 1, "s", 0, 0, 0.0, {}]) + b"\x00"), "not a msgpack message"),
+        (seal(msgpack.packb(msgpack.ExtType(5, b"xx"))), "extension type 5"),
         (b"\x00" * (MAX_MESSAGE_BYTES + 1), "MAX_MESSAGE_BYTES"),
     ],
 )
@@ -108,3 +111,18 @@ def test_encode_rejects_bad_envelope() -> None:
     big = PoseFrame(frame=0, capture_time=0.0, period=0.0, processing_time=0.0,
                     poses=[RobotPose(id=i, x=0.0, y=0.0, theta=0.0) for i in range(200)])
     assert len(encode(big, sender="a", seq=0, stamp=0.0)) < 16_000  # a full fleet frame stays small
+
+
+@pytest.mark.parametrize("name", ["pose_frame", "manip_state", "robot_cmd"])
+def test_every_single_bit_flip_and_truncation_is_rejected(name: str) -> None:
+    """Without the checksum about half of these decoded to a valid message with a wrong value."""
+    msg = next(m for m in SAMPLES.values() if name == m.TAG)
+    raw = encode(msg, sender="test.0", seq=41, stamp=12.25)
+    for bit in range(len(raw) * 8):
+        bad = bytearray(raw)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        with pytest.raises(ProtocolError):
+            decode(bytes(bad))
+    for cut in range(1, len(raw)):
+        with pytest.raises(ProtocolError):
+            decode(raw[:cut])

@@ -1,4 +1,5 @@
-"""Hypothesis fuzzing of the decoder: random, truncated and mutated bytes, random msgpack values.
+"""Hypothesis fuzzing of the decoder: random, truncated and mutated bytes, random msgpack values
+(sealed with a valid checksum where they should reach the parser behind it).
 
 The only exception ``decode`` may raise is ProtocolError — never KeyError, TypeError, ...
 """
@@ -11,7 +12,7 @@ import msgpack
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.codec import decode, encode
+from protocol.codec import CRC_BYTES, decode, encode, seal
 from protocol.errors import ProtocolError
 from tests.helpers.samples import samples
 
@@ -54,17 +55,34 @@ def test_mutated_valid_messages(raw: bytes, data: st.DataObject) -> None:
     for _ in range(data.draw(st.integers(1, 4))):
         i = data.draw(st.integers(0, len(buf) - 1))
         buf[i] = data.draw(st.integers(0, 255))
-    _decode_only_protocol_error(bytes(buf))
+    if bytes(buf) != raw:
+        try:
+            decode(bytes(buf))
+        except ProtocolError:
+            pass
+        else:
+            raise AssertionError("a corrupted message passed the checksum")
+
+
+@settings(max_examples=600)
+@given(st.sampled_from(VALID), st.data())
+def test_mutated_then_resealed_messages(raw: bytes, data: st.DataObject) -> None:
+    """Mutations behind a valid checksum (a sender's bug, not the wire's): the parser's own checks."""
+    buf = bytearray(raw[:-CRC_BYTES])
+    for _ in range(data.draw(st.integers(1, 4))):
+        i = data.draw(st.integers(0, len(buf) - 1))
+        buf[i] = data.draw(st.integers(0, 255))
+    _decode_only_protocol_error(seal(bytes(buf)))
 
 
 @settings(max_examples=400)
 @given(st.sampled_from(sorted({m.TAG for m in samples().values()})), msgpack_values)
 def test_random_bodies_for_every_tag(tag: str, body: object) -> None:
-    raw = msgpack.packb([tag, 1, "fuzz", 0, 0, 0.0, body], use_bin_type=True)
+    raw = seal(msgpack.packb([tag, 1, "fuzz", 0, 0, 0.0, body], use_bin_type=True))
     _decode_only_protocol_error(raw)
 
 
 @settings(max_examples=300)
 @given(st.lists(msgpack_values, min_size=7, max_size=7))
 def test_random_envelopes(items: list[object]) -> None:
-    _decode_only_protocol_error(msgpack.packb(items, use_bin_type=True))
+    _decode_only_protocol_error(seal(msgpack.packb(items, use_bin_type=True)))
