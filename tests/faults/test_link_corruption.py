@@ -8,15 +8,22 @@ from pathlib import Path
 
 import pytest
 
+from services.robot_agent.node import CONTROL_HZ
 from tests.faults.harness import IDS, chaos, report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
+PERIOD = 1.0 / CONTROL_HZ  # [s] a command every control tick
 
 
 def test_rs232_bit_errors_are_rejected_and_the_watchdog_stops_a_robot_without_commands(tmp_path: Path) -> None:
     cut = 14.0  # [s lab]
+    # robot 2's downlink is clean for the 0.2 s before the cut, so the last valid command before it
+    # is the last one sent — with bit errors there too, a few corrupted frames in a row before the
+    # cut made the watchdog trip less than 200 ms after it (measured once: 167 ms)
     faults = {"seed": 3, "rules": [
-        {"key": "lab/*/link/rs232/*/*", "ber": 1.0e-3},
+        *({"key": k, "ber": 1.0e-3} for k in ("lab/*/link/rs232/1/*", "lab/*/link/rs232/3/*", "lab/*/link/rs232/2/up")),
+        {"key": "lab/*/link/rs232/2/down", "ber": 1.0e-3, "window_s": [0.0, cut - 0.2]},
+        {"key": "lab/*/link/rs232/2/down", "ber": 1.0e-3, "window_s": [cut + 1.0, 1.0e6]},
         {"key": "lab/*/link/rs232/2/down", "loss": "100%", "window_s": [cut, cut + 1.0]},
     ]}
     run = chaos(tmp_path, faults, duration=18.0, link="rs232")
@@ -37,7 +44,9 @@ def test_rs232_bit_errors_are_rejected_and_the_watchdog_stops_a_robot_without_co
     assert t_wd is not None, run.transitions()
     t_stop = run.stopped_at(2, after=cut)
     t_back = run.entered(2, "RUN", after=t_wd)
-    assert cut + 0.19 <= t_wd <= cut + 0.30, t_wd - cut  # 200 ms watchdog + the report's way up
+    # 200 ms watchdog from the last command, which left up to one 20 ms control period (and a late
+    # tick) before the cut; then the report's way up
+    assert cut + 0.2 - 2 * PERIOD <= t_wd <= cut + 0.30, t_wd - cut
     assert t_stop is not None and t_stop - cut < 0.35, t_stop
     assert t_back is not None and t_back - (cut + 1.0) < 0.15, t_back
     for r in (1, 3):  # the others never stopped
