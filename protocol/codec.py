@@ -11,9 +11,9 @@ controller would act on. CRC-32 detects every burst of up to 32 bits.
 
 ``incarnation`` is a random 32-bit number drawn when the sending process starts; with ``seq`` it
 lets a receiver order messages of one sender and notice that the sender restarted (its ``seq``
-begins again).  Decoding checks the size, the msgpack syntax, the envelope, the tag, the schema
-version and then the body against its model (after the checksum); any failure is one :class:`ProtocolError` whose text
-says what was wrong.  No pickle, no eval, no msgpack extension types.
+begins again).  Decoding checks the size, the checksum, the msgpack syntax, the envelope, the tag,
+the schema version and then the body against its model; any failure is one :class:`ProtocolError`
+whose text says what was wrong.  No pickle, no eval, no msgpack extension types.
 
 Example::
 

@@ -52,7 +52,7 @@ class SwarmMember:
     centralised one after 8 s, and its step control had to accept steps at which an avoidance
     function involving a peer had fallen (that peer's actual step was not known); predicting the
     peers by the law they run costs nothing more — evaluating (15) for one row needs the pairwise
-    terms of all of them — and makes the distributed closed loop the continuous-time one."""
+    terms of all of them — and makes the distributed run the centralised one, bit for bit."""
 
     def __init__(self, sc: ManipulatorScenario, robot: int) -> None:
         ids = [r.id for r in sc.robots]
