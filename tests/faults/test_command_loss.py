@@ -54,12 +54,14 @@ def test_retries_get_commands_through_lossy_links_without_double_execution(tmp_p
         executed = c["cmd.executed"]
         # every acked command ran; none ran twice: executions <= distinct commands that reached it
         assert len(acked) <= executed <= PER_ROBOT, (r, executed, len(acked))
-        assert c["cmd.duplicates"] > 0, c  # repeats did arrive (lost acks) and were answered, not re-run
         assert c["cmd.refused"] == 0
         figures[str(r)] = {"acked": len(acked), "unacked": len(unacked), "executed": executed,
                            "duplicates_answered": c["cmd.duplicates"],
                            "attempts_mean": sum(x.attempts for x in sent) / len(sent),
                            "cmd_lost": c.get("rx.cmd.fault.loss.dropped", 0)}
+    # repeats did arrive (lost acks) and were answered, not re-run: 3-9 per robot in runs, so none
+    # at one robot is a ~1 % event (timing decides the retries); over the three robots it is ~1e-6
+    assert sum(f["duplicates_answered"] for f in figures.values()) > 0, figures  # type: ignore[index]
     total_acked = sum(f["acked"] for f in figures.values())  # type: ignore[index]
     assert total_acked >= 0.8 * PER_ROBOT * len(IDS)  # P(4 attempts fail) = 0.51^4 = 7 %
     report("command_loss_30", figures)
