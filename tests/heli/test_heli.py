@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from protocol.messages import HeliReference
@@ -125,6 +125,7 @@ def _ideal_closed_loop(s0: np.ndarray, xm0: np.ndarray, um: np.ndarray, T: float
 @settings(max_examples=12, deadline=None)
 @given(e0=st.floats(-0.2, 0.2), th0=st.floats(-0.3, 0.3), dth0=st.floats(-0.5, 0.5), ph0=st.floats(-1, 1),
        dph0=st.floats(-0.3, 0.3), xe=st.floats(-0.2, 0.3), xp=st.floats(-1, 1))
+@example(e0=0.0, th0=0.0, dth0=0.5, ph0=0.0, dph0=0.0, xe=-0.1953125, xp=0.0)  # residual 4.1e-3 at dt = 1e-4
 def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamics(
         e0: float, th0: float, dth0: float, ph0: float, dph0: float, xe: float, xp: float) -> None:
     s0 = np.array([e0, th0, ph0, 0.0, dth0, dph0])
@@ -140,7 +141,7 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
     model = ReferenceModel()
     ctrl.set_model(model.A, model.B)
     errs = np.array([ctrl.errors(a, b) for a, b in zip(s, xm, strict=True)])
-    e1, de1, e2, de2, h2, h3 = errs.T
+    e1, de1, e2, _de2, h2, h3 = errs.T
     k = len(t) // 2
     # finite differences of the simulated e2 against the derived expressions
     fd2 = (e2[k + 1] - 2 * e2[k] + e2[k - 1]) / dt**2
@@ -150,9 +151,23 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
     s1, s2 = ctrl.sigma1, ctrl.sigma2
     dd_e1 = (de1[k + 1] - de1[k - 1]) / (2 * dt)
     assert dd_e1 + s1[1] * de1[k] + s1[0] * e1[k] == pytest.approx(0.0, abs=1e-4 + 1e-3 * abs(dd_e1))
-    d4 = (h3[k + 1] - h3[k - 1]) / (2 * dt)
-    imposed = -s2[3] * h3[k] - s2[2] * h2[k] - s2[1] * de2[k] - s2[0] * e2[k]
-    assert d4 == pytest.approx(imposed, abs=1e-3 + 2e-3 * abs(imposed))
+
+    # the fourth-order imposed dynamics hold in the limit dt → 0: the control is held over each
+    # step, so the residual is O(dt) (measured: 8.2e-3, 4.1e-3, 2.0e-3 at dt = 2e-4, 1e-4, 5e-5
+    # at one state) — Richardson extrapolation from dt and 2 dt takes that term out
+    def residual(errs: np.ndarray, k: int, dt: float) -> tuple[float, float]:
+        _e1, _de1, e2, de2, h2, h3 = errs.T
+        d4 = (h3[k + 1] - h3[k - 1]) / (2 * dt)
+        imposed = -s2[3] * h3[k] - s2[2] * h2[k] - s2[1] * de2[k] - s2[0] * e2[k]
+        return d4 - imposed, imposed
+
+    t_c, s_c, xm_c, singular_c = _ideal_closed_loop(s0, xm0, um, 0.02, 2 * dt)
+    assume(singular_c == 0)
+    errs_c = np.array([ctrl.errors(a, b) for a, b in zip(s_c, xm_c, strict=True)])
+    r_fine, imposed = residual(errs, k, dt)
+    r_coarse, _ = residual(errs_c, len(t_c) // 2, 2 * dt)
+    assert t_c[len(t_c) // 2] == pytest.approx(t[k])
+    assert 2 * r_fine - r_coarse == pytest.approx(0.0, abs=1e-4 + 2e-4 * abs(imposed)), (r_fine, r_coarse)
 
 
 def _run(adapt: str, guess: np.ndarray | None, ref: HeliReference, T: float, **plant_kw: float
