@@ -15,8 +15,17 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 REPO = Path(__file__).resolve().parents[1]
+
+# Property tests, two ways (LAB_HYPOTHESIS): ``explore`` (default, `make test`) draws fresh examples
+# each run and replays earlier failures from .hypothesis/; ``gate`` (CI, .ci/run) is derandomized —
+# the same examples every run, so a CI verdict is about the change and not about the draw. A
+# failure found while exploring is pinned with @example in the test.
+settings.register_profile("explore", print_blob=True)
+settings.register_profile("gate", derandomize=True, database=None, print_blob=True)
+settings.load_profile(os.environ.get("LAB_HYPOTHESIS", "explore"))
 
 
 def free_port() -> int:
