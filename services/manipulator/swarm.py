@@ -17,7 +17,10 @@ printed controllers make it −Σ δ (v² + ω²). They are written in terms of
 and the chain rule through (2) (∂x_im/∂θ_k) gives exactly the coefficients of (15) (the ½f_i3
 etc.). Each of these partials is derived here by hand and checked in the tests against the
 complex-step derivative of :func:`lyapunov` — L as printed in (14), evaluated on complex
-numbers — at random states (to 1e-9; measured ~1e-15 relative).
+numbers — at random states (to 1e-9; measured ~1e-15 relative). The complex step is automatic
+differentiation in forward mode carried by complex arithmetic: ∂L/∂x = Im L(x + ih)/h with no
+difference quotient, so nothing cancels, and at h = 1e-30 the truncation term h²·L‴/6 is far
+below rounding — the derivative of the code of (14) itself, not an estimate of it.
 
 The seed's inconsistencies, resolved (REFERENCE §B):
 
