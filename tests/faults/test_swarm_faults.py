@@ -23,6 +23,7 @@ from services.manipulator.scenario import load_manipulator_scenario
 from services.manipulator.sim import run_swarm
 from services.manipulator.swarm import domain_margins, terms
 from tests.faults.harness import report
+from tests.helpers.swarm_live import States, states_until
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -41,7 +42,8 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
                                 only=("robots",), scenario=SCENARIO), out=lambda s: None)
     fleet.start()
     session = None
-    seen: dict[int, dict[int, ManipulatorState]] = {r.id: {} for r in sc.robots}
+    seen: States = {}
+    k_end, wall = 0, 0.0
     agents = [str(r.id) for r in sc.robots]
     try:
         session = open_session(BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",),
@@ -51,17 +53,7 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
                          clock=clock, mode="queue", order="all", maxlen=100_000)
         stats = Subscriber(session, keys.stats(fleet.opts.fleet, "manipulator"), ServiceStats, receiver="t",
                            clock=clock, mode="latest_per_key")
-        t0 = time.monotonic()
-        version = 0
-        k_end = 0
-        while time.monotonic() - t0 < 120.0:
-            for env in sub.drain():
-                seen[env.body.robot][round(env.body.t / sc.dt)] = env.body
-            k_end = max(set.intersection(*(set(s) for s in seen.values())), default=0)
-            if k_end * sc.dt >= SWARM_T:
-                break
-            version = sub.wait_newer(version, 0.5)
-        wall = time.monotonic() - t0
+        seen, k_end, wall = states_until(sub, [r.id for r in sc.robots], sc.dt, SWARM_T, timeout=120.0)
         # each agent's counters from a heartbeat sent after it had passed k_end
         counters: dict[str, dict[str, int]] = {}
         deadline = time.monotonic() + 10.0

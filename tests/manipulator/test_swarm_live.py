@@ -7,7 +7,6 @@ seed's panels from the database."""
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +22,7 @@ from services.console.launcher import Fleet, LaunchOptions
 from services.manipulator.scenario import load_manipulator_scenario
 from services.manipulator.sim import run_swarm
 from services.manipulator.swarm import domain_margins, terms
+from tests.helpers.swarm_live import States, states_until
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -37,7 +37,8 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
                                 only=("robots", "recorder"), scenario=SCENARIO), out=lambda s: None)
     fleet.start()
     session = None
-    seen: dict[int, dict[int, ManipulatorState]] = {r.id: {} for r in sc.robots}
+    seen: States = {}
+    k_end, wall = 0, 0.0
     try:
         session = open_session(BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",),
                                            fleet=fleet.opts.fleet))
@@ -45,24 +46,13 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
                          clock=clock_from_env(), mode="queue", order="all", maxlen=100_000)
         live = {k for k in fleet.presence.alive() if "/manipulator/" in k} if fleet.presence else set()
         assert len(live) == len(sc.robots), live  # one agent process per manipulator
-        t0 = time.monotonic()
-        version = 0
-        while time.monotonic() - t0 < 60.0:
-            for env in sub.drain():
-                seen[env.body.robot][round(env.body.t / sc.dt)] = env.body
-            # every member's state at one common step: a copy the test's subscriber missed (publishers
-            # drop under congestion) is filled by the next steps, the agents run on to the scenario's end
-            if max(set.intersection(*(set(s) for s in seen.values())), default=0) * sc.dt >= SWARM_T:
-                break
-            version = sub.wait_newer(version, 0.5)
-        wall = time.monotonic() - t0
+        seen, k_end, wall = states_until(sub, [r.id for r in sc.robots], sc.dt, SWARM_T, timeout=60.0)
     finally:
         if session is not None:
             close_session(session)
         fleet.stop()
+    assert k_end * sc.dt >= SWARM_T, {r: max(s, default=0) for r, s in seen.items()}
     common = sorted(set.intersection(*(set(s) for s in seen.values())))
-    assert common and common[-1] * sc.dt >= SWARM_T, {r: max(s, default=0) for r, s in seen.items()}
-    k_end = common[-1]
     print(f"live swarm: {k_end * sc.dt:.2f} s of swarm time in {wall:.1f} s wall "
           f"({k_end * sc.dt / wall:.2f}x real time)")
     # the distributed trajectory is the centralised one
