@@ -84,8 +84,7 @@ def sample(X: np.ndarray, p: SwarmParams) -> tuple[np.ndarray, float, float, np.
     ldot = float((G * rhs(X, U, p)).sum())
     m = np.array(list(domain_margins(pr.terms).values()))
     dist = float(np.linalg.norm(X[1:, :2] - pr.terms.P[1:], axis=1).max()) if len(X) > 1 else 0.0
-    t = pr.terms
-    return U, float((t.V + t.F * t.B).sum()), ldot, m, dist  # L (14) from the terms already evaluated
+    return U, float(pr.terms.lyapunov()), ldot, m, dist  # L (14) from the terms already evaluated
 
 
 def run_swarm(sc: ManipulatorScenario, duration: float | None = None,

@@ -174,6 +174,10 @@ class Terms:
     A: np.ndarray  # (N,) Σ tuning / avoidance of (14)
     B: np.ndarray  # (N,) A_i + σ_i/Q_i (the whole multiplier of F_i)
 
+    def lyapunov(self) -> complex | float:
+        """L of (14) from these values: Σ_i V_i + F_i A_i, plus Σ_{i ≥ 1} σ_i F_i / Q_i."""
+        return (self.V + self.F * self.B).sum()
+
 
 def _abs(z: np.ndarray) -> np.ndarray:
     """|z| that is complex-step safe: z·sign(Re z)."""
@@ -232,9 +236,8 @@ def terms(X: np.ndarray, p: SwarmParams, C: np.ndarray | None = None) -> Terms:
 
 
 def lyapunov(X: np.ndarray, p: SwarmParams, C: np.ndarray | None = None) -> complex | float:
-    """L of (14): Σ_i V_i + F_i A_i, plus Σ_{i ≥ 1} σ_i F_i / Q_i."""
-    t = terms(X, p, C)
-    return (t.V + t.F * t.B).sum()
+    """L of (14) at a state."""
+    return terms(X, p, C).lyapunov()
 
 
 def domain_margins(t: Terms) -> dict[str, float]:
