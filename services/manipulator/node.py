@@ -31,7 +31,7 @@ from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
-from services.manipulator.swarm import Integrator, controls, lyapunov, terms
+from services.manipulator.swarm import Integrator, controls, partials, terms
 
 log = logging.getLogger("mechalab.manipulator")
 TICK_HZ = 20.0  # [Hz] of lab time
@@ -66,8 +66,9 @@ class SwarmMember:
         self.k = 0
         self.inbox: dict[int, dict[int, np.ndarray]] = {r: {} for r in ids if r != robot}
         self.integ = Integrator(self.p, sc.dt)
-        self.u = controls(self.X, self.p)[self.i]
-        self.L = float(lyapunov(self.X, self.p))  # L of the last step at which every state was here
+        self.u = np.zeros(4)  # own accelerations (15) at the current step
+        self.L = 0.0  # L (14) at the current step
+        self._evaluate()
         self.previous: tuple[float, np.ndarray, np.ndarray] | None = None  # the message of step k − 1
 
     def receive(self, robot: int, t: float, state: list[float]) -> None:
@@ -91,16 +92,22 @@ class SwarmMember:
         self.previous = self.message()
         for robot, box in self.inbox.items():
             self.X[self.ids.index(robot)] = box[self.k]
-        self.L = float(lyapunov(self.X, self.p))
         self.X = self.integ.advance(self.X)
         self.k += 1
         for box in self.inbox.values():
             for old in [s for s in box if s < self.k]:
                 del box[old]
-        self.u = controls(self.X, self.p)[self.i]
+        self._evaluate()
+
+    def _evaluate(self) -> None:
+        """Own accelerations and L at the current step, from one evaluation of the terms of (14)."""
+        pr = partials(self.X, self.p)
+        self.u = controls(self.X, self.p, pr)[self.i]
+        self.L = float(pr.terms.lyapunov())
 
     def lyapunov(self) -> float:
-        """L of the swarm at the last step this agent held every member's exact state."""
+        """L of the swarm at the current step, in this agent's view (the peers' states predicted by
+        the law, which their messages of this step confirm)."""
         return self.L
 
 

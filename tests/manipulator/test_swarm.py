@@ -185,6 +185,7 @@ def test_lock_step_agents_reproduce_the_centralised_integration_exactly() -> Non
     # every member's view of the whole swarm is the same, and so is its L
     assert all(np.array_equal(m.X, members[0].X) for m in members)
     assert len({m.lyapunov() for m in members}) == 1
+    assert members[0].lyapunov() == run.L[-1]  # L published with a step is that step's
 
 
 def test_lock_step_recovers_a_lost_message_from_the_republished_previous_step() -> None:
