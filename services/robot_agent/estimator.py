@@ -34,7 +34,7 @@ def se2_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def _odometry(idx: np.ndarray, t: float, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, odo: np.ndarray,
+def _odometry(idx: np.ndarray, t: np.ndarray, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, odo: np.ndarray,
               last_enc: np.ndarray, have_enc: np.ndarray, t_odo: np.ndarray, hist: np.ndarray, k: np.ndarray,
               vel: np.ndarray, r: float, b: float, cpr: float, gw: float) -> None:
     """Dead reckoning: midpoint integration of the encoder increments, heading blended with the gyro."""
@@ -48,7 +48,7 @@ def _odometry(idx: np.ndarray, t: float, enc: np.ndarray, gyro: np.ndarray, spee
             phl, phr = dl * (2 * np.pi / cpr), dr * (2 * np.pi / cpr)
             ds = r * (phl + phr) / 2
             dth = r * (phr - phl) / (2 * b)
-            dt = t - t_odo[i]
+            dt = t[j] - t_odo[i]
             if np.isfinite(dt) and 0.0 < dt <= 0.1:
                 dth = (1 - gw) * dth + gw * gyro[j] * dt
         mid = odo[i, 2] + dth / 2
@@ -57,9 +57,9 @@ def _odometry(idx: np.ndarray, t: float, enc: np.ndarray, gyro: np.ndarray, spee
         odo[i, 2] += dth
         last_enc[i, 0], last_enc[i, 1] = enc[j, 0], enc[j, 1]
         have_enc[i] = True
-        t_odo[i] = t
+        t_odo[i] = t[j]
         slot = k[i] % nh
-        hist[i, slot, 0] = t
+        hist[i, slot, 0] = t[j]
         hist[i, slot, 1], hist[i, slot, 2], hist[i, slot, 3] = odo[i, 0], odo[i, 1], odo[i, 2]
         k[i] += 1
         vel[i, 0] = r * (speed[j, 0] + speed[j, 1]) / 2
@@ -95,6 +95,7 @@ def _odo_at(idx: np.ndarray, t: np.ndarray, hist: np.ndarray, odo: np.ndarray, o
 
 class PoseEstimator:
     HISTORY = 64  # odometry samples kept (0.64 s at 100 Hz) for latency compensation
+    EXTRAPOLATE_MAX = 0.05  # [s] the estimate is dead-reckoned forward at most this far past the last report
 
     def __init__(self, n: int, p: RobotParams = MTV3, gyro_weight: float = 0.3, stale_after: float = 0.18) -> None:
         self.n = n
@@ -114,11 +115,16 @@ class PoseEstimator:
         self.odo_at_cam = np.zeros((n, 3))
         self.vel = np.zeros((n, 2))  # measured v, ω from the wheels
 
-    def on_odometry(self, idx: np.ndarray, t: float, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray) -> None:
-        """Low-level reports of robots ``idx`` (K,) at time ``t``: encoders (K, 2; 32-bit wrapping),
-        gyro (K,) [rad/s], wheel speeds (K, 2) [rad/s]."""
+    def on_odometry(self, idx: np.ndarray, t: np.ndarray | float, enc: np.ndarray, gyro: np.ndarray,
+                    speed: np.ndarray) -> None:
+        """Low-level reports of robots ``idx`` (K,) measured at times ``t`` (K,) or one time for all:
+        encoders (K, 2; 32-bit wrapping), gyro (K,) [rad/s], wheel speeds (K, 2) [rad/s].  ``t`` is
+        when the board measured (sent) them — the arrival less the frame's wire time — so that the
+        odometry at a camera frame's capture instant is taken from the right sample."""
         p = self.p
-        _odometry(np.asarray(idx, dtype=np.int64), float(t), np.asarray(enc, dtype=np.int64),
+        idx = np.asarray(idx, dtype=np.int64)
+        t = np.ascontiguousarray(np.broadcast_to(np.asarray(t, float), idx.shape))
+        _odometry(idx, t, np.asarray(enc, dtype=np.int64),
                   np.asarray(gyro, dtype=float), np.asarray(speed, dtype=float), self.odo, self.last_enc,
                   self.have_enc, self.t_odo, self.hist, self.k, self.vel, p.wheel_radius, p.half_track,
                   float(p.encoder_counts), self.gyro_weight)
@@ -144,9 +150,20 @@ class PoseEstimator:
             self.odo_at_cam[j] = self._odo_at(j, tc[newer])
         return newer
 
-    def pose(self) -> np.ndarray:
-        """(N, 3) current estimate: camera pose ⊕ odometry motion since its capture."""
-        return se2_compose(self.cam, se2_between(self.odo_at_cam, self.odo))
+    def pose(self, t: float | None = None) -> np.ndarray:
+        """(N, 3) estimate: camera pose ⊕ odometry motion since its capture — at time ``t``, the
+        odometry dead-reckoned forward from its last report at the measured wheel speeds (at most
+        ``EXTRAPOLATE_MAX``: a report is up to a board tick plus the link old when the controller
+        runs; without it the estimate lags the body by v·that age), or at the last report (None)."""
+        odo = self.odo
+        if t is not None:
+            dt = np.clip(t - self.t_odo, 0.0, self.EXTRAPOLATE_MAX)
+            dt = np.where(np.isfinite(dt), dt, 0.0)
+            mid = odo[:, 2] + 0.5 * self.vel[:, 1] * dt
+            ds = self.vel[:, 0] * dt
+            odo = np.column_stack([odo[:, 0] + ds * np.cos(mid), odo[:, 1] + ds * np.sin(mid),
+                                   odo[:, 2] + self.vel[:, 1] * dt])
+        return se2_compose(self.cam, se2_between(self.odo_at_cam, odo))
 
     def age(self, t: float) -> np.ndarray:
         """Seconds since the capture of the camera pose in use (inf: none yet)."""

@@ -55,6 +55,7 @@ from services.robot_agent.link.frames import (
 )
 from services.robot_agent.link.radio import RadioLink
 from services.robot_agent.link.rs232 import Rs232Link
+from services.robot_agent.link.timing import frame_wire_time
 from services.robot_agent.params import MTV3
 from services.robot_agent.plant import FleetPlant
 
@@ -111,10 +112,12 @@ class RobotHost:
                      else np.zeros((0, 3)))
         arena = tuple(sc.arena) if sc else DEFAULT_ARENA
         seed = (sc.seed if sc else 0) + ids[0]
-        self.plant = FleetPlant(poses, arena, obstacles, seed=seed)  # type: ignore[arg-type]
+        kinematic = sc is not None and sc.plant == "kinematic"
+        self.plant = FleetPlant(poses, arena, obstacles, seed=seed, kinematic=kinematic,  # type: ignore[arg-type]
+                                payload=[spec[i].payload if i in spec else 0.0 for i in ids])
         self.hl = HighLevel(ids, [spec[i].controller if i in spec else "vfo" for i in ids],
                             [dict(spec[i].gains) if i in spec else {} for i in ids],
-                            dict(sc.limits) if sc else None, obstacles)
+                            dict(sc.limits) if sc else None, obstacles, torque=not kinematic)
         self.link_kind = link
         self.agents: list[Agent] = []
         self.host: ServiceNode | None = None
@@ -146,7 +149,8 @@ class RobotHost:
                 # not latency critical: let Zenoh batch them (express sends one write per message)
                 telemetry=node.publisher(keys.telemetry(fleet, rid), Telemetry, express=False),
             )
-            node.info.update({"link": self.link_kind, "device": getattr(link, "device", f"cc2500 ch {rid}")})
+            node.info.update({"link": self.link_kind, "device": getattr(link, "device", f"cc2500 ch {rid}"),
+                              "plant": "kinematic" if self.plant.kinematic else "dynamic"})
             node.add_stats_hook(lambda a=agent: self._agent_counters(a))
             node.announce()  # live = subscribed to its commands
             self.agents.append(agent)
@@ -196,21 +200,30 @@ class RobotHost:
         for _k, _t in self.board_loop:
             now = self.clock.now()
             polled = np.zeros(len(self.agents), dtype=bool)
+            self._update_others(now, ids)
+            # the plant keeps lab time even when a tick starts late or is missed: simulate every
+            # millisecond that has passed (at most 1 s at once, after a stall) ...
+            target = int((now - t_start) / dt)
+            done = max(done, target - 1000)
+            # ... and act on each command from the millisecond its last bit arrived, as the 1 kHz
+            # firmware does (applying it at the tick would add up to a tick, 10 ms, of latency)
+            arrivals = []
             for a in self.agents:
-                for payload in a.link.low_receive():
+                for at, payload in a.link.low_receive_timed():
                     try:
                         frame = unpack_payload(payload)
                     except FrameError:
                         a.counts["frame_errors"] += 1
                         continue
                     if isinstance(frame, CommandFrame):
-                        fw.command(a.index, frame.seq, frame.mode, frame.a, frame.b, plant.t)
-                        polled[a.index] = True
-            self._update_others(now, ids)
-            # the plant keeps lab time even when a tick starts late or is missed: simulate every
-            # millisecond that has passed (at most 1 s at once, after a stall)
-            target = int((now - t_start) / dt)
-            plant.advance(min(target - done, 1000))
+                        ms = min(max(math.ceil((at - t_start) / dt - 1e-9), done), target)
+                        arrivals.append((ms, a.index, frame))
+            for ms, index, frame in sorted(arrivals, key=lambda x: x[0]):
+                plant.advance(ms - done)
+                done = ms
+                fw.command(index, frame.seq, frame.mode, frame.a, frame.b, plant.t)
+                polled[index] = True
+            plant.advance(target - done)
             done = target
             b = plant.sense()
             send = ~radio | polled  # cc2500, half duplex: a board answers each command it hears, only then
@@ -223,7 +236,7 @@ class RobotHost:
                     a.link.low_send(frames[a.index])
             tick += 1
             if tick % TRUTH_EVERY == 0:
-                self._publish_truth()
+                self._publish_truth(t_start + done * dt)
 
     def _update_others(self, now: float, hosted: np.ndarray) -> None:
         """Bodies simulated by other processes, for the IR sensors (the world is shared)."""
@@ -234,12 +247,16 @@ class RobotHost:
             rows.extend((b.x, b.y, b.radius) for b in env.body.bodies if b.robot not in self.hl.index)
         self.plant.others = np.array(rows).reshape(-1, 3)
 
-    def _publish_truth(self) -> None:
+    def _publish_truth(self, t_state: float) -> None:
+        """The bodies' true state, stamped with the lab time it describes (the plant has simulated
+        every millisecond up to ``t_state``), not the later instant it is sent at: the localizer
+        moves it to its capture instants and the evaluation compares it with the reference by
+        this stamp."""
         x = self.plant.x
         vw = self.plant.body_velocity()
         th = np.angle(np.exp(1j * x[:, 2]))
         try:
-            self.truth.put(GroundTruth(t=self.clock.now(), bodies=[
+            self.truth.put(GroundTruth(t=t_state, bodies=[
                 Body(robot=a.rid, x=float(x[a.index, 0]), y=float(x[a.index, 1]), theta=float(th[a.index]),
                      v=float(vw[a.index, 0]), omega=float(vw[a.index, 1]), radius=MTV3.body_radius)
                 for a in self.agents]))
@@ -252,13 +269,13 @@ class RobotHost:
         dt = 1.0 / CONTROL_HZ
         for k, _t in self.control_loop:
             t = self.clock.now()
-            reports: list[list[tuple[int, TelemetryFrame]]] = []  # [rank] -> (robot index, report)
+            reports: list[list[tuple[int, float, TelemetryFrame]]] = []  # [rank] -> (robot index, sent, report)
             frames: dict[tuple[str, int, int], tuple[list[int], PoseFrame]] = {}
             for a in self.agents:
-                for rank, tel in enumerate(self._receive_lowlevel(a)):
+                for rank, (t_sent, tel) in enumerate(self._receive_lowlevel(a)):
                     if rank == len(reports):
                         reports.append([])
-                    reports[rank].append((a.index, tel))
+                    reports[rank].append((a.index, t_sent, tel))
                 env = a.poses.latest()
                 if env is not None and a.poses.version != a.pose_version:
                     a.pose_version = a.poses.version
@@ -268,7 +285,7 @@ class RobotHost:
                     for cmd_env in sub.drain():
                         self._command(a, cmd_env.body, t)
             for batch in reports:  # oldest reports of every robot first, then the next ones
-                self._apply_reports(batch, t)
+                self._apply_reports(batch)
             for egos, frame in frames.values():
                 ids = np.array([p.id for p in frame.poses], dtype=np.int64)
                 poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
@@ -296,9 +313,12 @@ class RobotHost:
                 if self.rec is not None:
                     self._log_rerun(t)
 
-    def _receive_lowlevel(self, a: Agent) -> list[TelemetryFrame]:
+    def _receive_lowlevel(self, a: Agent) -> list[tuple[float, TelemetryFrame]]:
+        """The reports off ``a``'s link, each with the lab time the board sent it (its arrival less
+        the frame's wire time: the robot's high level knows its link's baud rate)."""
         out = []
-        for payload in a.link.high_receive():
+        wire = frame_wire_time("telemetry", a.link.kind)
+        for at, payload in a.link.high_receive_timed():
             try:
                 tel = unpack_payload(payload)
             except FrameError:
@@ -311,13 +331,14 @@ class RobotHost:
                 if gap < 0x8000:
                     a.counts["seq_gaps"] += gap
             a.last_tel_seq = tel.seq
-            out.append(tel)
+            out.append((at - wire, tel))
         return out
 
-    def _apply_reports(self, batch: list[tuple[int, TelemetryFrame]], t: float) -> None:
-        idx = np.array([i for i, _ in batch])
-        tels = [tel for _, tel in batch]
-        self.hl.on_lowlevel(idx, t, np.array([x.encoders for x in tels]), np.array([x.gyro for x in tels]),
+    def _apply_reports(self, batch: list[tuple[int, float, TelemetryFrame]]) -> None:
+        idx = np.array([i for i, _, _ in batch])
+        times = np.array([t for _, t, _ in batch])
+        tels = [tel for _, _, tel in batch]
+        self.hl.on_lowlevel(idx, times, np.array([x.encoders for x in tels]), np.array([x.gyro for x in tels]),
                             np.array([x.speed for x in tels]), np.array([x.status for x in tels]),
                             np.array([x.battery_mv for x in tels]) / 1000.0,
                             np.array([min(x.ir_mm) for x in tels]) / 1000.0, np.array([x.torque for x in tels]))
@@ -346,6 +367,7 @@ class RobotHost:
                 pose_age=age if math.isfinite(age) else -1.0,
                 reference=[float(v) for v in hl.ref[i]], error_position=float(hl.e_pos[i]),
                 error_heading=float(hl.e_heading[i]), u=[float(v) for v in hl.u[i]],
+                u_raw=[float(np.clip(v, -1e9, 1e9)) for v in hl.u_raw[i]], apf=bool(hl.inside[i]),
                 wheel_speed=[float(v) for v in hl.wheel_speed[i]], torque=[float(v) for v in hl.torque[i]],
                 battery=float(np.clip(hl.battery[i], 0.0, 30.0)), ir_min=float(np.clip(hl.ir_min[i], 0.0, 10.0)),
                 link=LinkStats(kind=self.link_kind, tx_frames=c["tx_frames"], rx_frames=c["rx_frames"],  # type: ignore[arg-type]

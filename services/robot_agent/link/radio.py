@@ -31,7 +31,7 @@ class _Radio:
     def __init__(self, address: int) -> None:
         self.address = address
         self.half = HalfDuplex()
-        self.inbox: deque[bytes] = deque(maxlen=64)
+        self.inbox: deque[tuple[float, bytes]] = deque(maxlen=64)  # (lab time its airtime ended, payload)
         self.counts: Counter[str] = Counter()
         self.lock = threading.Lock()
 
@@ -83,7 +83,7 @@ class RadioLink:
                     radio.counts["not_for_us"] += 1
                     return
                 radio.counts["rx_frames"] += 1
-                radio.inbox.append(pkt.payload)
+                radio.inbox.append((end, pkt.payload))
 
         self.scheduler.after(max(0.0, (end - self.clock.now()) / self.clock.time_scale), deliver)
 
@@ -94,16 +94,24 @@ class RadioLink:
         self._send(self.low, CONTROLLER, payload, self._pub_up)
 
     @staticmethod
-    def _take(radio: _Radio) -> list[bytes]:
+    def _take(radio: _Radio) -> list[tuple[float, bytes]]:
         with radio.lock:
             out = list(radio.inbox)
             radio.inbox.clear()
         return out
 
     def high_receive(self) -> list[bytes]:
-        return self._take(self.high)
+        return [p for _, p in self._take(self.high)]
 
     def low_receive(self) -> list[bytes]:
+        return [p for _, p in self._take(self.low)]
+
+    def high_receive_timed(self) -> list[tuple[float, bytes]]:
+        """Packets the high level received, each with the lab time its airtime ended."""
+        return self._take(self.high)
+
+    def low_receive_timed(self) -> list[tuple[float, bytes]]:
+        """Packets the low level received, each with the lab time its airtime ended."""
         return self._take(self.low)
 
     def counters(self) -> dict[str, int]:

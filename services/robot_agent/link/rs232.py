@@ -63,20 +63,23 @@ class _Direction:
             if written:
                 self.due.append([end + extra, written])
 
-    def release(self, read: Callable[[], bytes]) -> bytes:
-        """The bytes whose frames have arrived by now (reads what the pty holds)."""
+    def release(self, read: Callable[[], bytes]) -> list[tuple[float, bytes]]:
+        """The bytes whose frames have arrived by now (reads what the pty holds), in line order,
+        each chunk with the lab time its last bit arrived."""
         data = read()
         if data:
             self.pending += data
         now = self.clock.now()
-        n = 0
-        while self.due and self.due[0][0] <= now:
-            n += int(self.due.popleft()[1])
-        if n > len(self.pending):  # not all crossed yet (cannot happen after a complete write)
-            self.due.appendleft([now, n - len(self.pending)])
-            n = len(self.pending)
-        out = bytes(self.pending[:n])
-        del self.pending[:n]
+        out: list[tuple[float, bytes]] = []
+        while self.due and self.due[0][0] <= now and self.pending:
+            at, n = self.due[0][0], int(self.due[0][1])
+            if n > len(self.pending):  # not all crossed yet (cannot happen after a complete write)
+                self.due[0][1] = n - len(self.pending)
+                n = len(self.pending)
+            else:
+                self.due.popleft()
+            out.append((at, bytes(self.pending[:n])))
+            del self.pending[:n]
         return out
 
 
@@ -120,10 +123,13 @@ class Rs232Link:
             return b""
 
     def high_receive(self) -> list[bytes]:
+        return [f for _, f in self.high_receive_timed()]
+
+    def high_receive_timed(self) -> list[tuple[float, bytes]]:
+        """Frames the high level received, each with the lab time its last bit arrived."""
         if self._closed:
             return []
-        data = self.up.release(self._read_high)
-        return self.high_decoder.feed(data) if data else []
+        return [(at, f) for at, data in self.up.release(self._read_high) for f in self.high_decoder.feed(data)]
 
     # low-level side: the pty master
     def low_send(self, payload: bytes) -> None:
@@ -153,10 +159,14 @@ class Rs232Link:
         return b"".join(chunks)
 
     def low_receive(self) -> list[bytes]:
+        return [f for _, f in self.low_receive_timed()]
+
+    def low_receive_timed(self) -> list[tuple[float, bytes]]:
+        """Frames the low level received, each with the lab time its last bit arrived (the board
+        runs at 1 kHz: it acts on a command from that millisecond on)."""
         if self._closed:
             return []
-        data = self.down.release(self._read_low)
-        return self.low_decoder.feed(data) if data else []
+        return [(at, f) for at, data in self.down.release(self._read_low) for f in self.low_decoder.feed(data)]
 
     # counters for telemetry
     def counters(self) -> dict[str, int]:
