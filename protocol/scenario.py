@@ -16,10 +16,13 @@
       - {center: [0.0, 0.8], radius: 0.15}
     faults: {...}           # optional, protocol/faults/spec.py
 
-Optional extensions (defaults keep old files valid): ``description``, ``limits`` (v_max, w_max),
-``link`` (rs232 | cc2500 | ideal, the high/low-level link of every robot), ``pose_noise``
-(noisy camera: position σ [m], heading σ [rad]), ``start_time`` (s of the reference at t = 0).
-Unknown keys and bad values raise :class:`ScenarioError` naming the key.
+Optional extensions (defaults keep old files valid): ``description``, ``limits`` (v_max, w_max,
+joint), ``link`` (rs232 | cc2500 | ideal, the high/low-level link of every robot), ``pose_noise``
+(noisy camera: position σ [m], heading σ [rad]), ``start_time`` (s of the reference at t = 0),
+``plant`` (``dynamic``: the wheel-level dynamics with motors, the default; ``kinematic``: the
+seed's unicycle, controls applied as velocities — torque-level controllers refused), and per
+robot ``payload`` [kg] (carried on the axle: the true body differs from the model the controllers
+use).  Unknown keys and bad values raise :class:`ScenarioError` naming the key.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from protocol.references import validate_reference_params
 __all__ = ["ROBOT_RADIUS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "load_scenario"]
 
 ROBOT_RADIUS = 0.085  # [m] MTV3 body, Ø170 mm
+TORQUE_CONTROLLERS = ("vfo_dyn", "do")  # command wheel torques
 M = TypeVar("M", bound=BaseModel)
 
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -53,6 +57,7 @@ class RobotSpec(_Strict):
     pose: Annotated[list[float], Field(min_length=3, max_length=3)]
     controller: Literal["vfo", "vfo_apf", "vfo_dyn", "do"] = "vfo"
     gains: dict[str, float] = {}
+    payload: Annotated[float, Field(ge=0.0, le=5.0)] = 0.0  # [kg] carried on the wheel axle
 
     @model_validator(mode="after")
     def _gains(self) -> RobotSpec:
@@ -107,6 +112,7 @@ class Scenario(_Strict):
     link: Literal["rs232", "cc2500", "ideal"] = "rs232"
     pose_noise: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.002, 0.005]
     start_time: float = 0.0
+    plant: Literal["dynamic", "kinematic"] = "dynamic"
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
@@ -117,6 +123,9 @@ class Scenario(_Strict):
         if len(set(ids)) != len(ids):
             raise ValueError(f"robots: ids must be unique, got {ids}")
         for r in self.robots:
+            if self.plant == "kinematic" and r.controller in TORQUE_CONTROLLERS:
+                raise ValueError(f"robot {r.id}: controller {r.controller} commands wheel torques, which a kinematic "
+                                 f"body has no input for (plant: kinematic); use vfo or vfo_apf, or plant: dynamic")
             x, y, th = r.pose
             inside_x = xmin + ROBOT_RADIUS <= x <= xmax - ROBOT_RADIUS
             if not (inside_x and ymin + ROBOT_RADIUS <= y <= ymax - ROBOT_RADIUS):

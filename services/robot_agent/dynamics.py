@@ -24,7 +24,7 @@ from numba import njit
 
 from services.robot_agent.params import RobotParams
 
-__all__ = ["NX", "WheelDynamics", "pack", "rhs", "rk4_step"]
+__all__ = ["NX", "WheelDynamics", "pack", "rhs", "rk4_step", "unicycle_step"]
 
 NX = 7
 X, Y, TH, PHL, PHR, WL, WR = range(NX)
@@ -94,6 +94,26 @@ def rk4_step(x: np.ndarray, tau_l: float, tau_r: float, dt: float, P: np.ndarray
     rhs(xs, tau_l, tau_r, P, k4)
     for j in range(NX):
         x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@njit(cache=True)
+def unicycle_step(x: np.ndarray, dt: float, P: np.ndarray) -> None:
+    """The kinematic body: the wheels at their speeds x[WL], x[WR] for ``dt``, the pose moved
+    exactly along the arc of the unicycle ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω (v, ω constant)."""
+    r, b = P[P_R], P[P_B]
+    wl, wr = x[WL], x[WR]
+    v = r * (wl + wr) * 0.5
+    w = r * (wr - wl) / (2.0 * b)
+    th = x[TH]
+    if abs(w * dt) < 1e-9:
+        x[X] += v * dt * np.cos(th + 0.5 * w * dt)
+        x[Y] += v * dt * np.sin(th + 0.5 * w * dt)
+    else:
+        x[X] += v / w * (np.sin(th + w * dt) - np.sin(th))
+        x[Y] -= v / w * (np.cos(th + w * dt) - np.cos(th))
+    x[TH] = th + w * dt
+    x[PHL] += wl * dt
+    x[PHR] += wr * dt
 
 
 class WheelDynamics:

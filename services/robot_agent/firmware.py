@@ -11,6 +11,15 @@ for the whole fleet in one compiled loop; :class:`Firmware` holds its state and 
 * **Proximity**: an IR reading below ``ir_stop`` in the half-plane the robot is commanded to move
   towards removes the linear part of a velocity command (rotation stays allowed) or brakes a
   torque command, and reports PROXIMITY — a safety layer independent of the high-level controller.
+* **Kinematic bodies** (a scenario's ``plant: kinematic``, the seed's "simulation results for
+  kinematic model"): the wheels turn at exactly the commanded speeds — no motor, no inertia, no
+  friction — and the body moves as the unicycle ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, integrated
+  exactly over each substep (constant v, ω: an arc).  Braking (watchdog, mode BRAKE) stops the
+  wheels at once; a kinematic body has no torque input, so TORQUE commands brake it too.  The
+  encoders, gyro, watchdog and IR stop work as on the dynamic body.
+
+Parameters are per robot (``P`` is (N, NP), see ``dynamics.pack``): robots of one fleet may
+carry different payloads.
 """
 
 from __future__ import annotations
@@ -21,7 +30,7 @@ from enum import IntEnum, IntFlag
 import numpy as np
 from numba import njit
 
-from services.robot_agent.dynamics import NX, P_B, P_IEL, P_KT, P_R, PHL, WL, WR, pack, rk4_step
+from services.robot_agent.dynamics import NX, P_B, P_IEL, P_KT, P_R, PHL, WL, WR, pack, rk4_step, unicycle_step
 from services.robot_agent.motor import battery_voltage, brake_current, driver_current
 from services.robot_agent.params import RobotParams
 
@@ -55,12 +64,13 @@ def board_substeps(
     n_sub: int, t0: float, dt: float, x: np.ndarray, mode: np.ndarray, setpoint: np.ndarray, t_valid: np.ndarray,
     integ: np.ndarray, hist: np.ndarray, kk: np.ndarray, speed: np.ndarray, status: np.ndarray, ir: np.ndarray,
     ir_cos: np.ndarray, tau_out: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray, gyro_acc: np.ndarray,
-    wd_trips: np.ndarray, P: np.ndarray, F: np.ndarray,
+    wd_trips: np.ndarray, P: np.ndarray, F: np.ndarray, kinematic: np.ndarray,
 ) -> float:
     """Run ``n_sub`` substeps of every robot from time ``t0``; returns the new time.
 
-    ``F`` = [kp, ki, watchdog, cpr, torque_limit, ir_stop]; ``hist`` is the
-    (window+1, N, 2) ring of encoder counts, ``kk[0]`` its write index.
+    ``P`` (N, NP) the robots' packed parameters; ``F`` = [kp, ki, watchdog, cpr, torque_limit,
+    ir_stop]; ``kinematic`` (N,) which bodies are unicycles; ``hist`` is the (window+1, N, 2) ring
+    of encoder counts, ``kk[0]`` its write index.
     """
     kp, ki, wd, cpr, tmax, ir_stop = F[0], F[1], F[2], F[3], F[4], F[5]
     n = x.shape[0]
@@ -103,10 +113,25 @@ def board_substeps(
                     half = 0.5 * (b - a)
                     a, b = -half, half
             brake = m == 0 or expired or (blocked and m == 2)
-            cur_total = P[P_IEL]
+            Pi = P[i]
+            cur_total = Pi[P_IEL]
+            if kinematic[i]:
+                go = not brake and m == 1
+                x[i, WL] = a if go else 0.0
+                x[i, WR] = b if go else 0.0
+                tau_out[i, 0] = 0.0
+                tau_out[i, 1] = 0.0
+                integ[i, 0] = 0.0
+                integ[i, 1] = 0.0
+                status[i] = st
+                unicycle_step(x[i], dt, Pi)
+                used_mah[i] += cur_total * dt / 3.6
+                v_bat[i] = battery_voltage(used_mah[i], cur_total, Pi)
+                gyro_acc[i] += (x[i, WR] - x[i, WL]) * Pi[P_R] / (2.0 * Pi[P_B])
+                continue
             if brake:
-                il = brake_current(x[i, WL], P)
-                ir_ = brake_current(x[i, WR], P)
+                il = brake_current(x[i, WL], Pi)
+                ir_ = brake_current(x[i, WR], Pi)
                 integ[i, 0] = 0.0
                 integ[i, 1] = 0.0
             else:
@@ -120,29 +145,37 @@ def board_substeps(
                         integ[i, 1] += er * dt
                 else:
                     tl, tr = a, b
-                il = driver_current(tl / P[P_KT], x[i, WL], v_bat[i], P)
-                ir_ = driver_current(tr / P[P_KT], x[i, WR], v_bat[i], P)
+                il = driver_current(tl / Pi[P_KT], x[i, WL], v_bat[i], Pi)
+                ir_ = driver_current(tr / Pi[P_KT], x[i, WR], v_bat[i], Pi)
                 cur_total += abs(il) + abs(ir_)
-            tau_l, tau_r = P[P_KT] * il, P[P_KT] * ir_
+            tau_l, tau_r = Pi[P_KT] * il, Pi[P_KT] * ir_
             tau_out[i, 0] = tau_l
             tau_out[i, 1] = tau_r
             status[i] = st
-            rk4_step(x[i], tau_l, tau_r, dt, P, work)
+            rk4_step(x[i], tau_l, tau_r, dt, Pi, work)
             used_mah[i] += cur_total * dt / 3.6
-            v_bat[i] = battery_voltage(used_mah[i], cur_total, P)
-            gyro_acc[i] += (x[i, WR] - x[i, WL]) * P[P_R] / (2.0 * P[P_B])
+            v_bat[i] = battery_voltage(used_mah[i], cur_total, Pi)
+            gyro_acc[i] += (x[i, WR] - x[i, WL]) * Pi[P_R] / (2.0 * Pi[P_B])
         t += dt
     return t
 
 
 class Firmware:
-    """State of the low-level boards of N robots, and command acceptance (sequence numbers)."""
+    """State of the low-level boards of N robots, and command acceptance (sequence numbers).
 
-    def __init__(self, n: int, p: RobotParams, fw: FirmwareParams | None = None) -> None:
+    ``params`` (one per robot, default ``p`` for all) are the bodies' physical parameters — a
+    payload makes one robot's differ; ``kinematic`` (N,) which bodies are unicycles."""
+
+    def __init__(self, n: int, p: RobotParams, fw: FirmwareParams | None = None,
+                 params: list[RobotParams] | None = None, kinematic: np.ndarray | bool = False) -> None:
         self.n = n
         self.p = p
         self.fw = fw or FirmwareParams()
-        self.P = pack(p)
+        self.params = list(params) if params is not None else [p] * n
+        if len(self.params) != n:
+            raise ValueError(f"{len(self.params)} parameter sets for {n} robots")
+        self.P = np.array([pack(q) for q in self.params]).reshape(n, -1)
+        self.kinematic = np.broadcast_to(np.asarray(kinematic, dtype=np.bool_), (n,)).copy()
         self.F = np.array([self.fw.kp, self.fw.ki, self.fw.watchdog, p.encoder_counts, p.torque_limit, p.ir_stop])
         self.mode = np.zeros(n, dtype=np.int64)
         self.setpoint = np.zeros((n, 2))
@@ -191,4 +224,4 @@ class Firmware:
         """``n_sub`` substeps of boards and bodies (compiled); returns the new time."""
         return board_substeps(n_sub, t, self.fw.dt, x, self.mode, self.setpoint, self.t_valid, self.integ, self.hist,
                               self.kk, self.speed, self.status, self.ir, self.ir_cos, tau, used_mah, v_bat, gyro_acc,
-                              self.watchdog_trips, self.P, self.F)
+                              self.watchdog_trips, self.P, self.F, self.kinematic)

@@ -15,7 +15,7 @@ accelerometer and a compass.  Everything else is chosen here, plausibly for a ro
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -63,6 +63,21 @@ class RobotParams:
     compass_offset: float = 0.05  # [rad] σ of the per-robot hard-iron offset
     # limits
     v_max: float = 1.0  # [m/s] top speed (seed)
+
+    PAYLOAD_RADIUS = 0.06  # [m] a payload is a uniform disc of this radius centred on the axle
+
+    def with_payload(self, mass: float) -> RobotParams:
+        """The same robot carrying ``mass`` [kg] as a disc centred on the wheel axle: the total mass
+        and the inertia about the axle grow, m_c d (the offset centre of mass's moment) is kept."""
+        if mass == 0.0:
+            return self
+        if not 0.0 < mass <= 5.0:
+            raise ValueError(f"payload {mass} kg outside (0, 5]")
+        m_c, d = self.body_mass, self.com_offset
+        m_new = m_c + mass
+        d_new = m_c * d / m_new
+        i_axle = self.body_inertia + m_c * d**2 + 0.5 * mass * self.PAYLOAD_RADIUS**2  # body + payload, about the axle
+        return replace(self, body_mass=m_new, com_offset=d_new, body_inertia=i_axle - m_new * d_new**2)
 
     # --- derived --------------------------------------------------------------------------------
     @property

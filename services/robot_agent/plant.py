@@ -1,5 +1,10 @@
 """The bodies and low-level boards of N robots: firmware at 1 kHz + RK4 plant in 1 ms substeps.
 
+Two bodies (the scenario's ``plant``): ``dynamic`` — the wheel-level dynamics of ``dynamics.py``
+driven by the motors — and ``kinematic`` — the seed's unicycle, wheels at the commanded speeds.
+A robot may carry a payload (kg): its true mass and inertia then differ from the model its
+controller uses.
+
 ``step()`` advances one tick (default 10 ms = 10 substeps, in one compiled call for the whole
 fleet) and samples the sensors into a :class:`SensorBatch` — what the board sends
 up the serial link at 100 Hz.
@@ -49,11 +54,16 @@ class FleetPlant:
         seed: int = 0,
         fw: FirmwareParams | None = None,
         tick: float = 0.01,
+        kinematic: bool = False,
+        payload: np.ndarray | list[float] | None = None,
     ) -> None:
         poses = np.atleast_2d(np.asarray(poses, dtype=float))
         self.n = poses.shape[0]
         self.p = p
-        self.fw = Firmware(self.n, p, fw)
+        self.kinematic = kinematic
+        masses = np.zeros(self.n) if payload is None else np.asarray(payload, float)
+        self.params = [p.with_payload(float(m)) for m in masses]  # the true bodies (the controllers know p)
+        self.fw = Firmware(self.n, p, fw, params=self.params, kinematic=kinematic)
         self.dt = self.fw.fw.dt
         self.substeps = round(tick / self.dt)
         self.tick = self.substeps * self.dt
