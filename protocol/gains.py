@@ -26,7 +26,8 @@ from typing import Any
 
 from protocol.errors import ConfigError
 
-__all__ = ["CONTROLLER_GAINS", "GAINS", "LIMITS", "GainSpec", "defaults", "validate_gains", "validate_limits"]
+__all__ = ["CONTROLLER_GAINS", "GAINS", "LIMITS", "SWITCHES", "GainSpec", "defaults", "validate_gains",
+           "validate_limits"]
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,10 @@ _DO_DEFAULTS = {"ka": 3.0, "k1": 3.0, "k2": 8.0, "k3": 50.0}
 LIMITS: dict[str, GainSpec] = {
     "v_max": GainSpec(0.0, 1.0, 0.6, "m/s", "linear speed limit (MTV3 top speed 1 m/s)"),
     "w_max": GainSpec(0.0, 15.0, 4.0, "rad/s", "angular speed limit"),
+    "joint": GainSpec(0.0, 1.0, 1.0, "-", "Joint Motion Limited: 1 = one common scale on (u_v, u_ω) keeps the path's "
+                      "curvature, 0 = each channel saturated alone"),
 }
+SWITCHES = ("joint",)  # limits that are on/off: 0 or 1 only
 
 
 def defaults(controller: str) -> dict[str, float]:
@@ -110,4 +114,8 @@ def validate_gains(controller: str, gains: Any, what: str = "gains") -> dict[str
 
 
 def validate_limits(limits: Any, what: str = "limits") -> dict[str, float]:
-    return _check(LIMITS, limits, what)
+    out = _check(LIMITS, limits, what)
+    for k in SWITCHES:
+        if k in out and out[k] not in (0.0, 1.0):
+            raise ConfigError(f"{what}: {k}={out[k]:g} is a switch: 0 (off) or 1 (on)")
+    return out

@@ -33,6 +33,7 @@ __all__ = [
     "PkmState",
     "PoseFrame",
     "RadioFrame",
+    "RecorderCommand",
     "Reference",
     "RobotCommand",
     "RobotPose",
@@ -165,7 +166,8 @@ class RobotCommand(Message):
     task: Task | None = None
     gains: Annotated[dict[Name, Real], Field(max_length=16)] | None = None
     limits: Annotated[dict[Name, Real], Field(max_length=8)] | None = None
-    joystick: Vec2 | None = None  # [m/s, rad/s]
+    joystick: Vec2 | None = None  # Option 1 "velocity": [v m/s, ω rad/s]; Option 2 "heading": [speed m/s, heading rad]
+    joystick_mode: Literal["velocity", "heading"] = "velocity"
     # "Set Reference Signal Parameters": a new reference for the running task (offsets kept)
     reference: Reference | None = None
     # per-robot tasks of a formation broadcast: robot id -> reference offset / target
@@ -216,7 +218,9 @@ class Telemetry(Message):
     reference: Vec3  # [m, m, rad]
     error_position: Real  # [m]
     error_heading: Real  # [rad]
-    u: Vec2  # [m/s, rad/s] commanded
+    u: Vec2  # [m/s, rad/s] commanded (after the limits)
+    u_raw: Vec2 = [0.0, 0.0]  # [m/s, rad/s] the controller's controls before the limits (scaling/saturation)
+    apf: bool = False  # inside some APF interaction area
     wheel_speed: Vec2  # [rad/s] measured, left/right
     torque: Vec2  # [N·m] applied, left/right
     battery: Annotated[float, Field(ge=0.0, le=30.0)]  # [V]
@@ -315,6 +319,22 @@ class PkmState(Message):
     visual_hz: Real = 0.0
 
 
+class RecorderCommand(Message):
+    """Console -> recorder: the original's "Write To File" switched on (into ``directory``, on the
+    recorder's machine) or off while the run goes."""
+
+    TAG: ClassVar[str] = "recorder_cmd"
+    cmd_id: Count
+    action: Literal["text_on", "text_off"]
+    directory: Annotated[str, StringConstraints(min_length=1, max_length=500)] | None = None
+
+    @model_validator(mode="after")
+    def _payload(self) -> RecorderCommand:
+        if self.action == "text_on" and self.directory is None:
+            raise ValueError("action 'text_on' needs field 'directory'")
+        return self
+
+
 # --- service plumbing -----------------------------------------------------------------------------
 class LoopStats(_Model):
     name: Name
@@ -363,6 +383,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         HeliState,
         PkmCommand,
         PkmState,
+        RecorderCommand,
         ServiceStats,
         Event,
     )

@@ -38,6 +38,7 @@ __all__ = ["HighLevel", "HighLevelOutput"]
 
 JOYSTICK_DEADMAN = 0.5  # [s] a joystick command holds this long
 KINDS = ("vfo", "vfo_apf", "vfo_dyn", "do")
+TORQUE_LAWS = ("vfo_dyn", "do")  # command wheel torques: need the dynamic body
 _STATE_NAMES = ["ESTOP", "WATCHDOG", "PROXIMITY", "STALE", "IDLE"]
 
 
@@ -58,8 +59,10 @@ class HighLevel:
         obstacles: np.ndarray | None = None,
         model: RobotParams = MTV3,
         stale_after: float = 0.18,
+        torque: bool = True,
     ) -> None:
         self.ids = list(ids)
+        self.torque_ok = torque  # False: the low level drives kinematic bodies (no torque mode)
         self.n = n = len(ids)
         self.index = {rid: i for i, rid in enumerate(ids)}
         self._id_array = np.asarray(ids, dtype=np.int64)
@@ -69,6 +72,7 @@ class HighLevel:
         for c in self.controller:
             if c not in KINDS:
                 raise ConfigError(f"controller {c!r} unknown; one of {KINDS}")
+            self._check_plant(c)
         self.gains = {k: np.array([defaults(c).get(k, GAINS[k].default) for c in self.controller]) for k in GAINS}
         for i, g in enumerate(gains or [{}] * n):
             for k, v in validate_gains(self.controller[i], g, f"robot {ids[i]} gains").items():
@@ -105,8 +109,13 @@ class HighLevel:
         self.e_pos = np.zeros(n)
         self.e_heading = np.zeros(n)
         self.u = np.zeros((n, 2))
+        self.u_raw = np.zeros((n, 2))  # before the limits (Joint Motion Limited scaling or saturation)
+        self.inside = np.zeros(n, dtype=bool)  # in some APF area
         self.frozen = np.zeros(n, dtype=bool)
         self.saddle = np.zeros(n, dtype=bool)
+        self.kick = np.zeros(n, dtype=bool)  # the e_a = ±π/2 perturbation acted
+        self.e_a = np.zeros(n)  # auxiliary orientation error [rad]
+        self.joystick_mode = np.full(n, "velocity", dtype="<U8")
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) every law once, before any loop runs on time."""
@@ -138,9 +147,11 @@ class HighLevel:
             self.est.on_camera(egos[have], t_capture, poses[rows[have]])
         self.views.update(egos, t_capture, ids, poses[:, :2])
 
-    def on_lowlevel(self, idx: np.ndarray, t: float, encoders: np.ndarray, gyro: np.ndarray, speed: np.ndarray,
-                    status: np.ndarray, battery: np.ndarray, ir_min: np.ndarray, torque: np.ndarray) -> None:
-        """Low-level reports of robots ``idx`` (K,), each field an array over them."""
+    def on_lowlevel(self, idx: np.ndarray, t: np.ndarray | float, encoders: np.ndarray, gyro: np.ndarray,
+                    speed: np.ndarray, status: np.ndarray, battery: np.ndarray, ir_min: np.ndarray,
+                    torque: np.ndarray) -> None:
+        """Low-level reports of robots ``idx`` (K,), each field an array over them, measured at ``t``
+        (one time, or one per report)."""
         idx = np.asarray(idx)
         self.est.on_odometry(idx, t, encoders, gyro, speed)
         self.ll_status[idx] = status
@@ -194,6 +205,7 @@ class HighLevel:
             assert cmd.joystick is not None
             self.mode[i] = "joystick"
             self.joystick[i] = cmd.joystick
+            self.joystick_mode[i] = cmd.joystick_mode
             self.joystick_until[i] = t + JOYSTICK_DEADMAN
             return ""
         assert cmd.task is not None
@@ -224,7 +236,7 @@ class HighLevel:
                 else offset
         self.refs[i] = trajectory
         self.offsets[i] = offset
-        self.t0[i] = ref.t0 if ref.t0 > 0 else t
+        self.t0[i] = ref.t0 if ref.t0 != 0 else t  # 0: now (a negative t0 starts a reference mid-way)
         self.mode[i] = task.mode
         idx = np.array([i])
         self.vfo_state.reset(idx)
@@ -241,11 +253,17 @@ class HighLevel:
         if ref.kind == "setpoint":
             raise ConfigError("a set-point is a task of its own: use 'lab task setpoint'")
         self.refs[i] = make_reference(ref.kind, dict(ref.params))
-        self.t0[i] = ref.t0 if ref.t0 > 0 else t
+        self.t0[i] = ref.t0 if ref.t0 != 0 else t  # 0: now (a negative t0 starts a reference mid-way)
+
+    def _check_plant(self, ctl: str) -> None:
+        if not self.torque_ok and ctl in TORQUE_LAWS:
+            raise ConfigError(f"controller {ctl!r} commands wheel torques; these robots are kinematic bodies "
+                              f"(plant: kinematic) — use {' or '.join(k for k in KINDS if k not in TORQUE_LAWS)}")
 
     def _switch_controller(self, i: int, ctl: str) -> None:
         if ctl not in KINDS:
             raise ConfigError(f"controller {ctl!r} unknown; one of {KINDS}")
+        self._check_plant(ctl)
         self.controller[i] = ctl
         for k, v in defaults(ctl).items():
             if k in CONTROLLER_GAINS[ctl]:
@@ -266,9 +284,20 @@ class HighLevel:
         return np.select(conds, _STATE_NAMES, "RUN")
 
     # --- control ------------------------------------------------------------------------------
+    def _joystick_controls(self, i: int, pose: np.ndarray) -> np.ndarray:
+        """(u_v, u_ω) of a joystick command: Option 1 ("velocity") is (v, ω) as sent; Option 2
+        ("heading") is (speed, heading in the lab frame) held by the robot on its own estimate —
+        u_ω = k_θ·(heading − θ) with its orientation gain, u_v = speed·max(cos(heading − θ), 0), so
+        it turns first and drives as it lines up."""
+        a, b = self.joystick[i]
+        if self.joystick_mode[i] != "heading":
+            return np.array([a, b])
+        err = float(np.angle(np.exp(1j * (b - pose[2]))))
+        return np.array([a * max(np.cos(err), 0.0), self.gains["ka"][i] * err])
+
     def step(self, t: float, dt: float) -> HighLevelOutput:
         n = self.n
-        pose = self.est.pose()
+        pose = self.est.pose(t)
         vel = self.est.vel
         states = self.state_array(t)
         mode = np.full(n, 1, dtype=np.int64)  # velocity
@@ -303,14 +332,22 @@ class HighLevel:
             self.e_pos[idx] = out.e_pos
             self.e_heading[idx] = out.e_heading
             self.u[idx] = out.u
+            self.u_raw[idx] = out.u if out.u_raw is None else out.u_raw
+            self.inside[idx] = out.inside
             self.frozen[idx] = out.frozen
             self.saddle[idx] = out.saddle
+            self.kick[idx] = False if out.kick is None else out.kick
+            self.e_a[idx] = 0.0 if out.e_a is None else out.e_a
         for i in np.flatnonzero(~active) if not active.all() else ():
             u = np.zeros(2)
             if states[i] == "RUN" and self.mode[i] == "joystick" and t <= self.joystick_until[i]:
-                u = np.clip(self.joystick[i], [-self.limits["v_max"][i], -self.limits["w_max"][i]],
-                            [self.limits["v_max"][i], self.limits["w_max"][i]])
+                u = self._joystick_controls(i, pose[i])
+            self.u_raw[i] = u
+            u = np.clip(u, [-self.limits["v_max"][i], -self.limits["w_max"][i]],
+                        [self.limits["v_max"][i], self.limits["w_max"][i]])
             self.u[i] = u
+            self.inside[i] = self.frozen[i] = self.saddle[i] = self.kick[i] = False
+            self.e_a[i] = 0.0
             wheels[i] = self._t_inv @ u
             self.ref[i] = pose[i]
             self.e_pos[i] = 0.0

@@ -15,22 +15,32 @@ obstacles k; ``apf.py``), and Ė, Ë come from the pair gradients' time derivati
   would otherwise deadlock; it may freeze again only after leaving every APF area), and after it
   the reference time catches up with the formation at up to ``1 + catch_max`` times real time;
 * **θ_a is perturbed at e_a = ±π/2** (inside an APF area): within 8° of ±π/2, θ_a is turned
-  towards the heading by up to 15° (fading to 0 at the band's edges), so u_v does not vanish;
+  towards the heading by up to 15° (fading to 0 at the band's edges), and u_v = |h| cos e_a and
+  u_ω = k_θ e_a + θ̇_a are taken with the perturbed e_a, so u_v does not vanish (an earlier version
+  perturbed u_ω only: u_v stayed 0 in the band and the turn was slowed — found by the
+  ``special_ea_half_pi`` scenario);
 * **the reference is perturbed at a saddle point**: inside an APF area, when the repulsion points
   straight back along e (cos ∠(e, −ΣV) < −0.9) and is at least half as strong as the attraction
   (|ΣV| > |e|/2: the robot cannot progress), e is rotated by up to σ (``sigma``; σ·cos of the
   angle between the repulsion and −e, so it fades as the obstacle moves aside) towards where a
-  moving reference goes, or, for a set-point, away from the side where the obstacle lies off the
+  moving reference goes — when its speed across e is at least a fifth of the pull k_p|e| (a robot
+  tracking it) — otherwise, as for a set-point, away from the side where the obstacle lies off the
   line to the goal (exactly on it: to the right); the perturbation holds while the repulsion still
   opposes the way to the goal (cos < 0), at least 1.5 s — two robots head-on then pass each other
   instead of oscillating, on the side the geometry offers, and exactly head-on both on their right.
+  The shared rule matters in a crowd: robots gathering from far away (a slow formation reference,
+  |e| large) all keep right, and a roundabout forms round the centre; choosing each robot's side
+  from its slot's slow drift instead left 16 robots swapping through the centre gridlocked (one
+  never arrived in 60 s; measured on ``kinematic_16``).
 
 **VFO with dynamics**: u̇_v = ḣ_x cos θ + ḣ_y sin θ + ω(−h_x sin θ + h_y cos θ),
 u̇_ω = k_θ ė_a + θ̈_a, v = u̇ + k_ω(u − η), τ = B̄⁻¹(M̄ v + C̄ η + D̄ η) (wheel-space model of
 ``dynamics.py``, B̄ = Tᵀ): the body velocities η = [v, ω] converge exponentially to the VFO controls.
 
 Commands are limited to the vehicle limits by one common scale factor on (u_v, u_ω), which keeps
-the path's curvature.
+the path's curvature (the original console's "Joint Motion Limited", the default), or — with the
+``joint`` limit at 0 — by saturating each channel alone; the unscaled controls are kept
+(``ControlOutput.u_raw``) for the seed's "velocities – scaled" panel.
 """
 
 from __future__ import annotations
@@ -95,6 +105,9 @@ class ControlOutput:
     inside: np.ndarray  # (N,) in some APF area
     frozen: np.ndarray  # (N,) reference frozen
     saddle: np.ndarray  # (N,) saddle perturbation active
+    u_raw: np.ndarray | None = None  # (N, 2) the controls before the limits (None: same as u)
+    kick: np.ndarray | None = None  # (N,) the e_a = ±π/2 perturbation acted
+    e_a: np.ndarray | None = None  # (N,) auxiliary orientation error θ_a − θ [rad]
 
 
 @dataclass
@@ -169,6 +182,7 @@ SADDLE_RELEASE_COS = 0.0  # the perturbation holds while the repulsion still opp
 FREEZE_ERROR = 0.05  # [m] the reference freezes inside an APF area only while the robot is this far off it
 SADDLE_HOLD = 1.5  # [s] and at least this long
 SADDLE_SIDE_TIE = 0.02  # |sin ∠(e, ΣV)| below this: the obstacle is on the line to the goal
+SADDLE_TOWARD_RATIO = 0.2  # the reference's sideways speed picks the side only above this fraction of k_p|e|
 
 
 @njit(cache=True)
@@ -183,10 +197,10 @@ def vfo_kernel(
     others: np.ndarray, others_vel: np.ndarray, mask: np.ndarray, obstacles: np.ndarray,
     kp: np.ndarray, ka: np.ndarray, k1: np.ndarray, sigma: np.ndarray,
     rr: np.ndarray, RR: np.ndarray, ro: np.ndarray, Ro: np.ndarray, vmax: np.ndarray, wmax: np.ndarray,
-    apf: bool, dynamic: bool, model: np.ndarray, Tm: np.ndarray, Tinv: np.ndarray, M: np.ndarray,
-    tuning: np.ndarray, theta_a: np.ndarray, saddle_until: np.ndarray, side: np.ndarray,
-    wheels: np.ndarray, u_out: np.ndarray, inside_out: np.ndarray, saddle_out: np.ndarray,
-    acting_out: np.ndarray, theta_d_out: np.ndarray, aux_out: np.ndarray,
+    joint: np.ndarray, apf: bool, dynamic: bool, model: np.ndarray, Tm: np.ndarray, Tinv: np.ndarray,
+    M: np.ndarray, tuning: np.ndarray, theta_a: np.ndarray, saddle_until: np.ndarray, side: np.ndarray,
+    wheels: np.ndarray, u_out: np.ndarray, u_raw_out: np.ndarray, inside_out: np.ndarray, saddle_out: np.ndarray,
+    acting_out: np.ndarray, kick_out: np.ndarray, theta_d_out: np.ndarray, aux_out: np.ndarray,
 ) -> None:
     """The VFO family for N robots (the module docstring's equations), one robot at a time.
 
@@ -194,8 +208,11 @@ def vfo_kernel(
     rates), ``dqd_nominal`` the reference velocity as planned (which way it is going).
     ``model`` = [body_radius, half_track, v_max, m_c d, viscous]; Tm, Tinv, M the 2x2 matrices
     T, T⁻¹ and M̄; ``tuning`` = [H_EPS, EA_BAND, EA_KICK, SADDLE_COS, SADDLE_RATIO,
-    SADDLE_RELEASE_COS, SADDLE_HOLD, FREEZE_ERROR].  Updates ``theta_a`` and ``saddle_until``
-    (state) and writes the outputs; ``aux_out`` (N, 4) gets θ_a, θ̇_a, θ̈_a (0 without dynamics), e_a.
+    SADDLE_RELEASE_COS, SADDLE_HOLD, FREEZE_ERROR].  ``joint`` (N,) > 0.5: one common scale on
+    (u_v, u_ω) (Joint Motion Limited), else each saturated alone.  Updates ``theta_a`` and
+    ``saddle_until`` (state) and writes the outputs: ``u_raw_out`` the controls before limiting,
+    ``u_out`` after; ``kick_out`` where the e_a = ±π/2 perturbation acted; ``aux_out`` (N, 4) gets
+    θ_a, θ̇_a, θ̈_a (0 without dynamics), e_a (before the perturbation).
     """
     h_eps, ea_band, ea_kick, saddle_cos, saddle_ratio = tuning[0], tuning[1], tuning[2], tuning[3], tuning[4]
     release_cos, saddle_hold, freeze_error = tuning[5], tuning[6], tuning[7]
@@ -261,7 +278,7 @@ def vfo_kernel(
             # for a set-point away from where the obstacle lies off the line to the goal; else right
             off = (ex * gy - ey * gx) / (ne * ng) if ne > 0.05 and ng > 1e-9 else 0.0
             toward = (-ey * dqd_nominal[i, 0] + ex * dqd_nominal[i, 1]) / ne if ne > 0.05 else 0.0
-            if abs(toward) > 1e-3:
+            if abs(toward) > SADDLE_TOWARD_RATIO * kp[i] * ne:  # the reference's motion matters beside the pull
                 side[i] = 1.0 if toward > 0 else -1.0
             elif abs(off) > SADDLE_SIDE_TIE:
                 side[i] = -1.0 if off > 0 else 1.0
@@ -302,19 +319,29 @@ def vfo_kernel(
         cross_d = hx * hdy - hy * hdx
         ta_dot = cross_d / nh2 if ok else 0.0
         ea = _wrap(ta - th)
-        if apf and inside and abs(abs(ea) - np.pi / 2) < ea_band:  # a kick that fades at the band's edges
-            ea -= np.sign(ea) * ea_kick * (1.0 - abs(abs(ea) - np.pi / 2) / ea_band)
-        uw = ka[i] * ea + ta_dot
         aux_out[i, 0], aux_out[i, 1], aux_out[i, 2], aux_out[i, 3] = ta, ta_dot, 0.0, ea
-        scale = max(1.0, abs(uv) / vmax[i], abs(uw) / wmax[i], (abs(uv) + b * abs(uw)) / vmax_model)
-        u0, u1 = uv / scale, uw / scale
+        kick = apf and inside and abs(abs(ea) - np.pi / 2) < ea_band
+        if kick:  # θ_a turned towards the heading, fading at the band's edges: u_v = |h| cos e_a no longer 0
+            ea -= np.sign(ea) * ea_kick * (1.0 - abs(abs(ea) - np.pi / 2) / ea_band)
+            uv = np.sqrt(nh2) * np.cos(ea)
+        kick_out[i] = kick
+        uw = ka[i] * ea + ta_dot
+        u_raw_out[i, 0], u_raw_out[i, 1] = uv, uw
+        if joint[i] > 0.5:  # one factor on both: the path's curvature u_ω/u_v is kept
+            scale = max(1.0, abs(uv) / vmax[i], abs(uw) / wmax[i], (abs(uv) + b * abs(uw)) / vmax_model)
+            u0, u1 = uv / scale, uw / scale
+            sv = sw = 1.0 / scale
+        else:  # each channel saturated alone (the derivative of a saturated channel is zero)
+            u0, u1 = min(max(uv, -vmax[i]), vmax[i]), min(max(uw, -wmax[i]), wmax[i])
+            sv = 1.0 if abs(uv) < vmax[i] else 0.0
+            sw = 1.0 if abs(uw) < wmax[i] else 0.0
         u_out[i, 0], u_out[i, 1] = u0, u1
         if not dynamic:
             wheels[i, 0] = Tinv[0, 0] * u0 + Tinv[0, 1] * u1
             wheels[i, 1] = Tinv[1, 0] * u0 + Tinv[1, 1] * u1
         else:
             duv = hdx * c + hdy * s + wm * (-hx * s + hy * c)
-            av = duv / scale + k1[i] * (u0 - vm)
+            av = duv * sv + k1[i] * (u0 - vm)
             qddx = c * av - s * vm * wm
             qddy = s * av + c * vm * wm
             # pass 3: G̈ (the other robots' accelerations taken as zero)
@@ -332,7 +359,7 @@ def vfo_kernel(
             ta_ddot = (hx * hddy - hy * hddx) / nh2 - 2 * cross_d * (hx * hdx + hy * hdy) / (nh2 * nh2) if ok else 0.0
             aux_out[i, 2] = ta_ddot
             duw = ka[i] * (ta_dot - wm) + ta_ddot
-            aw = duw / scale + k1[i] * (u1 - wm)
+            aw = duw * sw + k1[i] * (u1 - wm)
             # τ = M̄ T⁻¹ [a_v, a_w] + Tᵀ [−m_c d ω², m_c d v ω] + D T⁻¹ η
             wdl = Tinv[0, 0] * av + Tinv[0, 1] * aw
             wdr = Tinv[1, 0] * av + Tinv[1, 1] * aw
@@ -387,9 +414,11 @@ class VFOLaw:
         dq_d, ddq_d, d3q_d = dp_d * r1, ddp_d * r1**2, d3p_d * r1**3
         wheels = np.empty((n, 2))
         u = np.empty((n, 2))
+        u_raw = np.empty((n, 2))
         inside = np.empty(n, dtype=np.bool_)
         saddle = np.empty(n, dtype=np.bool_)
         acting = np.empty(n, dtype=np.bool_)
+        kick = np.empty(n, dtype=np.bool_)
         theta_d = np.empty(n)
         aux = np.empty((n, 4))
         f = np.ascontiguousarray
@@ -397,12 +426,13 @@ class VFOLaw:
                    f(scene.others, float), f(scene.others_vel, float), f(scene.mask, np.bool_),
                    f(scene.obstacles, float), f(gains["kp"]), f(gains["ka"]), f(gains["k1"]), f(gains["sigma"]),
                    f(gains["r"]), f(gains["R"]), f(gains["ro"]), f(gains["Ro"]), f(limits["v_max"]),
-                   f(limits["w_max"]), self.apf, self.dynamic, self.consts, self.T, self.T_inv, self.M,
-                   self.tuning(), st.theta_a, st.saddle_until, st.side, wheels, u, inside, saddle, acting, theta_d,
-                   aux)
+                   f(limits["w_max"]), f(limits.get("joint", np.ones(n))), self.apf, self.dynamic, self.consts,
+                   self.T, self.T_inv, self.M, self.tuning(), st.theta_a, st.saddle_until, st.side, wheels, u, u_raw,
+                   inside, saddle, acting, kick, theta_d, aux)
         self.aux = aux  # θ_a, θ̇_a, θ̈_a, e_a of the last step (tests, diagnostics)
         st.inside = acting  # what freezes the reference at the next step
         e = q_d - inp.pose[:, :2]
         frozen = (self.apf and self.freeze) & inside & (rate == 0.0)
         return ControlOutput("torque" if self.dynamic else "velocity", wheels, u, np.column_stack([q_d, theta_d]),
-                             np.linalg.norm(e, axis=1), wrap(theta_d - inp.pose[:, 2]), inside, frozen, saddle)
+                             np.linalg.norm(e, axis=1), wrap(theta_d - inp.pose[:, 2]), inside, frozen, saddle,
+                             u_raw, kick, aux[:, 3].copy())
