@@ -115,6 +115,15 @@ def stats(fleet: str, service: str = "*", instance: str = "*") -> str:
     return f"{_fleet(fleet)}/svc/{_wild(service, 'service')}/{_wild(instance, 'instance')}/stats"
 
 
+def recorder_cmd(fleet: str) -> str:
+    """Commands to the recorder (the live "Write To File")."""
+    return f"{_fleet(fleet)}/recorder/cmd"
+
+
+def recorder_ack(fleet: str) -> str:
+    return f"{_fleet(fleet)}/recorder/ack"
+
+
 def events(fleet: str, service: str = "*", instance: str = "*") -> str:
     return f"{_fleet(fleet)}/svc/{_wild(service, 'service')}/{_wild(instance, 'instance')}/event"
 

@@ -1,11 +1,15 @@
 name: kinematic_2
-description: Two robots (kinematic VFO + APF) in a side-by-side formation on a lemniscate (seed 000, 2 robots).
+description: >
+  Two robots (kinematic model, VFO + APF) in a side-by-side formation (0.7 m apart) on a
+  lemniscate; each starts on the other's side of the formation, so their paths to their slots
+  cross (seed 000: kinematic simulation with 2 robots).
 duration: 60
 seed: 2
 camera: ideal
+plant: kinematic
 robots:
-  - {id: 1, pose: [-0.6, -0.8, 0.0], controller: vfo_apf}
-  - {id: 2, pose: [0.6, -0.9, 1.57], controller: vfo_apf}
+  - {id: 1, pose: [0.3, -0.9, 1.57], controller: vfo_apf}
+  - {id: 2, pose: [-0.3, 0.9, -1.57], controller: vfo_apf}
 reference:
   kind: lemniscate
   center: [0.0, 0.0]

@@ -33,6 +33,7 @@ class RobotSeries:
     truth: np.ndarray  # (T', 3)
     truth_vel: np.ndarray  # (T', 2)
     link_kind: str = "-"
+    controller: str = "vfo"  # the last one it reported
 
     def truth_at(self, t: np.ndarray) -> np.ndarray:
         """Ground truth interpolated at times ``t`` (heading unwrapped for the interpolation)."""
@@ -144,5 +145,6 @@ def load_run(engine: Engine, run: str | None = None) -> Run:
             np.array([[r.link_tx, r.link_rx, r.link_rejected, r.link_crc_errors, r.link_seq_gaps, r.link_lost]
                       for r in rows]).reshape(-1, 6),
             np.array([r.t_truth for r in trs]), np.array([[r.x, r.y, r.theta] for r in trs]).reshape(-1, 3),
-            np.array([[r.v, r.omega] for r in trs]).reshape(-1, 2), rows[-1].link_kind if rows else "-")
+            np.array([[r.v, r.omega] for r in trs]).reshape(-1, 2), rows[-1].link_kind if rows else "-",
+            rows[-1].controller if rows else "vfo")
     return out

@@ -39,8 +39,22 @@ err_console = RichConsole(stderr=True)
 
 
 def fail(msg: str, code: int = 2) -> typer.Exit:
-    err_console.print(f"[bold red]error:[/] {msg}", highlight=False)
+    err_console.print(f"[bold red]error:[/] {escape(msg)}", highlight=False)
     return typer.Exit(code)
+
+
+def check_or_fail(sc: Any, where: str) -> None:
+    """The scenario checks (``services/robot_agent/scenario_checks.py``): warnings printed, errors
+    refuse the scenario (exit 2) before anything starts."""
+    from services.robot_agent.scenario_checks import check_scenario
+
+    findings = check_scenario(sc)
+    for f in findings:
+        if f.level == "warning":
+            err_console.print(f"[yellow]warning:[/] {where}: {escape(f.message)}", highlight=False)
+    errors = [f.message for f in findings if f.level == "error"]
+    if errors:
+        raise fail(f"{where}: " + f"\n{where}: ".join(errors))
 
 
 # --- lab up -----------------------------------------------------------------------------------
@@ -78,7 +92,8 @@ def run_fleet(opts: LaunchOptions, duration: float | None, out=console.print) ->
 
 @app.command()
 def up(
-    robots: Annotated[str, typer.Option(help="number of robots, or ids like 1-4,7")] = "4",
+    robots: Annotated[str | None, typer.Option(help="number of robots, or ids like 1-4,7 (default 4; with "
+                                                     "--scenario: the scenario's)")] = None,
     for_: Annotated[float | None, typer.Option("--for", help="run for SECONDS, then stop (default: Ctrl-C)")] = None,
     scenario: Annotated[Path | None, typer.Option(help="scenario YAML given to every service")] = None,
     port: Annotated[int, typer.Option(help="router TCP port on 127.0.0.1 (0: pick a free one)")] = 7447,
@@ -93,8 +108,21 @@ def up(
                                               "service authenticates; only the console commands robots")] = False,
 ) -> None:
     """Start the router and every service of compose.yaml as local processes."""
-    if scenario is not None and not scenario.is_file():
-        raise fail(f"--scenario {scenario}: no such file")
+    if not 0.01 <= time_scale <= 100:
+        raise fail(f"--time-scale {time_scale}: must be in [0.01, 100]")
+    if rerun not in ("save", "connect", "spawn", "off"):
+        raise fail(f"--rerun {rerun!r}: must be save, connect, spawn or off")
+    if for_ is not None and not 0 < for_ <= 86400:
+        raise fail(f"--for {for_}: must be in (0, 86400] s")
+    if not 0 <= port <= 65535:
+        raise fail(f"--port {port}: must be in [0, 65535]")
+    if scenario is not None:
+        ids = scenario_robot_ids(scenario)  # validated (and checked) before anything starts
+        if robots is not None:
+            raise fail(f"--robots: does not apply with --scenario {scenario} (its robots are {ids}; edit the "
+                       "scenario to change them)")
+        robots = keys.format_id_ranges(ids)
+    robots = robots or "4"
     n: int | str = int(robots) if robots.isdigit() else robots
     opts = LaunchOptions(robots=n, scenario=scenario, port=port, fleet=fleet, only=tuple(only or ()),
                          without=tuple(without or ()), time_scale=time_scale, rerun=rerun, echo_logs=not quiet,
@@ -109,6 +137,38 @@ def up(
     except ConfigError as exc:
         raise fail(str(exc)) from None
     raise typer.Exit(code)
+
+
+def scenario_robot_ids(path: Path) -> list[int]:
+    """A scenario file of either kind validated (a fleet's also checked) — exit 2 naming the
+    problem — and its robot ids."""
+    from protocol.scenario import load_scenario
+    from services.manipulator.scenario import load_manipulator_scenario, scenario_kind
+
+    try:
+        if scenario_kind(path) == "manipulator":
+            return [r.id for r in load_manipulator_scenario(path).robots]
+        sc = load_scenario(path)
+        check_or_fail(sc, str(path))
+        return [r.id for r in sc.robots]
+    except ScenarioError as exc:
+        raise fail(str(exc)) from None
+
+
+def fleet_scenario(path: Path, command: str) -> Any:
+    """A fleet scenario, validated and checked, for ``command`` (exit 2 otherwise)."""
+    from protocol.scenario import load_scenario
+    from services.manipulator.scenario import scenario_kind
+
+    if scenario_kind(path) == "manipulator":
+        raise fail(f"{path}: lab {command} runs fleet scenarios; a manipulator swarm runs with "
+                   f"lab up --scenario {path} or lab sim {path}")
+    try:
+        sc = load_scenario(path)
+        check_or_fail(sc, str(path))
+    except ScenarioError as exc:
+        raise fail(str(exc)) from None
+    return sc
 
 
 # --- bus options and parsing helpers ------------------------------------------------------------
@@ -284,8 +344,8 @@ def _send_task(router: str | None, fleet: str | None, robots: str | None, what: 
 def task_formation(
     kind: KindOpt = "lemniscate",
     param: ParamOpt = None,
-    shape: Annotated[str, typer.Option(help="square | line | column | wedge")] = "square",
-    spacing: Annotated[float, typer.Option(help="distance between neighbours [m]")] = 0.7,
+    shape: Annotated[str | None, typer.Option(help="square | line | column | wedge (default square)")] = None,
+    spacing: Annotated[float | None, typer.Option(help="distance between neighbours [m] (default 0.7)")] = None,
     offset: Annotated[list[str] | None, typer.Option(help="explicit offsets ID=X,Y per robot (instead of "
                                                           "--shape)")] = None,
     controller: ControllerOpt = None,
@@ -301,6 +361,10 @@ def task_formation(
         common, per = parse_per_robot(offset, "--offset")
         if common is not None:
             raise ConfigError("--offset: a formation needs ID=X,Y per robot")
+        if per and (shape is not None or spacing is not None):
+            raise ConfigError(f"{'--shape' if shape is not None else '--spacing'}: does not apply with explicit "
+                              "--offset ID=X,Y (the offsets are the formation)")
+        shape, spacing = shape or "square", 0.7 if spacing is None else spacing
         formation_offsets(shape, [1], spacing)  # validate the shape before touching the bus
     except ConfigError as exc:
         raise fail(str(exc)) from None
@@ -312,7 +376,7 @@ def task_formation(
                 raise ConfigError(f"--offset: no offset for robot(s) {missing}")
             offs = {r: per[r] for r in ids}
         else:
-            offs = formation_offsets(shape, ids, spacing)
+            offs = formation_offsets(shape or "square", ids, 0.7 if spacing is None else spacing)
         return task_command(cid, "formation", controller, con.reference(kind, params, start_in), offs, ids)
 
     _send_task(router, fleet, robots, f"formation ({kind})", build, retries)
@@ -354,6 +418,9 @@ def task_setpoint(
     fleet: FleetOpt = None,
 ) -> None:
     """Go to a point and stop (the original's Automatic / SetPoint)."""
+    if controller == "do":
+        raise fail("--controller do: Do's method needs a moving reference (u_d > 0), not a set-point; use vfo, "
+                   "vfo_apf or vfo_dyn")
     try:
         common, per = parse_per_robot(target, "--target")
     except ConfigError as exc:
@@ -422,6 +489,8 @@ def params_vehicle(set_: SetOpt, robots: RobotsOpt = None, retries: RetriesOpt =
 def params_reference(kind: KindOpt, param: ParamOpt = None, start_in: StartOpt = 1.0, robots: RobotsOpt = None,
                      retries: RetriesOpt = 3, router: RouterOpt = None, fleet: FleetOpt = None) -> None:
     """A new reference signal for the running trajectory/formation; each robot keeps its offset."""
+    if kind == "setpoint":
+        raise fail("--kind setpoint: a set-point is a task of its own (lab task setpoint), not a reference signal")
     try:
         params = parse_assignments(param, "--param")
         validate_reference_params(kind, params, "--param")
@@ -459,18 +528,29 @@ def params_list() -> None:
 HELI_ACTIONS = ("reference", "start", "stop", "adapt", "gust", "reset")
 
 
+def options_apply(action: str, given: dict[str, tuple[Any, tuple[str, ...]]]) -> None:
+    """Exit 2 for an option given with an action it does not apply to: ``given`` maps the option
+    to (its value, None if not given; the actions it is for)."""
+    for opt, (value, actions) in given.items():
+        if value is not None and action not in actions:
+            raise fail(f"{opt}: does not apply to '{action}' (it is for: {', '.join(actions)})")
+
+
 @app.command()
 def heli(
     action: Annotated[str, typer.Argument(help="reference | start | stop | adapt | gust | reset")],
-    kind: Annotated[str, typer.Option(help="reference: setpoint | step | ramp | sine")] = "step",
-    elevation: Annotated[float, typer.Option(help="[rad] elevation set point (sine: its centre)")] = 0.0,
-    travel: Annotated[float, typer.Option(help="[rad] travel set point (sine: its centre)")] = 0.0,
-    amplitude: Annotated[tuple[float, float], typer.Option(help="[rad] sine amplitudes: elevation travel")] = (
-        0.0, 0.0),
-    period: Annotated[float, typer.Option(help="[s] sine period")] = 20.0,
-    rate: Annotated[tuple[float, float], typer.Option(help="[rad/s] ramp rates: elevation travel")] = (0.0, 0.0),
-    method: Annotated[str, typer.Option(help="adapt: off | de | integral | integral_dist")] = "integral",
-    torque: Annotated[float, typer.Option(help="[N m] gust torque on the travel axis")] = 0.0,
+    kind: Annotated[str | None, typer.Option(help="reference: setpoint | step | ramp | sine (default step)")] = None,
+    elevation: Annotated[float | None, typer.Option(help="reference: [rad] elevation set point (sine: its centre)")
+                         ] = None,
+    travel: Annotated[float | None, typer.Option(help="reference: [rad] travel set point (sine: its centre)")] = None,
+    amplitude: Annotated[tuple[float, float] | None, typer.Option(
+        help="reference sine: [rad] amplitudes, elevation travel")] = None,
+    period: Annotated[float | None, typer.Option(help="reference sine: [s] period (default 20)")] = None,
+    rate: Annotated[tuple[float, float] | None, typer.Option(help="reference ramp: [rad/s] rates, elevation travel")
+                    ] = None,
+    method: Annotated[str | None, typer.Option(help="adapt: off | de | integral | integral_dist (default integral)")
+                      ] = None,
+    torque: Annotated[float | None, typer.Option(help="gust: [N m] torque on the travel axis")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
 ) -> None:
@@ -480,24 +560,48 @@ def heli(
 
     if action not in HELI_ACTIONS:
         raise fail(f"action {action!r}: one of {', '.join(HELI_ACTIONS)}")
+    options_apply(action, {"--kind": (kind, ("reference",)), "--elevation": (elevation, ("reference",)),
+                           "--travel": (travel, ("reference",)), "--amplitude": (amplitude, ("reference",)),
+                           "--period": (period, ("reference",)), "--rate": (rate, ("reference",)),
+                           "--method": (method, ("adapt",)), "--torque": (torque, ("gust",))})
+    kind = kind or "step"
+    if action == "reference":
+        for opt, value, kinds in (("--amplitude", amplitude, ("sine",)), ("--period", period, ("sine",)),
+                                  ("--rate", rate, ("ramp",))):
+            if value is not None and kind not in kinds:
+                raise fail(f"{opt}: does not apply to --kind {kind} (it is for: {', '.join(kinds)})")
     try:
-        ref = HeliReference(kind=kind, elevation=elevation, travel=travel, amplitude=list(amplitude),
-                            period=period, rate=list(rate)) if action == "reference" else None
-        cmd = HeliCommand(cmd_id=new_cmd_id(), action=action, reference=ref,
-                          adapt=method if action == "adapt" else None, gust=torque if action == "gust" else None)
+        ref = HeliReference(kind=kind, elevation=elevation or 0.0, travel=travel or 0.0,  # type: ignore[arg-type]
+                            amplitude=list(amplitude or (0.0, 0.0)), period=20.0 if period is None else period,
+                            rate=list(rate or (0.0, 0.0))) if action == "reference" else None
+        cmd = HeliCommand(cmd_id=new_cmd_id(), action=action, reference=ref,  # type: ignore[arg-type]
+                          adapt=(method or "integral") if action == "adapt" else None,  # type: ignore[arg-type]
+                          gust=(torque or 0.0) if action == "gust" else None)
     except ValueError as exc:
         raise fail(f"bad heli command: {exc}") from None
-    got, env = _rig_command(_client_settings(router, fleet), "heli", cmd, HeliState)
+    got, env = _rig_command(_client_settings(router, fleet), "heli rig", cmd, HeliState)
     typer.echo(f"heli: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
     if env is not None:
         b = env.body
         typer.echo(f"  t {b.t:.2f} s  elevation {b.angles[0]:+.4f}  pitch {b.angles[1]:+.4f}  travel "
                    f"{b.angles[2]:+.4f} rad  errors {b.error[0]:+.4f} {b.error[1]:+.4f} rad  voltages "
                    f"{b.voltages[0]:+.2f} {b.voltages[1]:+.2f} V  adapt {b.adapt}")
+    if not got.ok:
+        raise typer.Exit(1)
 
 
 def _rig_command(settings: Any, rig: str, cmd: Any, state_type: type) -> tuple[Any, Any]:
     """Send ``cmd`` to a rig until acknowledged (3 tries of 0.6 s); the ack and the latest state."""
+    name = rig.split()[0]
+    return _command_until_acked(settings, rig, cmd, keys.rig_cmd(settings.fleet, name),  # type: ignore[arg-type]
+                                keys.rig_ack(settings.fleet, name), keys.rig_state(settings.fleet, name),  # type: ignore[arg-type]
+                                state_type)
+
+
+def _command_until_acked(settings: Any, who: str, cmd: Any, cmd_key: str, ack_key: str, state_key: str | None = None,
+                         state_type: type | None = None) -> tuple[Any, Any]:
+    """Send ``cmd`` on ``cmd_key`` until an ack of it comes on ``ack_key`` (3 tries of 0.6 s); the
+    ack and, with ``state_key``, the latest state."""
     from protocol.bus import Publisher, Subscriber, close_session, open_session
     from protocol.clock import clock_from_env
     from protocol.messages import Ack
@@ -507,11 +611,10 @@ def _rig_command(settings: Any, rig: str, cmd: Any, state_type: type) -> tuple[A
     try:
         clock = clock_from_env()
         sync_clock(session, settings.fleet, clock, timeout=2.0)
-        acks = Subscriber(session, keys.rig_ack(settings.fleet, rig), Ack, receiver="lab", clock=clock,
-                          mode="queue", order="all")
-        states = Subscriber(session, keys.rig_state(settings.fleet, rig), state_type, receiver="lab", clock=clock,
-                            mode="latest")
-        pub = Publisher(session, keys.rig_cmd(settings.fleet, rig), type(cmd), sender="lab", clock=clock)
+        acks = Subscriber(session, ack_key, Ack, receiver="lab", clock=clock, mode="queue", order="all")
+        states = None if state_key is None else Subscriber(session, state_key, state_type, receiver="lab",
+                                                           clock=clock, mode="latest")
+        pub = Publisher(session, cmd_key, type(cmd), sender="lab", clock=clock)
         got = None
         for _attempt in range(3):
             pub.put(cmd)
@@ -523,7 +626,9 @@ def _rig_command(settings: Any, rig: str, cmd: Any, state_type: type) -> tuple[A
             if got is not None:
                 break
         if got is None:
-            raise fail(f"no acknowledgement from the {rig} rig (is it running? lab status)")
+            raise fail(f"no acknowledgement from the {who} (is it running? lab status)", 1)
+        if states is None:
+            return got, None
         return got, states.latest() or states.wait_latest(lambda e: True, 0.5)  # one state (50 Hz) after the ack
     finally:
         close_session(session)
@@ -535,18 +640,20 @@ PKM_ACTIONS = ("serve", "track", "hit", "stop", "home")
 @app.command()
 def pkm(
     action: Annotated[str, typer.Argument(help="serve | track | hit | stop | home")],
-    count: Annotated[int, typer.Option(help="serve: balls to launch")] = 1,
-    interval: Annotated[float, typer.Option(help="[s] serve: time between balls")] = 2.2,
-    spread: Annotated[float, typer.Option(help="[m] serve: random spread of the apex")] = 0.08,
+    count: Annotated[int | None, typer.Option(help="serve: balls to launch (default 1)")] = None,
+    interval: Annotated[float | None, typer.Option(help="serve: [s] time between balls (default 2.2)")] = None,
+    spread: Annotated[float | None, typer.Option(help="serve: [m] random spread of the apex (default 0.08)")] = None,
     path: Annotated[bool, typer.Option(help="serve: carry the ball on a path instead (tracking tests)")] = False,
-    speed: Annotated[float, typer.Option(help="[m/s] --path: ball speed")] = 0.5,
-    radius: Annotated[float, typer.Option(help="[m] --path: circle radius / line amplitude")] = 0.15,
-    axis: Annotated[str, typer.Option(help="--path: circle | x | y")] = "circle",
+    speed: Annotated[float | None, typer.Option(help="serve --path: [m/s] ball speed (default 0.5)")] = None,
+    radius: Annotated[float | None, typer.Option(help="serve --path: [m] circle radius / line amplitude "
+                                                      "(default 0.15)")] = None,
+    axis: Annotated[str | None, typer.Option(help="serve --path: circle | x | y (default circle)")] = None,
     target: Annotated[tuple[float, float, float] | None, typer.Option(
-        help="[m] track: ball position wanted in the camera frame")] = None,
-    n: Annotated[float, typer.Option(help="track: periods for the error to vanish (λ = 1/(nT))")] = 4.0,
+        help="track: [m] ball position wanted in the camera frame")] = None,
+    n: Annotated[float | None, typer.Option(help="track: periods for the error to vanish (λ = 1/(nT), default 4)")
+                 ] = None,
     velocity: Annotated[tuple[float, float, float] | None, typer.Option(
-        help="[m/s] hit: relative ball velocity wanted at impact, camera frame")] = None,
+        help="hit: [m/s] relative ball velocity wanted at impact, camera frame")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
 ) -> None:
@@ -556,22 +663,36 @@ def pkm(
 
     if action not in PKM_ACTIONS:
         raise fail(f"action {action!r}: one of {', '.join(PKM_ACTIONS)}")
+    options_apply(action, {"--count": (count, ("serve",)), "--interval": (interval, ("serve",)),
+                           "--spread": (spread, ("serve",)), "--path": (path or None, ("serve",)),
+                           "--speed": (speed, ("serve",)), "--radius": (radius, ("serve",)),
+                           "--axis": (axis, ("serve",)), "--target": (target, ("track",)), "--n": (n, ("track",)),
+                           "--velocity": (velocity, ("hit",))})
+    if action == "serve":
+        launcher = {"--count": count, "--interval": interval, "--spread": spread}
+        carried = {"--speed": speed, "--radius": radius, "--axis": axis}
+        wrong = [o for o, v in (carried if not path else launcher).items() if v is not None]
+        if wrong:
+            raise fail(f"{wrong[0]}: does not apply to 'serve{' --path' if path else ''}' (it is for: serve"
+                       f"{'' if path else ' --path'})")
     axes = {"circle": 0.0, "x": 1.0, "y": 2.0}
-    if axis not in axes:
-        raise fail(f"axis {axis!r}: one of circle, x, y")
+    if axis is not None and axis not in axes:
+        raise fail(f"--axis {axis!r}: one of circle, x, y")
     params: dict[str, float] = {}
     if action == "serve":
-        params = ({"path": 1.0, "speed": speed, "radius": radius, "axis": axes[axis]} if path else
-                  {"count": float(count), "interval": interval, "spread": spread})
+        params = ({"path": 1.0, "speed": 0.5 if speed is None else speed, "radius": 0.15 if radius is None else radius,
+                   "axis": axes[axis or "circle"]} if path else
+                  {"count": float(1 if count is None else count), "interval": 2.2 if interval is None else interval,
+                   "spread": 0.08 if spread is None else spread})
     elif action == "track":
-        params = {"n": n}
+        params = {"n": 4.0 if n is None else n}
     try:
-        cmd = PkmCommand(cmd_id=new_cmd_id(), action=action, params=params,
-                         target=list(target) if target is not None and action == "track" else None,
-                         velocity=list(velocity) if velocity is not None and action == "hit" else None)
+        cmd = PkmCommand(cmd_id=new_cmd_id(), action=action, params=params,  # type: ignore[arg-type]
+                         target=list(target) if target is not None else None,
+                         velocity=list(velocity) if velocity is not None else None)
     except ValueError as exc:
         raise fail(f"bad pkm command: {exc}") from None
-    got, env = _rig_command(_client_settings(router, fleet), "pkm", cmd, PkmState)
+    got, env = _rig_command(_client_settings(router, fleet), "pkm rig", cmd, PkmState)
     typer.echo(f"pkm: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
     if env is not None:
         b = env.body
@@ -581,6 +702,8 @@ def pkm(
                    f"{ball}  error {e[0]:+.1f} {e[1]:+.1f} {e[2]:+.1f} mm  condition {b.condition:.2f}")
         typer.echo(f"  served {b.served}  hits {b.hits}  misses {b.misses}  guard {b.guard}  loops "
                    f"{b.joint_hz:.0f} Hz joint, {b.visual_hz:.1f} Hz visual")
+    if not got.ok:
+        raise typer.Exit(1)
 
 
 # --- lab stop / joystick ------------------------------------------------------------------------
@@ -606,18 +729,24 @@ def stop(
 @app.command()
 def joystick(
     robot: Annotated[int, typer.Option("--robot", help="the robot to drive")],
+    option: Annotated[int, typer.Option(help="1: arrows set v and ω; 2: arrows set speed and a heading the "
+                                             "robot holds (the original's Joystick Option 1 / 2)")] = 1,
     for_: Annotated[float | None, typer.Option("--for", help="stop after SECONDS")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
 ) -> None:
     """Keyboard teleop of one robot: arrows drive, space stops, q quits."""
-    from services.console.joystick import run_joystick
+    from services.console.joystick import MODES, run_joystick
 
     if not 1 <= robot <= 254:
         raise fail(f"--robot {robot}: must be in [1, 254]")
+    if option not in MODES:
+        raise fail(f"--option {option}: 1 (v, ω) or 2 (speed, heading)")
+    if for_ is not None and not 0 < for_ <= 3600:
+        raise fail(f"--for {for_}: must be in (0, 3600] s")
     with open_console(router, fleet) as con:
         resolve_targets(con, str(robot), need_one=True)
-        raise typer.Exit(run_joystick(con, robot, duration=for_))
+        raise typer.Exit(run_joystick(con, robot, duration=for_, mode=MODES[option]))
 
 
 # --- lab record / export / report / replay ------------------------------------------------------
@@ -664,6 +793,8 @@ def record(
     run: Annotated[str | None, typer.Option(help="run id (default: $LAB_RUN_ID or a new one)")] = None,
     for_: Annotated[float | None, typer.Option("--for", help="stop after SECONDS (default: Ctrl-C)")] = None,
     recordings: RecOpt = Path("recordings"),
+    text: Annotated[Path | None, typer.Option(help="Write To File: also append the text files (as lab export "
+                                                   "writes them) into this directory while recording")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
 ) -> None:
@@ -689,6 +820,14 @@ def record(
     if threading.current_thread() is threading.main_thread():
         stop_on_signals(stop_ev, "recorder")
     rec = Recorder(node, engine, rs.run_id)
+    if text is not None:
+        from protocol.messages import RecorderCommand
+
+        ok, why = rec.command(RecorderCommand(cmd_id=1, action="text_on", directory=str(text)))
+        if not ok:
+            node.close()
+            raise fail(f"--text: {why}")
+        console.print(why, highlight=False)
     node.announce()
     console.print(f"recording run {rs.run_id} into {url} (Ctrl-C stops)")
     if for_ is not None:
@@ -698,6 +837,30 @@ def record(
     rec.run_forever()
     node.close()
     console.print(", ".join(f"{k} {v}" for k, v in sorted(rec.rows.items())) or "nothing recorded")
+
+
+@app.command("write-to-file")
+def write_to_file(
+    directory: Annotated[Path | None, typer.Argument(help="where the running recorder writes the text files")] = None,
+    off: Annotated[bool, typer.Option("--off", help="stop writing them")] = False,
+    router: RouterOpt = None,
+    fleet: FleetOpt = None,
+) -> None:
+    """The original's "Write To File" switch, live: the running recorder appends every row it
+    records to the text files of lab export (robot_<id>.csv, truth_<id>.csv, poses.csv, …) from now
+    on, until --off."""
+    from protocol.messages import RecorderCommand
+    from services.console.commands import new_cmd_id
+
+    if off == (directory is not None):
+        raise fail("give a DIRECTORY to switch it on, or --off (not both)")
+    cmd = RecorderCommand(cmd_id=new_cmd_id(), action="text_off" if off else "text_on",
+                          directory=None if directory is None else str(directory.resolve()))
+    s = _client_settings(router, fleet)
+    got, _ = _command_until_acked(s, "recorder", cmd, keys.recorder_cmd(s.fleet), keys.recorder_ack(s.fleet))
+    if not got.ok:
+        raise fail(f"recorder refused: {got.reason}", 1)
+    typer.echo(got.reason)
 
 
 @app.command()
@@ -726,8 +889,10 @@ def report(
     db_url: DbOpt = None,
     recordings: RecOpt = Path("recordings"),
 ) -> None:
-    """PNG plots like the seed's figures: XY paths, X/Y/θ, errors, velocities."""
-    from services.console.report import write_report
+    """The seed's figures of a recorded run (PNG): the fleet's set (as ``lab sim --report`` draws
+    them), or a swarm's panels."""
+    from services.console.fleet_figures import write_fleet_figures
+    from services.console.fleet_run import fleet_record
     from services.console.summary import summarize
 
     try:
@@ -748,7 +913,11 @@ def report(
         return
     if not data.robots:
         raise fail(f"run {data.run} has no robot data to plot", 1)
-    files = write_report(data, out or recordings / data.run / "report")
+    try:
+        rec = fleet_record(engine, data)
+    except ConfigError as exc:
+        raise fail(str(exc), 1) from None
+    files = write_fleet_figures(rec, out or recordings / data.run / "report")
     for t in summary_tables(summarize(engine, data)):
         console.print(t)
     for f in files:
@@ -775,16 +944,21 @@ def replay(
 
 # --- lab sim ----------------------------------------------------------------------------------
 def sim_tables(metrics: dict) -> list[Table]:
+    ev = metrics.get("evaluation", {}).get("robots", {})
     robots = Table(title=f"scenario {metrics['scenario']} (seed {metrics['seed']}, camera {metrics.get('camera')})")
     for col in ("robot", "RMS pos. error [mm]", "final pos. error [mm]", "final heading error [deg]",
-                "converged at [s]", "max error [mm]"):
+                "converged at [s]", "max error [mm]", "APF [s]", "least dist. [m]", "V_l bound radius [mm]"):
         robots.add_column(escape(col), justify="right")
     for rid, m in metrics["robots"].items():
         head = m["final_heading_error_rad"]
         conv = m["converge_time_s"]
+        e = ev.get(rid, {})
+        near = e.get("min_robot_distance_m")
+        rad = (e.get("lyapunov") or {}).get("ultimate_radius_m")
         robots.add_row(rid, f"{m['rms_position_error_m'] * 1e3:.1f}", f"{m['final_position_error_m'] * 1e3:.1f}",
                        "-" if head is None else f"{head * 57.29578:.2f}", "no" if conv is None else f"{conv:.1f}",
-                       f"{m['max_position_error_m'] * 1e3:.0f}")
+                       f"{m['max_position_error_m'] * 1e3:.0f}", f"{e.get('apf_active_s', 0.0):.1f}",
+                       "-" if near is None else f"{near:.3f}", "-" if rad is None else f"{rad * 1e3:.0f}")
     fleet = Table(show_header=False, title="fleet")
     d, c = metrics["min_robot_distance_m"], metrics["min_obstacle_clearance_m"]
     fleet.add_row("min distance between robots (centres)", "-" if d is None else f"{d:.3f} m")
@@ -798,14 +972,15 @@ def sim_tables(metrics: dict) -> list[Table]:
 @app.command()
 def sim(
     scenario: Annotated[Path, typer.Argument(help="scenario YAML")],
-    seed: Annotated[int | None, typer.Option(help="seed (default: the scenario's)")] = None,
+    seed: Annotated[int | None, typer.Option(help="fleet: seed (default: the scenario's)")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the metrics JSON here")] = None,
     rrd: Annotated[Path | None, typer.Option(help="write a Rerun recording here")] = None,
     duration: Annotated[float | None, typer.Option(help="simulated seconds (default: the scenario's)")] = None,
-    camera: Annotated[str | None, typer.Option(help="ideal | noisy | rendered (default: the scenario's)")] = None,
+    camera: Annotated[str | None, typer.Option(help="fleet: ideal | noisy | rendered (default: the scenario's)")
+                      ] = None,
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
-    report_dir: Annotated[Path | None, typer.Option("--report", help="manipulator swarm: write the seed's figure "
-                                                                  "panels (PNG) here")] = None,
+    report_dir: Annotated[Path | None, typer.Option("--report", help="write the seed's figures (PNG) and "
+                                                                  "metrics.json here")] = None,
 ) -> None:
     """Run a scenario offline on a virtual clock: same plant, firmware and controllers as live."""
     from rich.progress import Progress
@@ -818,10 +993,18 @@ def sim(
         raise fail(f"--camera {camera!r}: must be ideal, noisy or rendered")
     if duration is not None and not 0 < duration <= 3600:
         raise fail(f"--duration {duration}: must be in (0, 3600] s")
+    if seed is not None and seed < 0:
+        raise fail(f"--seed {seed}: must be >= 0")
     if scenario_kind(scenario) == "manipulator":
+        not_for_swarm = {"--seed": (seed, "the swarm's run has no random input: it is the same for every seed"),
+                         "--camera": (camera, "a manipulator swarm has no camera: its members exchange states")}
+        for opt, (value, why) in not_for_swarm.items():
+            if value is not None:
+                raise fail(f"{opt}: does not apply to the manipulator scenario {scenario} ({why})")
         return _sim_swarm(scenario, duration, json_out, rrd, report_dir, quiet)
     try:
         sc = load_scenario(scenario)
+        check_or_fail(sc, str(scenario))
     except ScenarioError as exc:
         raise fail(str(exc)) from None
     total = duration or sc.duration
@@ -836,6 +1019,28 @@ def sim(
     if rrd:
         write_rrd(result, sc, rrd)
         console.print(f"recording: {rrd}  (open with: rerun {rrd})")
+    if report_dir:
+        from services.console.fleet_figures import write_fleet_figures
+
+        assert result.record is not None
+        files = write_fleet_figures(result.record, report_dir, result.metrics["evaluation"])
+        console.print(f"figures: {report_dir}/ ({', '.join(f.name for f in files)})", highlight=False)
+
+
+@app.command()
+def gallery(
+    out: Annotated[Path, typer.Option(help="directory of the figure sets")] = Path("docs/figures"),
+    only: Annotated[list[str] | None, typer.Option(help="run only these experiments (scenario names)")] = None,
+) -> None:
+    """The seed 000 experiments offline: every figure set under OUT/<scenario>/ and a metrics table."""
+    from services.console.gallery import EXPERIMENTS, gallery_table, run_gallery
+
+    known = [e.scenario for e in EXPERIMENTS]
+    unknown = [n for n in only or [] if n not in known]
+    if unknown:
+        raise fail(f"--only {', '.join(unknown)}: not an experiment; one of {', '.join(known)}")
+    results = run_gallery(out, only or None, progress=lambda name: err_console.print(f"done: {name}"))
+    typer.echo(gallery_table(results))
 
 
 def swarm_table(m: dict[str, Any]) -> list[Table]:
@@ -907,8 +1112,7 @@ def demo(
     if rerun not in ("save", "connect", "spawn", "off"):
         raise fail(f"--rerun {rerun!r}: must be save, connect, spawn or off")
     path = scenario or DEMO_SCENARIO
-    if not path.is_file():
-        raise fail(f"--scenario {path}: no such file")
+    fleet_scenario(path, "demo")
     try:
         res = run_demo(DemoOptions(duration=for_, scenario=path, port=port, rerun=rerun, recordings=recordings,
                                    live=live), console)
@@ -938,8 +1142,7 @@ def chaos(
 
     from services.console.demo import DemoOptions, run_demo
 
-    if not scenario.is_file():
-        raise fail(f"{scenario}: no such scenario file")
+    fleet_scenario(scenario, "chaos")
     if camera not in ("rendered", "ideal"):
         raise fail(f"--camera {camera!r}: must be rendered or ideal")
     if link not in ("rs232", "cc2500"):
@@ -960,6 +1163,65 @@ def chaos(
     if json_out is not None and res.summary is not None:
         json_out.write_text(json.dumps(res.summary, indent=1, default=str))
     raise typer.Exit(res.code)
+
+
+# --- lab compare --------------------------------------------------------------------------------
+@app.command()
+def compare(
+    scenario: Annotated[Path, typer.Argument(help="fleet scenario YAML")],
+    camera: Annotated[str | None, typer.Option(help="ideal | rendered (default: the scenario's)")] = None,
+    link: Annotated[str | None, typer.Option(help="rs232 | cc2500 (default: the scenario's)")] = None,
+    for_: Annotated[float | None, typer.Option("--for", help="seconds of the reference (default: the "
+                                                             "scenario's duration)")] = None,
+    json_out: Annotated[Path | None, typer.Option("--json", help="write the comparison JSON here too")] = None,
+    port: Annotated[int, typer.Option(help="router port (0: a free one)")] = 0,
+    recordings: RecOpt = Path("recordings"),
+) -> None:
+    """The scenario offline and on the live fleet: per robot the tracking RMS of both, their ratio
+    and the least distances; the last line is JSON."""
+    import json
+
+    from services.console.compare import compare as run_compare
+
+    sc = fleet_scenario(scenario, "compare")
+    cam = camera or sc.camera
+    if cam not in ("ideal", "rendered"):
+        raise fail(f"--camera {cam!r}: must be ideal or rendered (the live localizer has no 'noisy' camera)"
+                   + ("" if camera else f"; the scenario says {sc.camera!r}, give --camera"))
+    lk = link or sc.link
+    if lk not in ("rs232", "cc2500"):
+        raise fail(f"--link {lk!r}: must be rs232 or cc2500" + ("" if link else f" (the scenario says {sc.link!r})"))
+    duration = sc.duration if for_ is None else for_
+    if not 2.0 <= duration <= 3600:
+        raise fail(f"--for {duration}: must be in [2, 3600] s")
+    console.print(f"{sc.name}: offline, then live ({duration:.0f} s of the reference, camera {cam}, link {lk})")
+    try:
+        cmp = run_compare(sc, cam, lk, duration, recordings, port)
+    except ConfigError as exc:
+        raise fail(str(exc), 1) from None
+    summary = cmp.summary()
+    console.print(compare_table(summary))
+    if json_out is not None:
+        json_out.write_text(json.dumps(summary, indent=1) + "\n")
+    typer.echo(json.dumps(summary))
+
+
+def compare_table(summary: dict[str, Any]) -> Table:
+    t = Table(title=f"{summary['scenario']}: offline vs live, RMS after {summary['settle_s']:.0f} s (run "
+                    f"{summary['run']})", title_justify="left")
+    for col in ("robot", "offline RMS [mm]", "live RMS [mm]", "live/offline", "offline least dist. [m]",
+                "live least dist. [m]"):
+        t.add_column(escape(col), justify="right")
+    for rid, r in summary["robots"].items():
+        def mm(v: float | None) -> str:
+            return "-" if v is None else f"{v * 1e3:.2f}"
+
+        def m3(v: float | None) -> str:
+            return "-" if v is None else f"{v:.3f}"
+
+        t.add_row(rid, mm(r["offline_rms_m"]), mm(r["live_rms_m"]), "-" if r["ratio"] is None else f"{r['ratio']:.2f}",
+                  m3(r["offline_min_distance_m"]), m3(r["live_min_distance_m"]))
+    return t
 
 
 def main() -> None:

@@ -270,5 +270,5 @@ def scenario_task(cmd_id: int, sc: Any, t0: float, targets: list[int] | None = N
     else:
         offsets = {r: sc.offset(r) for r in ids}
         mode = "formation" if len(ids) > 1 else "trajectory"
-    reference = Reference(kind=ref.kind, params=params, t0=max(t0 - sc.start_time, 1e-9))
+    reference = Reference(kind=ref.kind, params=params, t0=(t0 - sc.start_time) or 1e-9)  # 0 would mean "now"
     return task_command(cmd_id, mode, None, reference, offsets, ids)

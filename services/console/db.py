@@ -12,7 +12,8 @@ truth          ground truth: t, robot, x, y, theta, v, omega (evaluation only)
 commands       cmd_id, action, targets (JSON), body (the command as JSON), stamp
 acks           cmd_id, robot, ok, state, reason, stamp
 telemetry      robot, stamp, state, mode, controller, pose (x, y, theta), pose_age, reference
-               (x_ref, y_ref, theta_ref), e_pos, e_head, u_v, u_w, wheel speeds, torques,
+               (x_ref, y_ref, theta_ref), e_pos, e_head, u_v, u_w (commanded), u_v_raw, u_w_raw (before
+               the limits), apf (1: in an APF area), wheel speeds, torques,
                battery, ir_min, link kind and counters (tx, rx, rejected, crc_errors, seq_gaps, lost)
 events         stamp, level, text, fields (JSON)
 rig_states     rig (heli | pkm | manip), stamp, state (JSON; manip: one swarm member's ManipulatorState)
@@ -42,6 +43,8 @@ from sqlalchemy import (
     Text,
     create_engine,
     event,
+    inspect,
+    text,
 )
 
 __all__ = ["TABLES", "connect", "default_url", "metadata"]
@@ -75,7 +78,7 @@ acks = Table("acks", metadata, Column("id", Integer, primary_key=True, autoincre
              *_env(Column("cmd_id", Integer), Column("robot", Integer), Column("ok", Boolean),
                    Column("state", String(16)), Column("reason", Text)))
 _TEL_COLS = ["x", "y", "theta", "pose_age", "x_ref", "y_ref", "theta_ref", "e_pos", "e_head", "u_v", "u_w",
-             "wheel_l", "wheel_r", "torque_l", "torque_r", "battery", "ir_min"]
+             "u_v_raw", "u_w_raw", "apf", "wheel_l", "wheel_r", "torque_l", "torque_r", "battery", "ir_min"]
 telemetry = Table("telemetry", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
                   *_env(Column("robot", Integer), Column("state", String(16)), Column("mode", String(16)),
                         Column("controller", String(16)), *(Column(c, Float) for c in _TEL_COLS),
@@ -127,4 +130,21 @@ def connect(url: str, create: bool = True) -> Engine:
             cur.close()
     if create:
         metadata.create_all(engine)
+    _add_missing_columns(engine)
     return engine
+
+
+def _add_missing_columns(engine: Engine) -> None:
+    """Columns added to the schema since a database was made (all nullable) are added to it, so
+    recordings of earlier versions still load; their rows hold NULL there."""
+    insp = inspect(engine)
+    present = set(insp.get_table_names())
+    with engine.begin() as conn:
+        for table in metadata.sorted_tables:
+            if table.name not in present:
+                continue
+            have = {c["name"] for c in insp.get_columns(table.name)}
+            for col in table.columns:
+                if col.name not in have and col.nullable:
+                    kind = col.type.compile(dialect=engine.dialect)
+                    conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" {kind}'))

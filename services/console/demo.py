@@ -65,6 +65,7 @@ class DemoOptions:
     robots: str | None = None  # robot ids the robots service hosts (default: the scenario's)
     port_listen: tuple[str, ...] = ()  # more router endpoints (another host's side of a link)
     after_start: Callable[[Fleet], None] | None = None  # e.g. start a robot agent on another host
+    only: tuple[str, ...] = ()  # run only these services (router always); empty: all of compose.yaml
 
 
 @dataclass
@@ -127,7 +128,7 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
             env[name] = value
     lopts = LaunchOptions(robots=opts.robots or format_id_ranges(ids), scenario=opts.scenario, port=opts.port,
                           rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env,
-                          secure=opts.secure)
+                          secure=opts.secure, only=opts.only)
     say: Callable[[str], None] = lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
     fleet = Fleet(lopts, out=say)
     result = DemoResult(code=1, run_id=fleet.run_id)
@@ -213,10 +214,14 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
               highlight=False)
     out.print(f"summary:   {run_dir / 'summary.json'}", highlight=False)
     if run.robots:
-        from services.console.report import write_report
+        from services.console.fleet_figures import write_fleet_figures
+        from services.console.fleet_run import fleet_record
 
-        files = write_report(run, run_dir / "report")
-        out.print(f"figures:   {', '.join(str(f) for f in files)}", highlight=False)
+        try:
+            files = write_fleet_figures(fleet_record(engine, run), run_dir / "report")
+            out.print(f"figures:   {run_dir / 'report'}/ ({', '.join(f.name for f in files)})", highlight=False)
+        except ConfigError as exc:
+            out.print(f"figures:   none ({exc})", highlight=False)
     summary["actions"] = [[round(t - result.t_task, 3), what] for t, what in result.log]
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     ok = (result.task.ok and (not opts.estop_at_end or (result.estop is not None and result.estop.ok))

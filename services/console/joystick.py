@@ -1,13 +1,21 @@
-"""``lab joystick --robot N``: drive one robot from the keyboard (the original's Joystick mode).
+"""``lab joystick --robot N [--option 1|2]``: drive one robot from the keyboard (the original
+console's Joystick mode, its two options).
 
-Arrow keys change the commanded velocities (up/down: v by 0.05 m/s; left/right: ω by 0.3 rad/s),
-space stops, ``q`` quits (the robot is stopped and left idle).  The command is sent at 10 Hz; the
-robot stops by itself if it hears nothing for 0.5 s (its deadman), so a lost console stops it.
-Works in any terminal (raw mode, no curses).
+* **Option 1** (``velocity``, the default): the arrows change the commanded velocities (up/down: v
+  by 0.05 m/s; left/right: ω by 0.3 rad/s).
+* **Option 2** (``heading``): the arrows change a speed (up/down, 0.05 m/s) and a heading in the lab
+  frame (left/right, 15°; it starts at the robot's own heading); the robot holds the heading on its
+  own pose estimate (u_ω = k_θ·(heading − θ)) and drives as it lines up — steering by the map, not
+  by the rate.
+
+Space stops (zero speed), ``q`` quits (the robot is stopped and left idle).  The command is sent
+at 10 Hz; the robot stops by itself if it hears nothing for 0.5 s (its deadman), so a lost
+console stops it.  Works in any terminal (raw mode, no curses).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import select
 import sys
@@ -19,28 +27,50 @@ from collections.abc import Callable
 from protocol.messages import RobotCommand, Task
 from services.console.commands import Console, new_cmd_id
 
-__all__ = ["KEYS", "Teleop", "run_joystick"]
+__all__ = ["KEYS", "MODES", "Teleop", "run_joystick"]
 
 KEYS = {b"\x1b[A": (0.05, 0.0), b"\x1b[B": (-0.05, 0.0), b"\x1b[C": (0.0, -0.3), b"\x1b[D": (0.0, 0.3)}
+MODES = {1: "velocity", 2: "heading"}  # the original console's Joystick Option 1 and Option 2
 RATE_HZ = 10.0
 
 
-class Teleop:
-    """Key presses -> (v, ω) set-points, clamped to the robot's limits."""
+HEADING_STEP = math.radians(15.0)  # [rad] Option 2: left/right turn the heading by this
 
-    def __init__(self, v_max: float = 0.6, w_max: float = 4.0) -> None:
+
+class Teleop:
+    """Key presses -> the joystick command, clamped to the robot's limits.  Option 1: (v, ω);
+    Option 2: (speed ≥ 0, heading), the heading wrapped into (−π, π]."""
+
+    def __init__(self, v_max: float = 0.6, w_max: float = 4.0, mode: str = "velocity", heading: float = 0.0) -> None:
+        if mode not in MODES.values():
+            raise ValueError(f"joystick mode {mode!r}: one of {', '.join(MODES.values())}")
+        self.mode = mode
         self.v, self.w = 0.0, 0.0
+        self.heading = heading
         self.v_max, self.w_max = v_max, w_max
         self.quit = False
         self._buf = b""
+
+    @property
+    def command(self) -> list[float]:
+        """What the robot is sent: [v, ω] (Option 1) or [speed, heading] (Option 2)."""
+        return [self.v, self.w] if self.mode == "velocity" else [self.v, self.heading]
+
+    def _key(self, dv: float, dw: float) -> None:
+        if self.mode == "velocity":
+            self.v = max(-self.v_max, min(self.v_max, round(self.v + dv, 3)))
+            self.w = max(-self.w_max, min(self.w_max, round(self.w + dw, 3)))
+        else:
+            self.v = max(0.0, min(self.v_max, round(self.v + dv, 3)))
+            turn = HEADING_STEP * (1 if dw > 0 else -1 if dw < 0 else 0)
+            self.heading = math.remainder(self.heading + turn, 2 * math.pi)
 
     def feed(self, data: bytes) -> None:
         self._buf += data
         while self._buf:
             for seq, (dv, dw) in KEYS.items():
                 if self._buf.startswith(seq):
-                    self.v = max(-self.v_max, min(self.v_max, round(self.v + dv, 3)))
-                    self.w = max(-self.w_max, min(self.w_max, round(self.w + dw, 3)))
+                    self._key(dv, dw)
                     self._buf = self._buf[len(seq):]
                     break
             else:
@@ -55,8 +85,9 @@ class Teleop:
 
 
 def run_joystick(console: Console, robot: int, fd: int | None = None, out: Callable[[str], None] | None = None,
-                 duration: float | None = None) -> int:
-    """Teleoperate ``robot`` from the terminal on ``fd`` until ``q`` (or ``duration`` seconds)."""
+                 duration: float | None = None, mode: str = "velocity") -> int:
+    """Teleoperate ``robot`` from the terminal on ``fd`` until ``q`` (or ``duration`` seconds);
+    ``mode`` "velocity" (Option 1) or "heading" (Option 2)."""
     fd = sys.stdin.fileno() if fd is None else fd
     out = out or (lambda s: (sys.stdout.write(s), sys.stdout.flush()))
     old = termios.tcgetattr(fd) if os.isatty(fd) else None
@@ -68,9 +99,10 @@ def run_joystick(console: Console, robot: int, fd: int | None = None, out: Calla
             termios.tcsetattr(fd, termios.TCSADRAIN, old)
         out(f"robot {robot} did not accept joystick mode: {res.refused or 'no ack'}\r\n")
         return 1
-    pad = Teleop()
+    tel = console.telemetry_of(robot, timeout=1.0)
+    pad = Teleop(mode=mode, heading=tel.pose[2] if tel is not None else 0.0)
     pub = console.publisher_for(robot)
-    out("arrows: drive   space: stop   q: quit\r\n")
+    out(("arrows: v / ω" if mode == "velocity" else "arrows: speed / heading") + "   space: stop   q: quit\r\n")
     t_end = None if duration is None else time.monotonic() + duration
     try:
         next_send = time.monotonic()
@@ -83,10 +115,12 @@ def run_joystick(console: Console, robot: int, fd: int | None = None, out: Calla
                 pad.feed(data)
             if time.monotonic() >= next_send:
                 pub.put(RobotCommand(cmd_id=new_cmd_id(), action="joystick", targets=[robot],
-                                     joystick=[pad.v, pad.w]))
-                tel = console.telemetry.latest_per_key()
-                state = next((e.body.state for e in tel.values() if e.body.robot == robot), "?")
-                out(f"\rrobot {robot}  v {pad.v:+.2f} m/s  ω {pad.w:+.2f} rad/s  state {state:<9}")
+                                     joystick=pad.command, joystick_mode=mode))  # type: ignore[arg-type]
+                latest = console.telemetry.latest_per_key()
+                state = next((e.body.state for e in latest.values() if e.body.robot == robot), "?")
+                what = (f"v {pad.v:+.2f} m/s  ω {pad.w:+.2f} rad/s" if mode == "velocity" else
+                        f"speed {pad.v:.2f} m/s  heading {math.degrees(pad.heading):+4.0f}°")
+                out(f"\rrobot {robot}  {what}  state {state:<9}")
                 next_send += 1.0 / RATE_HZ
     finally:
         if old is not None:

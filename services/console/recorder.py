@@ -32,6 +32,7 @@ from protocol.messages import (
     ManipulatorState,
     PkmState,
     PoseFrame,
+    RecorderCommand,
     RobotCommand,
     ServiceStats,
     Telemetry,
@@ -39,6 +40,7 @@ from protocol.messages import (
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import RecordingSettings
 from services.console import db
+from services.console.export import TextWriter
 
 __all__ = ["Recorder", "main", "to_rows"]
 
@@ -94,6 +96,7 @@ def telemetry_row(row: dict[str, Any], b: Telemetry) -> dict[str, Any]:
                 "x": b.pose[0], "y": b.pose[1], "theta": b.pose[2], "pose_age": b.pose_age,
                 "x_ref": b.reference[0], "y_ref": b.reference[1], "theta_ref": b.reference[2],
                 "e_pos": b.error_position, "e_head": b.error_heading, "u_v": b.u[0], "u_w": b.u[1],
+                "u_v_raw": b.u_raw[0], "u_w_raw": b.u_raw[1], "apf": float(b.apf),
                 "wheel_l": b.wheel_speed[0], "wheel_r": b.wheel_speed[1], "torque_l": b.torque[0],
                 "torque_r": b.torque[1], "battery": b.battery, "ir_min": b.ir_min, "link_tx": lk.tx_frames,
                 "link_rx": lk.rx_frames, "link_rejected": lk.rx_rejected, "link_crc_errors": lk.crc_errors,
@@ -124,6 +127,10 @@ class Recorder:
                                           name="rec_rigs", **kw),
             "manip_states": node.subscriber(keys.manipulator(fleet, "*"), ManipulatorState, name="rec_manip", **kw),
         }
+        self.cmds = node.subscriber(keys.recorder_cmd(fleet), RecorderCommand, mode="queue", order="dedupe",
+                                    name="rec_cmd")
+        self.acks = node.publisher(keys.recorder_ack(fleet), Ack)
+        self.text: TextWriter | None = None  # the live "Write To File", when on
         self.last_stamp: float | None = None
         self._pending: dict[str, list[Any]] = {}  # table -> envelopes not yet written
         self._gap_open = self._previous_end()
@@ -182,20 +189,57 @@ class Recorder:
                     conn.execute(insert(db.TABLES[name]), rows)
                     n += len(rows)
         self._pending.clear()
+        if self.text is not None:
+            try:
+                self.text.write(batches)
+            except OSError as exc:  # a full disk stops the text files, never the database
+                log.error("Write To File stopped: %s", exc)
+                self.node.event("error", f"recorder: Write To File stopped: {exc}")
+                self.text.close()
+                self.text = None
         self._gap_open = None
         with self._lock:
             for name, rows in batches.items():
                 self.rows[name] += len(rows)
         return n
 
+    def command(self, cmd: RecorderCommand) -> tuple[bool, str]:
+        """Switch the live text files on (into ``cmd.directory``) or off; (ok, reason)."""
+        if cmd.action == "text_off":
+            if self.text is None:
+                return True, "Write To File was off"
+            path, rows = self.text.directory, self.text.rows
+            self.text.close()
+            self.text = None
+            return True, f"Write To File off: {rows} rows in {path}"
+        if self.text is not None:
+            self.text.close()
+        try:
+            self.text = TextWriter(Path(cmd.directory or "."))
+        except OSError as exc:
+            self.text = None
+            return False, f"cannot write to {cmd.directory}: {exc.strerror or exc}"
+        return True, f"Write To File on: {self.text.directory.resolve()}"
+
+    def _serve_commands(self) -> None:
+        for env in self.cmds.drain():
+            ok, reason = self.command(env.body)
+            state = "text_on" if self.text is not None else "text_off"
+            self.acks.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=state, reason=reason[:500]))
+            self.node.event("info" if ok else "warning", f"recorder: {reason}")
+            self.node.info["write_to_file"] = str(self.text.directory) if self.text is not None else "off"
+
     def run_forever(self) -> None:
         stop = self.node.stop_event
         while not stop.wait(FLUSH_S):
             try:
-                self.flush()
+                self.flush()  # the rows of a switch-on are those written after it (this batch on)
+                self._serve_commands()
             except Exception:  # a database hiccup must not lose what is queued: retry next round
                 log.exception("flush failed; retrying")
         self.flush()
+        if self.text is not None:
+            self.text.close()
 
 
 def resolve_url(url: str | None, rs: RecordingSettings, env: dict[str, str] | None = None) -> str:

@@ -37,6 +37,7 @@ def make_camera(scenario: Scenario, camera: str | None, seed: int) -> Any:
 
 def run_scenario(path: str | Path | Scenario, seed: int | None = None, duration: float | None = None,
                  camera: str | None = None, progress: Callable[[float], None] | None = None) -> SimResult:
+    """One offline run of a fleet scenario; ``result.record`` holds it for figures and comparisons."""
     sc = path if isinstance(path, Scenario) else load_scenario(path)
     s = sc.seed if seed is None else seed
     sim = FleetSim(sc, seed=s, camera=make_camera(sc, camera, s))

@@ -32,6 +32,7 @@ from services.robot_agent.camera_model import IdealCamera, NoisyCamera, PoseSour
 from services.robot_agent.highlevel import HighLevel
 from services.robot_agent.link.timing import frame_wire_time
 from services.robot_agent.plant import FleetPlant
+from services.robot_agent.record import FleetRecord, evaluate
 from services.robot_agent.references import make_reference
 
 __all__ = ["FleetSim", "SimResult", "Trace"]
@@ -49,21 +50,33 @@ class Trace:
     t: list[float] = field(default_factory=list)
     truth: list[np.ndarray] = field(default_factory=list)  # (N, 3)
     ref: list[np.ndarray] = field(default_factory=list)  # (N, 3) nominal reference
+    followed: list[np.ndarray] = field(default_factory=list)  # (N, 3) the reference each robot follows (frozen)
     estimate: list[np.ndarray] = field(default_factory=list)  # (N, 3) what the robots believed
-    u: list[np.ndarray] = field(default_factory=list)  # (N, 2) commanded v, ω
+    u: list[np.ndarray] = field(default_factory=list)  # (N, 2) commanded v, ω (after the limits)
+    u_raw: list[np.ndarray] = field(default_factory=list)  # (N, 2) the controls before the limits
     vel: list[np.ndarray] = field(default_factory=list)  # (N, 2) true v, ω
     torque: list[np.ndarray] = field(default_factory=list)  # (N, 2)
+    apf: list[np.ndarray] = field(default_factory=list)  # (N,) in an APF area
+    frozen: list[np.ndarray] = field(default_factory=list)  # (N,) reference frozen
+    saddle: list[np.ndarray] = field(default_factory=list)  # (N,) saddle perturbation acting
+    kick: list[np.ndarray] = field(default_factory=list)  # (N,) e_a = ±π/2 perturbation acting
+    e_a: list[np.ndarray] = field(default_factory=list)  # (N,) auxiliary orientation error
+    theta_hat: list[np.ndarray] = field(default_factory=list)  # (N, 4) Do's parameter estimates
     states: list[list[str]] = field(default_factory=list)
 
+    FIELDS = ("t", "truth", "ref", "followed", "estimate", "u", "u_raw", "vel", "torque", "apf", "frozen", "saddle",
+              "kick", "e_a", "theta_hat")
+
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: np.asarray(getattr(self, k)) for k in ("t", "truth", "ref", "estimate", "u", "vel", "torque")}
+        return {k: np.asarray(getattr(self, k)) for k in self.FIELDS}
 
 
 @dataclass
 class SimResult:
-    metrics: dict[str, Any]
+    metrics: dict[str, Any]  # the sim's own, and under "evaluation" those shared with live runs (record.evaluate)
     trace: Trace
     ids: list[int]
+    record: FleetRecord | None = None
 
 
 class FleetSim:
@@ -76,9 +89,11 @@ class FleetSim:
         poses = np.array([r.pose for r in scenario.robots], float)
         obstacles = np.array([[*o.center, o.radius] for o in scenario.obstacles]).reshape(-1, 3)
         self.obstacles = obstacles
-        self.plant = FleetPlant(poses, tuple(scenario.arena), obstacles, seed=self.seed)  # type: ignore[arg-type]
+        kinematic = scenario.plant == "kinematic"
+        self.plant = FleetPlant(poses, tuple(scenario.arena), obstacles, seed=self.seed,  # type: ignore[arg-type]
+                                kinematic=kinematic, payload=[r.payload for r in scenario.robots])
         self.hl = HighLevel(self.ids, [r.controller for r in scenario.robots], [dict(r.gains) for r in scenario.robots],
-                            dict(scenario.limits), obstacles)
+                            dict(scenario.limits), obstacles, torque=not kinematic)
         if camera is None:
             sx, sth = scenario.pose_noise
             camera = NoisyCamera(sx, sth, seed=self.seed) if scenario.camera == "noisy" else IdealCamera()
@@ -103,7 +118,7 @@ class FleetSim:
             spec = sc.robots[i]
             ref = Reference(kind=sc.reference.kind, params=params, offset=list(self.offsets[i]),
                             target=list(self.offsets[i]) if sc.reference.kind == "setpoint" else None,
-                            t0=max(t - sc.start_time, 1e-9))
+                            t0=(t - sc.start_time) or 1e-9)  # 0 would mean "now"
             mode = "setpoint" if sc.reference.kind == "setpoint" else ("formation" if len(self.ids) > 1
                                                                         else "trajectory")
             cmd = RobotCommand(cmd_id=1, action="task", targets=[rid],
@@ -166,8 +181,8 @@ class FleetSim:
                     push(now_ms + data, "telemetry", data)
             elif kind == "uplink":
                 b = data
-                hl.on_lowlevel(everyone, t, b.encoders, b.gyro, b.speed, b.status, b.battery, b.ir.min(axis=1),
-                               b.torque)
+                hl.on_lowlevel(everyone, b.t, b.encoders, b.gyro, b.speed, b.status, b.battery, b.ir.min(axis=1),
+                               b.torque)  # stamped when measured, as live (arrival less the wire time)
             elif kind == "control":
                 out = hl.step(t, CONTROL_PERIOD_MS * 1e-3)
                 self.seq = (self.seq + 1) % 65536
@@ -208,19 +223,50 @@ class FleetSim:
                 t_cap, cap = data
                 hl.on_poses(everyone, t_cap, cap.ids, cap.poses)
         wall = time.perf_counter() - wall0
-        return SimResult(self._metrics(np.array(err_t), np.array(errs), np.array(herrs), min_pair, min_clear,
-                                       collisions, effort, wall, duration), self.trace, self.ids)
+        metrics = self._metrics(np.array(err_t), np.array(errs), np.array(herrs), min_pair, min_clear, collisions,
+                                effort, wall, duration)
+        record = self.record()
+        metrics["evaluation"] = evaluate(record, settle=min(10.0, duration / 2))
+        for rid, ev in metrics["evaluation"]["robots"].items():
+            metrics["robots"][rid]["apf_active_s"] = ev["apf_active_s"]
+        return SimResult(metrics, self.trace, self.ids, record)
+
+    def record(self) -> FleetRecord:
+        """The run so far as a :class:`FleetRecord` (figures, the metrics shared with live runs)."""
+        a = self.trace.arrays()
+        hl = self.hl
+        n = len(self.ids)
+        running = np.array([[st == "RUN" for st in row] for row in self.trace.states], dtype=bool).reshape(-1, n)
+        from services.robot_agent.do import nominal_theta
+
+        extra = {k: a[k] for k in ("e_a", "kick", "saddle", "frozen", "theta_hat")}
+        extra["theta_true"] = np.array([nominal_theta(q) for q in self.plant.params])
+        extra["theta_model"] = nominal_theta(hl.model)
+        followed = np.where(running[:, :, None], a["followed"], a["ref"])  # not running: nothing frozen
+        return FleetRecord(self.sc.name, "offline", list(self.ids), a["t"], a["truth"], a["ref"], followed, a["u"],
+                           a["u_raw"], a["vel"], a["apf"].astype(bool), running, list(hl.controller),
+                           {k: v.copy() for k, v in hl.gains.items()}, {k: v.copy() for k, v in hl.limits.items()},
+                           self.obstacles, list(self.sc.arena), self.sc.reference.kind == "setpoint", extra)
 
     def _record(self, t: float, truth: np.ndarray, ref: np.ndarray) -> None:
         tr = self.trace
         tr.t.append(t)
         tr.truth.append(truth)
         tr.ref.append(ref)
-        tr.estimate.append(self.hl.est.pose())
-        tr.u.append(self.hl.u.copy())
+        hl = self.hl
+        tr.followed.append(hl.ref.copy())
+        tr.estimate.append(hl.est.pose())
+        tr.u.append(hl.u.copy())
+        tr.u_raw.append(hl.u_raw.copy())
         tr.vel.append(self.plant.body_velocity())
         tr.torque.append(self.plant.tau.copy())
-        tr.states.append(self.hl.last_states.tolist())
+        tr.apf.append(hl.inside.copy())
+        tr.frozen.append(hl.frozen.copy())
+        tr.saddle.append(hl.saddle.copy())
+        tr.kick.append(hl.kick.copy())
+        tr.e_a.append(hl.e_a.copy())
+        tr.theta_hat.append(hl.do_state.theta_hat.copy())
+        tr.states.append(hl.last_states.tolist())
 
     def _metrics(self, t: np.ndarray, e: np.ndarray, he: np.ndarray, min_pair: float, min_clear: float,
                  collisions: int, effort: np.ndarray, wall: float, duration: float) -> dict[str, Any]:

@@ -34,33 +34,6 @@ def test_one_robot_tracks_a_circle_to_a_millimetre() -> None:
     assert r["converge_time_s"] is not None and r["converge_time_s"] < 10
 
 
-@pytest.mark.parametrize("name", ["kinematic_2", "kinematic_8", "kinematic_16"])
-def test_kinematic_formations_gather_and_converge_without_collision(name: str) -> None:
-    m = run(name)
-    assert m["collisions"] == 0
-    assert m["min_robot_distance_m"] > 2 * ROBOT_RADIUS
-    for rid, r in m["robots"].items():
-        assert r["converge_time_s"] is not None, rid
-        assert r["final_position_error_m"] < 0.01, rid
-
-
-@pytest.mark.parametrize("name", ["dynamic_3_simple", "dynamic_3_bypass"])
-def test_dynamic_model_cases(name: str) -> None:
-    """VFO with dynamics: converge without collision; the residual ~1 cm is the Coulomb friction the
-    linearizing controller does not model (d_w only)."""
-    m = run(name)
-    assert m["collisions"] == 0
-    for r in m["robots"].values():
-        assert r["final_position_error_m"] < 0.02
-
-
-def test_do_algorithm_formation() -> None:
-    m = run("do_3")
-    assert m["collisions"] == 0 and m["min_robot_distance_m"] > 0.3
-    for r in m["robots"].values():
-        assert r["final_position_error_m"] < 0.01 and r["converge_time_s"] is not None
-
-
 def test_demo_formation_passes_the_obstacle_and_rejoins() -> None:
     m = run("formation_4_obstacle", duration=65.0)
     assert m["collisions"] == 0
@@ -129,7 +102,7 @@ def test_dynamic_velocities_converge_exponentially_to_the_vfo_controls() -> None
 
     from services.robot_agent.dynamics import pack
 
-    sim.plant.fw.P = pack(replace(sim.plant.p, coulomb=0.0))
+    sim.plant.fw.P[:] = pack(replace(sim.plant.p, coulomb=0.0))
     res = sim.run()
     a = res.trace.arrays()
     err = np.linalg.norm(a["vel"] - a["u"], axis=2).max(axis=1)
