@@ -158,6 +158,9 @@ class Console:
         return self._pubs[target]
 
     def _collect(self, res: SendResult, sent_at: float, until: float) -> None:
+        """Acks of ``res``'s command until all expected came or ``until`` (monotonic).  Latency is
+        the ack's own stamp less ``sent_at`` (both lab time): when the robot acked, not when this
+        console got round to reading it (it may have been asking who is live meanwhile)."""
         while set(res.expected) - set(res.acks):
             remaining = until - time.monotonic()
             if remaining <= 0:
@@ -168,7 +171,7 @@ class Console:
             a = env.body
             if a.cmd_id == res.cmd_id and a.robot is not None and a.robot in res.expected and a.robot not in res.acks:
                 res.acks[a.robot] = a
-                res.latency[a.robot] = time.monotonic() - sent_at
+                res.latency[a.robot] = max(0.0, (env.stamp - sent_at) / self.clock.time_scale)
 
     def send(self, build: Any, targets: list[int] | None = None, retries: int = 3, timeout: float = 0.6,
              roster: list[int] | None = None) -> SendResult:
@@ -183,19 +186,20 @@ class Console:
             expected = sorted(roster) if roster is not None else self.wait_for_robots(None, timeout=3.0)
         res = SendResult(cmd_id, expected)
         t0 = time.monotonic()
+        sent = self.clock.now()
         if targets is None:
             self.publisher_for("all").put(cmd)
         else:
             for r in expected:
                 self.publisher_for(r).put(cmd)
-        self._collect(res, t0, t0 + timeout)
+        self._collect(res, sent, t0 + timeout)
         for _ in range(retries):
             if not res.missing:
                 break
             res.attempts += 1
             for r in res.missing:
                 self.publisher_for(r).put(cmd)
-            self._collect(res, t0, time.monotonic() + timeout)
+            self._collect(res, sent, time.monotonic() + timeout)
         return res
 
     def estop(self, timeout: float = 2.0, interval: float = 0.03, release: bool = False) -> SendResult:
@@ -203,10 +207,11 @@ class Console:
         cmd_id = new_cmd_id()
         cmd = RobotCommand(cmd_id=cmd_id, action="release" if release else "estop")
         t0 = time.monotonic()
+        sent = self.clock.now()
         self.publisher_for("all").put(cmd)  # first, before anything that can wait
         res = SendResult(cmd_id, self.wait_for_robots(None, timeout=min(timeout, 1.5)))
         while time.monotonic() - t0 < timeout:
-            self._collect(res, t0, time.monotonic() + interval)
+            self._collect(res, sent, time.monotonic() + interval)
             if not res.missing:
                 break
             res.attempts += 1

@@ -28,7 +28,7 @@ import numpy as np
 
 from protocol import keys
 from protocol.bus import Presence
-from protocol.errors import ConfigError
+from protocol.errors import ConfigError, ScenarioError
 from protocol.messages import GroundTruth, MissCounter, PoseFrame, RobotPose
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
@@ -180,6 +180,23 @@ def _parse_failures(items: list[str]) -> dict[int, int]:
     return out
 
 
+def _scenario_seed(path: str | None) -> int:
+    """The renderer's seed: the fleet scenario's, as ``lab sim`` renders it (the same LED mounting
+    errors, so offline and live runs of a scenario see the same camera biases), else 0."""
+    if not path:
+        return 0
+    from services.manipulator.scenario import scenario_kind
+
+    if scenario_kind(path) != "mobile":
+        return 0
+    try:
+        from protocol.scenario import load_scenario
+
+        return load_scenario(path).seed
+    except ScenarioError:
+        return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m services.localizer", description=__doc__.splitlines()[0])
     parser.add_argument("command", nargs="?", default="run", choices=("run", "calibrate"))
@@ -211,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    loc: Any = Localizer(node, cal, failures, occ)
+    loc: Any = Localizer(node, cal, failures, occ, seed=_scenario_seed(os.environ.get("LAB_SCENARIO") or None))
     log.info("localizer up (%s camera)", args.camera)
     loc.run()
     node.close()

@@ -130,10 +130,29 @@ class PoseEstimator:
                   float(p.encoder_counts), self.gyro_weight)
 
     def _odo_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Odometry poses of robots ``idx`` at times ``t`` (K,), interpolated in their histories."""
+        """Odometry poses of robots ``idx`` at times ``t`` (K,), interpolated in their histories, or
+        dead-reckoned forward from the newest sample where ``t`` is after it (a camera frame can
+        arrive before the report that follows its capture: held at the newest sample, the estimate
+        led the body by v·(t − t_odo) — 0.75 mm on the 0.25 m/s circle when the board's reports fell
+        7 ms after the camera's captures, none when they fell before them)."""
+        idx = np.asarray(idx, dtype=np.int64)
+        t = np.asarray(t, dtype=float)
         out = np.empty((len(idx), 3))
-        _odo_at(np.asarray(idx, dtype=np.int64), np.asarray(t, dtype=float), self.hist, self.odo, out)
+        _odo_at(idx, t, self.hist, self.odo, out)
+        ahead = t > self.t_odo[idx]
+        if ahead.any():
+            j = idx[ahead]
+            out[ahead] = self._dead_reckoned(j, t[ahead] - self.t_odo[j])
         return out
+
+    def _dead_reckoned(self, idx: np.ndarray, dt: np.ndarray) -> np.ndarray:
+        """The odometry poses of robots ``idx`` moved ``dt`` (≤ EXTRAPOLATE_MAX) further at their
+        measured wheel speeds (midpoint heading)."""
+        dt = np.clip(np.where(np.isfinite(dt), dt, 0.0), 0.0, self.EXTRAPOLATE_MAX)
+        odo, vel = self.odo[idx], self.vel[idx]
+        mid = odo[:, 2] + 0.5 * vel[:, 1] * dt
+        ds = vel[:, 0] * dt
+        return np.column_stack([odo[:, 0] + ds * np.cos(mid), odo[:, 1] + ds * np.sin(mid), odo[:, 2] + vel[:, 1] * dt])
 
     def on_camera(self, idx: np.ndarray, t_capture: np.ndarray | float, poses: np.ndarray) -> np.ndarray:
         """Camera poses (K, 3) of robots ``idx``; older than the one in use are ignored.  Returns
@@ -155,14 +174,7 @@ class PoseEstimator:
         odometry dead-reckoned forward from its last report at the measured wheel speeds (at most
         ``EXTRAPOLATE_MAX``: a report is up to a board tick plus the link old when the controller
         runs; without it the estimate lags the body by v·that age), or at the last report (None)."""
-        odo = self.odo
-        if t is not None:
-            dt = np.clip(t - self.t_odo, 0.0, self.EXTRAPOLATE_MAX)
-            dt = np.where(np.isfinite(dt), dt, 0.0)
-            mid = odo[:, 2] + 0.5 * self.vel[:, 1] * dt
-            ds = self.vel[:, 0] * dt
-            odo = np.column_stack([odo[:, 0] + ds * np.cos(mid), odo[:, 1] + ds * np.sin(mid),
-                                   odo[:, 2] + self.vel[:, 1] * dt])
+        odo = self.odo if t is None else self._dead_reckoned(np.arange(self.n), t - self.t_odo)
         return se2_compose(self.cam, se2_between(self.odo_at_cam, odo))
 
     def age(self, t: float) -> np.ndarray:

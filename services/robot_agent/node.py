@@ -90,6 +90,7 @@ class Agent:
     cmd_seq: int = 0
     last_tel_seq: int = -1
     counts: dict[str, int] = field(default_factory=lambda: {"seq_gaps": 0, "frame_errors": 0})
+    board_offset: float = math.inf  # [s] lab time − board time, the least seen (see _receive_lowlevel)
     last_state: str = "START"
 
 
@@ -314,8 +315,12 @@ class RobotHost:
                     self._log_rerun(t)
 
     def _receive_lowlevel(self, a: Agent) -> list[tuple[float, TelemetryFrame]]:
-        """The reports off ``a``'s link, each with the lab time the board sent it (its arrival less
-        the frame's wire time: the robot's high level knows its link's baud rate)."""
+        """The reports off ``a``'s link, each with the lab time the board measured it: its board
+        time stamp (``t_ms``) plus the board clock's offset, estimated as the least (arrival − wire
+        time − board time) seen — the one-way clock synchronisation of a sampled link, exact once
+        one frame crossed without queueing.  (Arrival less wire time alone is late by however long
+        the board's thread waited before it sent: 0-5 ms depending on the loops' phases, measured
+        as a 0-7 ms tracking lag that changed from run to run.)"""
         out = []
         wire = frame_wire_time("telemetry", a.link.kind)
         for at, payload in a.link.high_receive_timed():
@@ -331,7 +336,9 @@ class RobotHost:
                 if gap < 0x8000:
                     a.counts["seq_gaps"] += gap
             a.last_tel_seq = tel.seq
-            out.append((at - wire, tel))
+            board = tel.t_ms * 1e-3
+            a.board_offset = min(a.board_offset, at - wire - board)
+            out.append((board + a.board_offset, tel))
         return out
 
     def _apply_reports(self, batch: list[tuple[int, float, TelemetryFrame]]) -> None:
@@ -357,7 +364,7 @@ class RobotHost:
 
     def _publish_telemetry(self, a: Agent, t: float, state: str) -> None:
         hl, i = self.hl, a.index
-        pose = hl.est.pose()[i]
+        pose = hl.est.pose(t)[i]  # the estimate at the telemetry instant
         age = float(hl.est.age(t)[i])
         c = a.link.counters()
         try:
@@ -386,7 +393,7 @@ class RobotHost:
         rec, hl = self.rec, self.hl
         assert rec is not None
         try:
-            log_fleet_frame(rec, t, self.ids, truth=self.plant.poses, estimate=hl.est.pose(), reference=hl.ref)
+            log_fleet_frame(rec, t, self.ids, truth=self.plant.poses, estimate=hl.est.pose(t), reference=hl.ref)
             for i, rid in enumerate(self.ids):
                 rec.log(f"plots/position_error/{rid}", rr.Scalars(float(hl.e_pos[i])))
                 rec.log(f"plots/heading_error/{rid}", rr.Scalars(float(hl.e_heading[i])))

@@ -255,7 +255,7 @@ class FleetSim:
         tr.ref.append(ref)
         hl = self.hl
         tr.followed.append(hl.ref.copy())
-        tr.estimate.append(hl.est.pose())
+        tr.estimate.append(hl.est.pose(t))
         tr.u.append(hl.u.copy())
         tr.u_raw.append(hl.u_raw.copy())
         tr.vel.append(self.plant.body_velocity())

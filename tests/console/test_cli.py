@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -26,7 +27,7 @@ def test_help_lists_the_commands() -> None:
     [
         (["up", "--robots", "0"], "must be in [1, 254]"),
         (["up", "--robots", "x-y"], "is not N or N-M"),
-        (["up", "--scenario", "/nonexistent.yaml"], "no such file"),
+        (["up", "--scenario", "/nonexistent.yaml"], "no such scenario file"),
         (["up", "--only", "teleporter", "--port", "0"], "unknown service(s) ['teleporter']"),
         (["up", "--time-scale", "nope"], "Invalid value for '--time-scale'"),
     ],
@@ -89,9 +90,31 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["joystick", "--robot", "0"], "must be in [1, 254]"),
         (["demo", "--for", "0"], "must be in [1, 3600] s"),
         (["demo", "--rerun", "tape"], "must be save, connect, spawn or off"),
-        (["demo", "--scenario", "/nonexistent.yaml"], "no such file"),
+        (["demo", "--scenario", "/nonexistent.yaml"], "no such scenario file"),
         (["sim", "scenarios/circle_1.yaml", "--camera", "pinhole"], "must be ideal, noisy or rendered"),
         (["sim", "/nonexistent.yaml"], "/nonexistent.yaml"),
+        # an option that does not apply to what it is given with is an error, never ignored
+        (["sim", "scenarios/manip_x_5.yaml", "--seed", "3"], "--seed: does not apply to the manipulator scenario"),
+        (["sim", "scenarios/manip_x_5.yaml", "--camera", "ideal"], "a manipulator swarm has no camera"),
+        (["heli", "start", "--torque", "0.2"], "--torque: does not apply to 'start' (it is for: gust)"),
+        (["heli", "adapt", "--elevation", "0.1"], "--elevation: does not apply to 'adapt'"),
+        (["heli", "reference", "--kind", "step", "--period", "10"], "--period: does not apply to --kind step"),
+        (["pkm", "serve", "--path", "--count", "3"], "--count: does not apply to 'serve --path'"),
+        (["pkm", "serve", "--speed", "1"], "--speed: does not apply to 'serve' (it is for: serve --path)"),
+        (["pkm", "track", "--velocity", "0", "0", "1"], "--velocity: does not apply to 'track' (it is for: hit)"),
+        (["pkm", "hit", "--target", "0", "0", "0.3"], "--target: does not apply to 'hit' (it is for: track)"),
+        (["task", "formation", "--offset", "1=0,0", "--offset", "2=0.7,0", "--shape", "line"],
+         "--shape: does not apply with explicit --offset"),
+        (["task", "setpoint", "--target", "0.5,0.5", "--controller", "do"], "needs a moving reference"),
+        (["params", "reference", "--kind", "setpoint"], "a set-point is a task of its own"),
+        (["up", "--scenario", "scenarios/circle_1.yaml", "--robots", "3"], "--robots: does not apply with --scenario"),
+        (["up", "--rerun", "tape"], "must be save, connect, spawn or off"),
+        (["demo", "--scenario", "scenarios/manip_arrowhead_4.yaml"], "lab demo runs fleet scenarios"),
+        (["chaos", "scenarios/manip_arrowhead_4.yaml", "--faults", "rules: []"], "lab chaos runs fleet scenarios"),
+        (["joystick", "--robot", "1", "--option", "3"], "--option 3: 1 (v, ω) or 2 (speed, heading)"),
+        (["write-to-file"], "give a DIRECTORY to switch it on, or --off"),
+        (["write-to-file", "/tmp/x", "--off"], "give a DIRECTORY to switch it on, or --off"),
+        (["gallery", "--only", "nope"], "--only nope: not an experiment"),
     ],
 )
 def test_bad_input_is_refused_with_a_clear_message(args: list[str], needle: str) -> None:
@@ -168,3 +191,30 @@ def test_chaos_runs_a_scenario_under_faults_and_prints_and_writes_the_figures(tm
     c = summary["counters"]
     assert 0.03 < c["poses.fault.loss.dropped"] / c["poses.fault.packets"] < 0.2, c  # the 10 % asked for
     assert "min distance between robot centres" in text and "pose frames recorded / published" in text, text[-2000:]
+
+
+def test_joystick_options_map_the_arrows() -> None:
+    from services.console.joystick import Teleop
+
+    pad = Teleop()
+    pad.feed(b"\x1b[A\x1b[A\x1b[D")
+    assert pad.command == [0.1, 0.3]
+    pad = Teleop(mode="heading", heading=3.0)
+    pad.feed(b"\x1b[A\x1b[B\x1b[B\x1b[A\x1b[D\x1b[D")  # speed never below 0; heading +30°, wrapped
+    assert pad.command[0] == pytest.approx(0.05)
+    assert pad.command[1] == pytest.approx(math.remainder(3.0 + math.radians(30), 2 * math.pi))
+    pad.feed(b" ")
+    assert pad.command[0] == 0.0
+
+
+@pytest.mark.parametrize("name", ["kinematic_8", "dynamic_3_simple", "do_3_payload", "special_ea_half_pi"])
+def test_lab_sim_report_writes_the_figure_set_for_a_fleet_scenario(name: str, tmp_path: Path) -> None:
+    from services.console.fleet_figures import FIGURES
+
+    out = tmp_path / name
+    res = runner.invoke(app, ["sim", f"scenarios/{name}.yaml", "--duration", "4", "--quiet", "--report", str(out)])
+    assert res.exit_code == 0, res.output
+    names = {p.name for p in out.iterdir()}
+    assert {f"{n}.png" for n in FIGURES} | {"metrics.json"} <= names
+    assert ("adaptation.png" in names) == (name == "do_3_payload")
+    assert all(p.stat().st_size > 10_000 for p in out.glob("*.png"))

@@ -6,6 +6,8 @@ commands on it (report, export, replay)."""
 from __future__ import annotations
 
 import contextlib
+import json
+import math
 import os
 import re
 import signal
@@ -24,6 +26,7 @@ from protocol.bus import BusSettings, close_session, declare_token, open_session
 from services.console import db
 from services.console.cli import app
 from services.console.commands import Console
+from services.console.fleet_figures import FIGURES
 from services.console.joystick import run_joystick
 from services.console.launcher import Fleet, LaunchOptions
 
@@ -141,15 +144,17 @@ def test_parameters_are_validated_by_console_and_robot(live: LiveFleet) -> None:
     assert code == 1 and "robot(s) 9 not live (live: 1, 2, 3)" in out
     code, out = live.lab("params", "reference", "--kind", "circle", "-p", "radius=0.7", "-p", "period=40", "-r", "1")
     assert code == 0, out
-    # the robot's own refusal comes back in its ack, and the console exits non-zero
+    # what the console can tell is refused before sending (exit 2) ...
     code, out = live.lab("task", "setpoint", "--target", "0.5,0.5", "--controller", "do", "-r", "3")
-    assert code == 1 and "refused by robot 3" in out and "needs a moving reference" in out
+    assert code == 2 and "needs a moving reference" in out
     code, out = live.lab("params", "reference", "--kind", "circle", "-p", "radius=0.8", "-r", "3")
     assert code == 0, out  # robot 3 kept its formation task through the refusal
     code, out = live.lab("task", "idle", "-r", "3")
     assert code == 0, out
+    # ... the robot's own refusal comes back in its ack, and the console exits non-zero
     code, out = live.lab("params", "reference", "--kind", "circle", "-r", "3")
-    assert code == 1 and "robot 3 runs no trajectory or formation task (mode idle)" in out, out
+    assert code == 1 and "refused by robot 3" in out and "robot 3 runs no trajectory or formation task (mode idle)" \
+        in out, out
 
 
 def test_a_robot_that_never_acks_is_retried_then_reported(live: LiveFleet) -> None:
@@ -221,6 +226,101 @@ def test_joystick_drives_a_robot_from_the_keyboard(live: LiveFleet) -> None:
     assert live.telemetry(1, lambda t: t.mode == "idle") is not None  # q leaves it idle
 
 
+def test_joystick_option_2_holds_a_heading_on_the_robots_own_estimate(live: LiveFleet) -> None:
+    """Option 2: the arrows set a speed and a heading in the lab frame; the robot turns to it and
+    drives along it (its pose estimate's heading ends within 0.1 rad of it)."""
+    master, slave = os.openpty()
+    output: list[str] = []
+    reached = threading.Event()
+
+    def keys_then_quit() -> None:
+        t0 = live.telemetry(2, lambda t: t.mode == "joystick", timeout=5.0)
+        if t0 is None:
+            os.write(master, b"q")
+            return
+        os.write(master, b"\x1b[A\x1b[A" + b"\x1b[D" * 6)  # 0.1 m/s, heading +90° from where it started
+        want = math.remainder(t0.pose[2] + math.radians(90), 2 * math.pi)
+        t = live.telemetry(2, lambda t: abs(math.remainder(t.pose[2] - want, 2 * math.pi)) < 0.1 and t.u[0] > 0.09,
+                           timeout=6.0)
+        if t is not None:
+            reached.set()
+        os.write(master, b"q")
+
+    th = threading.Thread(target=keys_then_quit)
+    try:
+        th.start()
+        code = run_joystick(live.console, 2, fd=slave, out=output.append, duration=12.0, mode="heading")
+        th.join()
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert code == 0 and reached.is_set(), "".join(output)[-400:]
+    assert "speed 0.10 m/s" in "".join(output)
+
+
+def test_joint_motion_limited_is_switched_per_robot_at_run_time(live: LiveFleet) -> None:
+    """joint=0 on robot 1: its controls are saturated per channel; robot 2 keeps the common scale.
+    A set-point 1.5 m away asks for more than v_max: robot 1's u_v is exactly v_max while its u_ω
+    is its own, robot 2's both are scaled by one factor (u/u_raw equal in both channels)."""
+    code, out = live.lab("params", "vehicle", "-s", "joint=0", "-s", "v_max=0.3", "-r", "1")
+    assert code == 0, out
+    code, out = live.lab("params", "vehicle", "-s", "joint=0.5", "-r", "1")
+    assert code == 2 and "joint=0.5 is a switch: 0 (off) or 1 (on)" in out, out
+    code, out = live.lab("params", "vehicle", "-s", "v_max=0.3", "-r", "2")
+    assert code == 0, out
+    code, out = live.lab("task", "setpoint", "--target", "1=1.2,1.2", "--target", "2=-1.2,1.2", "-r", "1,2")
+    assert code == 0, out
+
+    def saturated(t) -> bool:  # noqa: ANN001  (u_v beyond v_max, u_ω turning but within w_max = 4 rad/s)
+        return abs(t.u_raw[0]) > 0.35 and 0.05 < abs(t.u_raw[1]) < 3.9
+
+    t1 = live.telemetry(1, saturated, timeout=5.0)
+    t2 = live.telemetry(2, saturated, timeout=5.0)
+    assert t1 is not None and t2 is not None
+    assert t1.u[0] == pytest.approx(0.3) and t1.u[1] == pytest.approx(t1.u_raw[1], rel=1e-6)
+    assert t2.u[0] / t2.u_raw[0] == pytest.approx(t2.u[1] / t2.u_raw[1], rel=1e-6) and t2.u[0] < 0.3 + 1e-9
+    code, out = live.lab("params", "vehicle", "-s", "joint=1", "-s", "v_max=0.6", "-r", "1,2")
+    assert code == 0, out
+
+
+def test_write_to_file_writes_the_text_files_while_the_run_goes(live: LiveFleet, tmp_path: Path) -> None:
+    """lab write-to-file DIR: the running recorder appends every row it records to the text files
+    from then on; --off stops them; the rows they hold are rows of the database."""
+    out_dir = tmp_path / "text"
+    code, out = live.lab("write-to-file", str(out_dir))
+    assert code == 0 and "Write To File on" in out, out
+    robot1 = out_dir / "robot_1.csv"
+    deadline = time.monotonic() + 5.0  # telemetry is 10 Hz, the recorder writes every 0.25 s
+    while time.monotonic() < deadline and (not robot1.exists() or robot1.read_text().count("\n") < 12):
+        live.telemetry(1, lambda t: True, timeout=0.5)
+    code, out = live.lab("write-to-file", "--off")
+    assert code == 0 and "Write To File off" in out, out
+    rows = robot1.read_text().splitlines()
+    assert rows[0].startswith("t,x,y,theta,x_ref,y_ref,theta_ref") and len(rows) > 10
+    sizes = {f.name: f.stat().st_size for f in out_dir.glob("*.csv")}
+    assert {"robot_1.csv", "robot_2.csv", "robot_3.csv", "poses.csv", "truth_1.csv"} <= set(sizes)
+    # off: the recorder goes on writing the database (its row counter grows by two heartbeats' worth),
+    # the files do not grow
+    from protocol.bus import Subscriber
+    from protocol.messages import ServiceStats
+
+    stats = Subscriber(live.console.session, keys.stats(live.name, "recorder"), ServiceStats, receiver="test",
+                       clock=live.console.clock, mode="latest")
+    try:
+        first = stats.wait_latest(lambda e: "rec.telemetry.rows" in e.body.counters, 5.0)
+        assert first is not None
+        n0 = first.body.counters["rec.telemetry.rows"]
+        later = stats.wait_latest(lambda e: e.body.counters.get("rec.telemetry.rows", 0) > n0 + 20, 10.0)
+        assert later is not None
+    finally:
+        stats.undeclare()
+    assert {f.name: f.stat().st_size for f in out_dir.glob("*.csv")} == sizes
+    code, out = live.lab("write-to-file")
+    assert code == 2 and "give a DIRECTORY" in out
+    stamps = [float(r.split(",")[0]) for r in rows[1:]]
+    assert stamps == sorted(stamps)
+
+
 def test_database_holds_every_pose_frame_published_and_the_offline_commands_read_it(live: LiveFleet,
                                                                                    tmp_path: Path) -> None:
     fleet = live.fleet
@@ -261,8 +361,10 @@ def test_database_holds_every_pose_frame_published_and_the_offline_commands_read
     res = runner.invoke(app, ["report", fleet.run_id, "--db", url, "--out", str(tmp_path / "report")])
     assert res.exit_code == 0, res.output
     pngs = sorted(p.name for p in (tmp_path / "report").glob("*.png"))
-    assert pngs == ["errors.png", "states.png", "velocities.png", "xy.png"]
+    assert set(pngs) >= {f"{name}.png" for name in FIGURES}  # the seed's set, as lab sim --report draws it
     assert all((tmp_path / "report" / p).stat().st_size > 20_000 for p in pngs)
+    metrics = json.loads((tmp_path / "report" / "metrics.json").read_text())
+    assert metrics["source"] == "live" and set(metrics["robots"]) == {"1", "2", "3"}
     assert "pose frames recorded / published" in res.output
 
     res = runner.invoke(app, ["export", fleet.run_id, "--db", url, "--csv", str(tmp_path / "csv")])

@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from services.console.cli import app
+from services.console.fleet_figures import FIGURES
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
 
@@ -35,8 +36,7 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     for needle in ("tracking (ground truth against reference", "pose frames recorded / published", "e-stop",
                    f"rerun {run_dir}/", "lab.db"):
         assert needle in " ".join(out.split()), needle
-    assert sorted(p.name for p in (run_dir / "report").glob("*.png")) == ["errors.png", "states.png",
-                                                                          "velocities.png", "xy.png"]
+    assert {p.name for p in (run_dir / "report").glob("*.png")} >= {f"{name}.png" for name in FIGURES}
     rrds = sorted(run_dir.glob("*.rrd"))
     assert [p.name for p in rrds] == ["heli.rrd", "localizer.rrd", "pkm.rrd", "robots-1-4.rrd"]
     for rrd in rrds:

@@ -110,3 +110,21 @@ def test_joystick_has_a_deadman() -> None:
     hl.on_command(0, RobotCommand(cmd_id=1, action="joystick", joystick=[0.3, 0.5]), 0.0)
     assert np.any(hl.step(0.1, 0.02).wheels != 0)
     assert np.all(hl.step(0.7, 0.02).wheels == 0)  # no refresh for 0.5 s: stop
+
+
+def test_joystick_option_2_turns_to_the_heading_and_drives_as_it_lines_up() -> None:
+    """Option 2 ("heading"): [speed, heading]; u_ω = k_θ·(heading − θ), u_v = speed·max(cos, 0)."""
+    hl = HighLevel([1])
+    hl.on_pose_frame(0, PoseFrame(frame=1, capture_time=0.0, period=0.04, processing_time=0.0,
+                                  poses=[RobotPose(id=1, x=0.0, y=0.0, theta=0.0)]))
+    hl.ll_status[:] = 0
+    ok, _ = hl.on_command(0, RobotCommand(cmd_id=1, action="task", task=Task(mode="joystick")), 0.0)
+    assert ok
+    for heading, want_v in ((0.5, 0.3 * np.cos(0.5)), (2.0, 0.0)):
+        ok, _ = hl.on_command(0, RobotCommand(cmd_id=int(10 * heading) + 2, action="joystick", joystick=[0.3, heading],
+                                              joystick_mode="heading"), 0.01)
+        assert ok
+        hl.step(0.02, 0.02)
+        assert hl.u[0, 0] == pytest.approx(want_v, abs=1e-9)
+        assert hl.u_raw[0, 1] == pytest.approx(hl.gains["ka"][0] * heading, rel=1e-6)
+        assert abs(hl.u[0, 1]) <= hl.limits["w_max"][0]

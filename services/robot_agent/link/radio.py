@@ -2,16 +2,17 @@
 
 Each robot has its own channel (its id); the controller's radio has address 0, the robot's its id.
 A packet goes on the bus as a :class:`~protocol.messages.RadioFrame` (length, address, payload,
-CRC-16) stamped with the lab time its transmission starts; the receiver delivers it when its
-airtime has passed, drops it if the CRC fails (the fault layer may have corrupted it), if it is
-addressed elsewhere, or if the receiving radio was itself transmitting meanwhile (half duplex).
+CRC-16) stamped with the lab time its transmission starts; the receiver has it once its airtime
+has passed (by lab time, when it is next read), and drops it if the CRC fails (the fault layer
+may have corrupted it), if it is addressed elsewhere, or if the receiving radio was itself
+transmitting meanwhile (half duplex).
 There is no acknowledgement.
 """
 
 from __future__ import annotations
 
 import threading
-from collections import Counter, deque
+from collections import Counter
 from typing import Any
 
 from protocol import keys
@@ -19,7 +20,6 @@ from protocol.clock import Clock
 from protocol.codec import Envelope
 from protocol.errors import LinkError
 from protocol.messages import RadioFrame
-from protocol.scheduler import SCHEDULER, Scheduler
 from services.robot_agent.link.cc2500 import HalfDuplex, airtime, build_packet, parse_packet
 
 __all__ = ["RadioLink"]
@@ -31,7 +31,7 @@ class _Radio:
     def __init__(self, address: int) -> None:
         self.address = address
         self.half = HalfDuplex()
-        self.inbox: deque[tuple[float, bytes]] = deque(maxlen=64)  # (lab time its airtime ended, payload)
+        self.air: list[tuple[float, float, bytes]] = []  # packets on air or arrived: (start, end, bytes)
         self.counts: Counter[str] = Counter()
         self.lock = threading.Lock()
 
@@ -39,11 +39,10 @@ class _Radio:
 class RadioLink:
     kind = "cc2500"
 
-    def __init__(self, robot: int, node: Any, clock: Clock, scheduler: Scheduler = SCHEDULER) -> None:
+    def __init__(self, robot: int, node: Any, clock: Clock) -> None:
         """``node``: the robot's :class:`~protocol.node.ServiceNode` (its bus identity)."""
         self.robot = robot
         self.clock = clock
-        self.scheduler = scheduler
         self.channel = robot
         self.high = _Radio(CONTROLLER)
         self.low = _Radio(robot)
@@ -64,41 +63,45 @@ class RadioLink:
         pub.put(RadioFrame(channel=self.channel, packet=packet), stamp=start)
 
     def _arrive(self, radio: _Radio, env: Envelope[RadioFrame]) -> None:
-        """A packet came off the bus: it is on air from env.stamp for its airtime."""
+        """A packet came off the bus: it is on air from env.stamp for its airtime, and is received
+        (or not) when that ends — decided when the radio is next read, by lab time, so that a
+        late-running thread never delays a packet beyond its airtime."""
         packet = env.body.packet
         start = env.stamp
-        end = start + airtime(len(packet))
+        with radio.lock:
+            radio.air.append((start, start + airtime(len(packet)), packet))
 
-        def deliver() -> None:
-            with radio.lock:
+    def _take(self, radio: _Radio) -> list[tuple[float, bytes]]:
+        """Packets whose airtime has ended by now, received by ``radio``: each with that end."""
+        now = self.clock.now()
+        out = []
+        with radio.lock:
+            keep = []
+            for start, end, packet in radio.air:
+                if end > now:
+                    keep.append((start, end, packet))
+                    continue
                 if not radio.half.heard(start, end):
                     radio.counts["half_duplex_lost"] += 1
-                    return
+                    continue
                 try:
                     pkt = parse_packet(packet)
                 except LinkError:
                     radio.counts["crc_errors"] += 1
-                    return
+                    continue
                 if pkt.address != radio.address:
                     radio.counts["not_for_us"] += 1
-                    return
+                    continue
                 radio.counts["rx_frames"] += 1
-                radio.inbox.append((end, pkt.payload))
-
-        self.scheduler.after(max(0.0, (end - self.clock.now()) / self.clock.time_scale), deliver)
+                out.append((end, pkt.payload))
+            radio.air[:] = keep
+        return sorted(out)
 
     def high_send(self, payload: bytes) -> None:
         self._send(self.high, self.robot, payload, self._pub_down)
 
     def low_send(self, payload: bytes) -> None:
         self._send(self.low, CONTROLLER, payload, self._pub_up)
-
-    @staticmethod
-    def _take(radio: _Radio) -> list[tuple[float, bytes]]:
-        with radio.lock:
-            out = list(radio.inbox)
-            radio.inbox.clear()
-        return out
 
     def high_receive(self) -> list[bytes]:
         return [p for _, p in self._take(self.high)]

@@ -1,0 +1,65 @@
+"""``lab compare``: one scenario offline and on the live fleet, measured by the same code."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from protocol.scenario import load_scenario
+from services.console.cli import app
+from services.console.compare import compare
+from services.console.fleet_figures import FIGURES, write_fleet_figures
+
+SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
+
+
+@pytest.mark.live
+@pytest.mark.timeout(240)
+def test_offline_and_live_runs_of_a_circle_agree(tmp_path: Path) -> None:
+    """circle_1 for 14 s of its reference (RMS after 7 s), ideal camera, RS232: offline tracks to
+    a fraction of a millimetre, live within 5 mm — what one late 20 ms control tick at the circle's
+    0.25 m/s costs (measured idle: 0.03-0.2 mm; a loaded machine's late ticks raise it) — and the
+    two bodies' paths stay within 1 cm (two ticks) of each other from the settle time on; both
+    records give the whole figure set."""
+    cmp = compare(load_scenario(SCENARIOS / "circle_1.yaml"), "ideal", "rs232", 14.0, tmp_path)
+    s = cmp.summary()
+    r = s["robots"]["1"]
+    assert r["offline_rms_m"] < 1e-3 and r["live_rms_m"] < 5e-3, r
+    off, live = cmp.records
+    assert off.t[0] == pytest.approx(0.0, abs=0.05) and live.t[-1] == pytest.approx(14.0, abs=0.15)
+    after = live.t >= cmp.settle
+    path_off = np.column_stack([np.interp(live.t[after], off.t, off.truth[:, 0, j]) for j in range(2)])
+    assert np.linalg.norm(path_off - live.truth[after, 0, :2], axis=1).max() < 1e-2
+    for rec, d in ((off, tmp_path / "off"), (live, tmp_path / "live")):
+        names = {p.name for p in write_fleet_figures(rec, d)}
+        assert {f"{n}.png" for n in FIGURES} <= names
+
+
+def test_lab_compare_refuses_what_it_cannot_run(tmp_path: Path) -> None:
+    runner = CliRunner(env={"COLUMNS": "200"})
+    circle = str(SCENARIOS / "circle_1.yaml")
+    for args, needle in ((["compare", str(SCENARIOS / "manip_x_5.yaml")], "lab compare runs fleet scenarios"),
+                         (["compare", circle, "--camera", "noisy"], "must be ideal or rendered"),
+                         (["compare", circle, "--link", "wifi"], "must be rs232 or cc2500"),
+                         (["compare", circle, "--for", "1"], "must be in [2, 3600]")):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2 and needle in " ".join(res.output.split()), (args, res.output)
+
+
+@pytest.mark.live
+@pytest.mark.timeout(240)
+def test_lab_compare_prints_the_table_and_a_json_last_line(tmp_path: Path) -> None:
+    res = CliRunner(env={"COLUMNS": "200"}).invoke(app, ["compare", str(SCENARIOS / "faults_3_circle.yaml"),
+                                                         "--for", "8", "--recordings", str(tmp_path),
+                                                         "--json", str(tmp_path / "c.json")])
+    assert res.exit_code == 0, res.output[-2000:]
+    last = json.loads(res.output.strip().splitlines()[-1])
+    assert last["scenario"] == "faults_3_circle" and set(last["robots"]) == {"1", "2", "3"}
+    for r in last["robots"].values():
+        assert {"offline_rms_m", "live_rms_m", "ratio"} <= set(r) and r["ratio"] is not None
+    assert json.loads((tmp_path / "c.json").read_text())["robots"] == last["robots"]
+    assert "offline vs live" in res.output
