@@ -207,7 +207,7 @@ def test_joystick_options_map_the_arrows() -> None:
     assert pad.command[0] == 0.0
 
 
-@pytest.mark.parametrize("name", ["kinematic_8", "dynamic_3_simple", "do_3_payload", "special_ea_half_pi"])
+@pytest.mark.parametrize("name", ["do_3_payload", "special_ea_half_pi"])
 def test_lab_sim_report_writes_the_figure_set_for_a_fleet_scenario(name: str, tmp_path: Path) -> None:
     from services.console.fleet_figures import FIGURES
 

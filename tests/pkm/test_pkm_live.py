@@ -70,8 +70,8 @@ def test_pkm_service_tracks_and_hits(tmp_path: Path) -> None:
         assert "pkm: stop ok" in lab("stop")
         bad = runner.invoke(app, ["pkm", "dance", "--router", ep, "--fleet", name])
         assert bad.exit_code != 0 and "one of serve" in bad.output
-        refused = lab("track", "--n", "0.5")
-        assert "refused: n must be 1..100 periods" in refused
+        refused = runner.invoke(app, ["pkm", "track", "--n", "0.5", "--router", ep, "--fleet", name])
+        assert refused.exit_code == 1 and "refused: n must be 1..100 periods" in refused.output
     finally:
         if session is not None:
             close_session(session)

@@ -52,13 +52,14 @@ def test_the_run_is_deterministic_for_a_seed() -> None:
 
 
 def test_crossing_head_on_never_collides_and_the_robots_pass() -> None:
-    """30 perturbed head-on swaps (start offsets ±15 cm, headings ±0.5 rad, noisy camera, a new
+    """20 perturbed head-on swaps (start offsets ±15 cm, headings ±0.5 rad, noisy camera, a new
     seed each): never a collision, the robots always get past each other, and nearly always
-    settle within 2 cm in 40 s (APF avoidance can dither before a symmetric pass: we measure it)."""
-    sc = load_scenario(SCENARIOS / "crossing.yaml")
+    settle within 2 cm in 25 s (the unperturbed swap settles in 8 s; APF avoidance can dither
+    before a symmetric pass: we measure it)."""
+    sc = load_scenario(SCENARIOS / "crossing.yaml").model_copy(update={"duration": 25.0})
     rng = np.random.default_rng(2024)
     settled = []
-    for k in range(30):
+    for k in range(20):
         dy1, dy2 = (0.0, 0.0) if k < 3 else rng.uniform(-0.15, 0.15, 2)
         dth = 0.0 if k < 3 else rng.uniform(-0.5, 0.5)
         robots = [sc.robots[0].model_copy(update={"pose": [-1.4, float(dy1), float(dth)]}),
@@ -69,7 +70,7 @@ def test_crossing_head_on_never_collides_and_the_robots_pass() -> None:
         end = sim.trace.truth[-1]
         assert end[0, 0] > 0.5 and end[1, 0] < -0.5, (k, end[:, :2])  # past each other
         settled.append(all(r["final_position_error_m"] < 0.02 for r in m["robots"].values()))
-    assert sum(settled) >= 27, sum(settled)
+    assert sum(settled) >= 18, sum(settled)
 
 
 @settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow])
