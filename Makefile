@@ -16,9 +16,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/lab demo
 
+# the offline tests (CPU only: cores, plants, controllers, figures) run on both cores; the live
+# ones (processes over Zenoh, timing asserted) run alone, one at a time
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -m "not live and not soak" -n 2 --dist worksteal
+	$(BIN)/python -m pytest -m "live and not soak"
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import signal
 import sqlite3
+import time
 from pathlib import Path
 
 import pytest
@@ -20,10 +21,27 @@ KILLS = (4.0, 6.13, 8.27)  # lab seconds after the task; odd phases against the 
 DOWN_S = 0.8
 
 
+def _gap_rows(path: Path) -> int:
+    con = sqlite3.connect(path)
+    try:
+        return int(con.execute("SELECT count(*) FROM gaps").fetchone()[0])
+    except sqlite3.OperationalError:  # not created yet
+        return 0
+    finally:
+        con.close()
+
+
 def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_its_gaps(tmp_path: Path) -> None:
     killed: list[float] = []
 
     def kill(ctx: LiveContext) -> None:
+        # a restarted recorder writes the gap it was down for with its first batch: wait for that
+        # row before killing it again (restarting takes 1-2 s of a loaded machine, and a kill
+        # before the first flush would merge two outages into one gap)
+        db_file = ctx.fleet.run_dir / "lab.db"
+        deadline = time.monotonic() + 10.0
+        while killed and _gap_rows(db_file) < len(killed) and time.monotonic() < deadline:
+            ctx.console.telemetry.wait_newer(ctx.console.telemetry.version, 0.25)  # wakes on the fleet's next sample
         killed.append(ctx.console.clock.now())
         ctx.fleet.kill("recorder", signal.SIGKILL)
 
