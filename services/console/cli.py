@@ -579,6 +579,12 @@ def heli(
                           gust=(torque or 0.0) if action == "gust" else None)
     except ValueError as exc:
         raise fail(f"bad heli command: {exc}") from None
+    if ref is not None:
+        from services.heli.limits import check_reference
+
+        why = check_reference(ref)
+        if why is not None:
+            raise fail(f"heli reference: {why}")
     got, env = _rig_command(_client_settings(router, fleet), "heli rig", cmd, HeliState)
     typer.echo(f"heli: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
     if env is not None:
@@ -607,7 +613,10 @@ def _command_until_acked(settings: Any, who: str, cmd: Any, cmd_key: str, ack_ke
     from protocol.messages import Ack
     from protocol.node import sync_clock
 
-    session = open_session(settings)
+    try:
+        session = open_session(settings)
+    except ConfigError as exc:
+        raise fail(f"{exc} (is the fleet up? lab up)", 1) from None
     try:
         clock = clock_from_env()
         sync_clock(session, settings.fleet, clock, timeout=2.0)
@@ -692,6 +701,11 @@ def pkm(
                          velocity=list(velocity) if velocity is not None else None)
     except ValueError as exc:
         raise fail(f"bad pkm command: {exc}") from None
+    from services.pkm.limits import check_command
+
+    why = check_command(cmd)
+    if why is not None:
+        raise fail(f"pkm {action}: {why}")
     got, env = _rig_command(_client_settings(router, fleet), "pkm rig", cmd, PkmState)
     typer.echo(f"pkm: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
     if env is not None:

@@ -19,6 +19,7 @@ from protocol.errors import ConfigError
 from protocol.messages import Ack, HeliCommand, HeliState
 from protocol.node import ServiceNode, setup_logging
 from protocol.recording import start_recording
+from services.heli.limits import check_reference
 from services.heli.model import DT, HeliPlant
 from services.heli.rig import HeliRig
 
@@ -55,6 +56,9 @@ class HeliService:
         rig = self.rig
         if c.action == "reference":
             assert c.reference is not None
+            why = check_reference(c.reference)
+            if why is not None:
+                return False, why  # refused: the rig keeps its reference
             rig.set_reference(c.reference)
         elif c.action == "start":
             rig.running = True

@@ -24,6 +24,7 @@ from protocol.node import ServiceNode, setup_logging
 from protocol.recording import start_recording
 from services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, PADDLE_RADIUS, TABLE_X, TABLE_Y, TABLE_Z
 from services.pkm.kinematics import ARM, COS_PHI, R_BASE, R_PLAT, SIN_PHI
+from services.pkm.limits import check_command
 from services.pkm.rig import JOINT_DT, PkmRig
 
 log = logging.getLogger("mechalab.pkm")
@@ -46,21 +47,20 @@ def rerun_blueprint() -> Any:
 
 
 def command(rig: PkmRig, c: PkmCommand) -> tuple[bool, str]:
-    """Apply one console command to the rig; (accepted, reason)."""
+    """Apply one console command to the rig; (accepted, reason).  What it cannot do
+    (``limits.check_command``) is refused, and changes nothing."""
+    why = check_command(c)
+    if why is not None:
+        return False, why
     p = c.params
     if c.action == "serve":
         if p.get("path", 0.0):
             axis = {0: "circle", 1: "x", 2: "y"}.get(int(p.get("axis", 0)), "circle")
             rig.carry(float(p.get("speed", 0.5)), float(p.get("radius", 0.15)), axis, float(p.get("depth", 0.35)))
         else:
-            count = int(p.get("count", 1))
-            if not 1 <= count <= 1000:
-                return False, "count must be 1..1000"
-            rig.serve(count, float(p.get("interval", 2.2)), float(p.get("spread", 0.08)))
+            rig.serve(int(p.get("count", 1)), float(p.get("interval", 2.2)), float(p.get("spread", 0.08)))
     elif c.action == "track":
         if "n" in p:
-            if not 1.0 <= p["n"] <= 100.0:
-                return False, "n must be 1..100 periods"
             rig.ctrl.n = float(p["n"])
         rig.set_mode("track", target=np.asarray(c.target) if c.target is not None else None)
     elif c.action == "hit":

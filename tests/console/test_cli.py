@@ -115,6 +115,20 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["write-to-file"], "give a DIRECTORY to switch it on, or --off"),
         (["write-to-file", "/tmp/x", "--off"], "give a DIRECTORY to switch it on, or --off"),
         (["gallery", "--only", "nope"], "--only nope: not an experiment"),
+        # what the rigs cannot do, refused before anything is sent
+        (["heli", "reference", "--kind", "setpoint", "--elevation", "3"], "elevation 3.000 rad (171.9°) outside the "
+                                                                          "rig's range [-25.5°, 34.0°]"),
+        (["heli", "reference", "--kind", "sine", "--elevation", "0.3", "--amplitude", "0.4", "0"],
+         "reaches -0.100 … 0.700 rad, outside the rig's range"),
+        (["heli", "reference", "--kind", "ramp", "--rate", "0.1", "0"], "an elevation ramp (rate 0.1 rad/s) leaves"),
+        (["heli", "reference", "--kind", "sine", "--amplitude", "0", "2", "--period", "5"],
+         "asks for 3.16 rad/s² of travel acceleration, above the 0.71 rad/s²"),
+        (["pkm", "track", "--target", "0", "0", "1.2"], "target depth z = 1.200 m outside the camera's working range"),
+        (["pkm", "track", "--target", "0.3", "0", "0.35"], "|x| ≤ 0.264 m"),
+        (["pkm", "track", "--n", "0.5"], "n = 0.5 outside [1, 100] periods"),
+        (["pkm", "hit", "--velocity", "0", "0", "4"], "relative velocity 4.00 m/s above the planner's MVS = 3 m/s"),
+        (["pkm", "serve", "--count", "0"], "count = 0 outside [1, 1000]"),
+        (["pkm", "serve", "--path", "--radius", "0.4"], "radius = 0.4 outside [0, 0.25] m"),
     ],
 )
 def test_bad_input_is_refused_with_a_clear_message(args: list[str], needle: str) -> None:

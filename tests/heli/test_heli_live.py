@@ -55,6 +55,32 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
         assert bad.exit_code != 0 and "one of reference" in bad.output
         bad = runner.invoke(app, ["heli", "adapt", "--method", "magic", "--router", ep, "--fleet", name])
         assert bad.exit_code != 0 and "bad heli command" in bad.output
+        # out of the rig's range: refused by the console before sending (exit 2) ...
+        bad = runner.invoke(app, ["heli", "reference", "--kind", "setpoint", "--elevation", "3", "--router", ep,
+                                  "--fleet", name])
+        assert bad.exit_code == 2 and "outside the rig's range" in bad.output, bad.output
+        # ... and by the rig if such a command gets through (a refused ack; the reference kept)
+        from protocol.bus import Publisher
+        from protocol.messages import Ack, HeliCommand, HeliReference
+
+        acks = Subscriber(session, keys.rig_ack(name, "heli"), Ack, receiver="t", clock=clock_from_env(),
+                          mode="queue", order="all")
+        pub = Publisher(session, keys.rig_cmd(name, "heli"), HeliCommand, sender="t", clock=clock_from_env())
+        got = None
+        for _ in range(3):  # a publisher's first put can precede the route: resend, the rig dedupes
+            pub.put(HeliCommand(cmd_id=901, action="reference", reference=HeliReference(kind="setpoint",
+                                                                                         elevation=3.0)))
+            deadline = time.monotonic() + 1.0
+            while got is None and (left := deadline - time.monotonic()) > 0:
+                env = acks.get(left)
+                if env is not None and env.body.cmd_id == 901:
+                    got = env.body
+            if got is not None:
+                break
+        assert got is not None and not got.ok and "outside the rig's range" in got.reason, got
+        for env in states.drain():
+            last = env.body
+        assert last.reference[0] == pytest.approx(0.1, abs=0.01)  # still following the accepted step
     finally:
         if session is not None:
             close_session(session)

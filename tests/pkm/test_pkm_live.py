@@ -71,7 +71,27 @@ def test_pkm_service_tracks_and_hits(tmp_path: Path) -> None:
         bad = runner.invoke(app, ["pkm", "dance", "--router", ep, "--fleet", name])
         assert bad.exit_code != 0 and "one of serve" in bad.output
         refused = runner.invoke(app, ["pkm", "track", "--n", "0.5", "--router", ep, "--fleet", name])
-        assert refused.exit_code == 1 and "refused: n must be 1..100 periods" in refused.output
+        assert refused.exit_code == 2 and "n = 0.5 outside [1, 100] periods" in refused.output
+        refused = runner.invoke(app, ["pkm", "track", "--target", "0", "0", "1.2", "--router", ep, "--fleet", name])
+        assert refused.exit_code == 2 and "outside the camera's working range" in refused.output
+        # the rig refuses what gets past a console (a refused ack)
+        from protocol.bus import Publisher
+        from protocol.messages import Ack, PkmCommand
+
+        acks = Subscriber(session, keys.rig_ack(name, "pkm"), Ack, receiver="t", clock=clock, mode="queue",
+                          order="all")
+        pub = Publisher(session, keys.rig_cmd(name, "pkm"), PkmCommand, sender="t", clock=clock)
+        got = None
+        for _ in range(3):  # the first put can precede the route: resend, the rig dedupes
+            pub.put(PkmCommand(cmd_id=907, action="track", target=[0.3, 0.0, 0.35]))
+            deadline = time.monotonic() + 1.0
+            while got is None and (left := deadline - time.monotonic()) > 0:
+                env = acks.get(left)
+                if env is not None and env.body.cmd_id == 907:
+                    got = env.body
+            if got is not None:
+                break
+        assert got is not None and not got.ok and "outside the frame" in got.reason, got
     finally:
         if session is not None:
             close_session(session)
