@@ -132,7 +132,7 @@ def test_console_commands_on_the_rig() -> None:
     assert rig.ball.mode == "path"
     assert command(rig, PkmCommand(cmd_id=2, action="track", target=[0.0, 0.0, 0.3], params={"n": 6}))[0]
     assert rig.mode == "track" and rig.ctrl.n == 6 and np.allclose(rig.target, [0, 0, 0.3])
-    assert command(rig, PkmCommand(cmd_id=3, action="track", params={"n": 0.1})) == (False, "n must be 1..100 periods")
+    assert command(rig, PkmCommand(cmd_id=3, action="track", params={"n": 0.1})) == (False, "n = 0.1 outside [1, 100] periods")
     assert command(rig, PkmCommand(cmd_id=4, action="serve", params={"count": 0}))[0] is False
     assert command(rig, PkmCommand(cmd_id=5, action="hit", velocity=[0.0, 0.0, -2.0]))[0]
     assert rig.mode == "hit" and np.allclose(rig.dp_hit, [0, 0, -2.0])
