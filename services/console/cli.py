@@ -663,6 +663,8 @@ def pkm(
                  ] = None,
     velocity: Annotated[tuple[float, float, float] | None, typer.Option(
         help="hit: [m/s] relative ball velocity wanted at impact, camera frame")] = None,
+    estimator: Annotated[str | None, typer.Option(
+        help="track, hit: ball estimator, kalman (default) | linear (the seed's eq. 74 prediction)")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
 ) -> None:
@@ -676,7 +678,11 @@ def pkm(
                            "--spread": (spread, ("serve",)), "--path": (path or None, ("serve",)),
                            "--speed": (speed, ("serve",)), "--radius": (radius, ("serve",)),
                            "--axis": (axis, ("serve",)), "--target": (target, ("track",)), "--n": (n, ("track",)),
-                           "--velocity": (velocity, ("hit",))})
+                           "--velocity": (velocity, ("hit",)), "--estimator": (estimator, ("track", "hit"))})
+    from services.pkm.estimator import ESTIMATORS
+
+    if estimator is not None and estimator not in ESTIMATORS:
+        raise fail(f"--estimator {estimator!r}: one of {', '.join(ESTIMATORS)}")
     if action == "serve":
         launcher = {"--count": count, "--interval": interval, "--spread": spread}
         carried = {"--speed": speed, "--radius": radius, "--axis": axis}
@@ -695,6 +701,8 @@ def pkm(
                    "spread": 0.08 if spread is None else spread})
     elif action == "track":
         params = {"n": 4.0 if n is None else n}
+    if estimator is not None:
+        params["estimator"] = float(ESTIMATORS.index(estimator))
     try:
         cmd = PkmCommand(cmd_id=new_cmd_id(), action=action, params=params,  # type: ignore[arg-type]
                          target=list(target) if target is not None else None,
@@ -1074,6 +1082,13 @@ def swarm_table(m: dict[str, Any]) -> list[Table]:
                   f"{m['distortion_max_after_transient_m']:.2f} / {m['distortion_final_m']:.3f} m")
     swarm.add_row("RK4 steps (rejected), smallest step", f"{m['rk4_steps']} ({m['rejected_steps']}), "
                   f"{m['min_step_s']:.1e} s")
+    st = m.get("stall")
+    if st is None:
+        swarm.add_row("stall (at rest, L > 0 and flat, a robot outside its target)", "none")
+    else:
+        who = ", ".join(f"A{i} {e:.2f} m" for i, e in zip(st["outside"], st["errors_m"], strict=True))
+        swarm.add_row("STALLED", f"since t = {st['since_s']:.1f} s at L = {st['L']:.4g}; outside: {who}")
+        swarm.add_row("  held by (largest terms of L)", ", ".join(f"{k} {v:.3g}" for k, v in st["held_by"]))
     swarm.add_row("wall time", f"{m['wall_s']:.1f} s")
     return [robots, swarm]
 

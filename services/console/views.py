@@ -79,8 +79,23 @@ def camera_line(st: FleetStatus) -> str:
             f"processing {f.processing_time * 1e3:.1f} ms, age {(st.frame_age or 0) * 1e3:.0f} ms")
 
 
+def swarm_line(st: FleetStatus) -> str | None:
+    """The manipulator swarm's state as its agents report it (``moving`` or the stall)."""
+    states = {r.instance: r.stats.info["swarm"] for r in st.services
+              if r.service == "manipulator" and r.stats is not None and "swarm" in r.stats.info}
+    if not states:
+        return None
+    stalled = sorted({v for v in states.values() if v != "moving"})
+    if not stalled:
+        return f"swarm: moving ({len(states)} members)"
+    return f"swarm: [bold yellow]STALLED[/] — {escape(stalled[0])}"
+
+
 def status_view(st: FleetStatus, title: str = "") -> Group:
     parts: list[Any] = [services_table(st.services)]
+    line = swarm_line(st)
+    if line is not None:
+        parts.append(line)
     if st.robots_live or st.robots:
         parts.append(robots_table(st))
     parts.append(camera_line(st))

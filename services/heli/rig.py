@@ -13,10 +13,18 @@ import numpy as np
 from protocol.messages import HeliReference
 from services.heli.control import ModelFollowing
 from services.heli.ident import Identifier
-from services.heli.model import DT, HeliPlant, voltages
+from services.heli.model import DT, ELEV_MAX, ELEV_MIN, PITCH_STOP, HeliPlant, voltages
 from services.heli.reference import ReferenceModel, command
 
 RATE_FILTER = 120.0  # [rad/s] bandwidth of the encoder rate estimator
+STOP_MARGIN = np.deg2rad(0.5)  # an encoder angle this close to a stop counts as touching it
+
+
+def stop_contact(q: np.ndarray) -> np.ndarray:
+    """Which axes (ε, θ, φ) rest on a mechanical stop, from the encoder angles: the rig knows
+    where its stops are, as the real one does."""
+    return np.array([q[0] <= ELEV_MIN + STOP_MARGIN or q[0] >= ELEV_MAX - STOP_MARGIN,
+                     abs(q[1]) >= PITCH_STOP - STOP_MARGIN, False])
 
 
 @dataclass
@@ -95,7 +103,7 @@ class HeliRig:
                 u1, u2 = 0.0, 0.0
             self.volts = voltages(u1, u2)
             if self.ident is not None and self.running:
-                self.ident.feed(enc, self.rates.dq, *self.u)
+                self.ident.feed(enc, self.rates.dq, *self.u, contact=stop_contact(enc))
                 self.ctrl.p = self.ident.p
                 self.ctrl.dist = self.ident.disturbance
             self.plant.step(*self.volts, self.dt)

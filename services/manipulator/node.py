@@ -31,6 +31,7 @@ from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
+from services.manipulator.stall import Stall, StallDetector
 from services.manipulator.swarm import Integrator, controls, partials, terms
 
 log = logging.getLogger("mechalab.manipulator")
@@ -68,6 +69,8 @@ class SwarmMember:
         self.integ = Integrator(self.p, sc.dt)
         self.u = np.zeros(4)  # own accelerations (15) at the current step
         self.L = 0.0  # L (14) at the current step
+        self.stalls = StallDetector(self.p)  # the same detector as lab sim's, over every step
+        self.new_stall: Stall | None = None  # set at the step a stall is detected, until taken
         self._evaluate()
         self.previous: tuple[float, np.ndarray, np.ndarray] | None = None  # the message of step k − 1
 
@@ -104,6 +107,9 @@ class SwarmMember:
         pr = partials(self.X, self.p)
         self.u = controls(self.X, self.p, pr)[self.i]
         self.L = float(pr.terms.lyapunov())
+        st = self.stalls.update(self.k * self.dt, self.X, pr.terms)
+        if st is not None:
+            self.new_stall = st
 
     def lyapunov(self) -> float:
         """L of the swarm at the current step, in this agent's view (the peers' states predicted by
@@ -125,7 +131,9 @@ class ManipulatorAgent:
         self.t0: float | None = None
         self.rec = start_recording(f"manipulator{robot}")
         node.add_stats_hook(lambda: {"manip.step": self.member.k, "manip.rk4_steps": self.member.integ.steps,
-                                     "manip.rejected": self.member.integ.rejected})
+                                     "manip.rejected": self.member.integ.rejected,
+                                     "manip.stalled": int(self.member.stalls.stall is not None)})
+        node.info["swarm"] = "moving"
 
     def _take(self) -> None:
         for env in self.sub.drain():
@@ -161,8 +169,20 @@ class ManipulatorAgent:
         if self.member.previous is not None:
             self._publish(self.member.previous)
         self._publish()
+        self._report_stall()
         if self.rec is not None:
             self._log()
+
+    def _report_stall(self) -> None:
+        """A stall as an event (once, when it starts) and as this agent's swarm state (in its
+        heartbeat's info: ``lab status`` shows it) for as long as it lasts."""
+        m = self.member
+        st, m.new_stall = m.new_stall, None
+        if st is not None:
+            self.node.event("warning", f"swarm {st.text()}", since_s=st.since, L=st.L,
+                            outside=",".join(f"A{i}" for i in st.outside),
+                            held_by=", ".join(f"{k} {v:.3g}" for k, v in st.held_by[:3]))
+        self.node.info["swarm"] = "moving" if m.stalls.stall is None else m.stalls.stall.text()[:200]
 
     def _log(self) -> None:
         """This member's bodies, end effector and ghost target in the shared swarm view."""

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from services.manipulator.scenario import ManipulatorScenario
+from services.manipulator.stall import Stall, StallDetector
 from services.manipulator.swarm import (
     Integrator,
     SwarmParams,
@@ -47,6 +48,7 @@ class SwarmRun:
     steps: int
     rejected: int
     min_step: float
+    stall: Stall | None = None  # an equilibrium short of the targets (``stall.py``), the first one
 
     def metrics(self) -> dict[str, Any]:
         p, sc = self.params, self.scenario
@@ -73,6 +75,7 @@ class SwarmRun:
             "distortion_median_after_transient_m":
                 float(np.median(self.distortion[after])) if after.any() else math.nan,
             "distortion_final_m": float(self.distortion[-1]),
+            "stall": None if self.stall is None else self.stall.as_dict(),
         }
 
 
@@ -95,6 +98,8 @@ def run_swarm(sc: ManipulatorScenario, duration: float | None = None,
     dt = sc.dt
     n = round((duration or sc.duration) / dt)
     integ = Integrator(p, dt)
+    stalls = StallDetector(p)
+    first: list[Stall] = []
     ts, Xs, Us, Ls, Lds, Ms, Ds = [], [], [], [], [], [], []
 
     def rec(k: int, X: np.ndarray) -> None:
@@ -106,6 +111,9 @@ def run_swarm(sc: ManipulatorScenario, duration: float | None = None,
         Lds.append(ld)
         Ms.append(m)
         Ds.append(dist)
+        st = stalls.update(k * dt, X, terms(X, p))
+        if st is not None and not first:
+            first.append(st)
 
     t0 = time.perf_counter()
     rec(0, X)
@@ -116,7 +124,8 @@ def run_swarm(sc: ManipulatorScenario, duration: float | None = None,
             if progress is not None:
                 progress(k * dt)
     return SwarmRun(sc, p, np.array(ts), np.array(Xs), np.array(Us), np.array(Ls), np.array(Lds), np.array(Ms),
-                    np.array(Ds), time.perf_counter() - t0, integ.steps, integ.rejected, integ.min_h)
+                    np.array(Ds), time.perf_counter() - t0, integ.steps, integ.rejected, integ.min_h,
+                    first[0] if first else None)
 
 
 def write_json(run: SwarmRun, path: Path) -> None:

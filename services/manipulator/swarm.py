@@ -240,6 +240,31 @@ def lyapunov(X: np.ndarray, p: SwarmParams, C: np.ndarray | None = None) -> comp
     return terms(X, p, C).lyapunov()
 
 
+def contributions(t: Terms, p: SwarmParams) -> dict[str, float]:
+    """L (14) split into its terms, summed over the swarm, keyed ``V A3`` (V_i of robot 3) or
+    ``F·ψ/R A0`` (F_i times that family of ratios): which part of L holds a swarm up."""
+    N = len(t.F)
+    off = ~np.eye(N, dtype=bool)
+    fam = {
+        "α/W": (p.alpha[None, :] / t.W).sum(1), "γ/FO": (p.gamma / t.FO).sum((1, 2)),
+        "ζ/LS": (p.zeta / t.LS).sum((1, 2)), "β/U": (p.beta[None, :] / t.U).sum(1), "ξ/S": (p.xi[None, :] / t.S).sum(1),
+        "φ/MO": np.where(off[:, :, None, None], p.phi / t.MO, 0.0).sum((1, 2, 3)),
+        "ψ/R": np.where(off, p.psi / t.R, 0.0).sum(1),
+        "σ/Q": np.where(np.arange(N) == 0, 0.0, p.sigma / t.Q),
+    }
+    out = {f"V A{i}": float(np.real(t.V[i])) for i in range(N)}
+    for name, v in fam.items():
+        for i in range(N):
+            out[f"F·{name} A{i}"] = float(np.real(t.F[i] * v[i]))
+    return out
+
+
+def top_contributions(t: Terms, p: SwarmParams, n: int = 5) -> list[tuple[str, float]]:
+    """The ``n`` largest terms of L (14) at a state, largest first."""
+    c = contributions(t, p)
+    return sorted(c.items(), key=lambda kv: -abs(kv[1]))[:n]
+
+
 def domain_margins(t: Terms) -> dict[str, float]:
     """The smallest value of every avoidance function: all > 0 means x ∈ D(L) (no collision,
     no boundary, singularity, heading or velocity-bound violation)."""

@@ -160,10 +160,12 @@ def rk4_step(x: np.ndarray, tau: np.ndarray, P: np.ndarray, f_ext: np.ndarray, d
 class PkmPlant:
     """The simulated robot: joint state integrated at 0.5 ms, torques saturated at the actuators."""
 
-    def __init__(self, params: PkmParams | None = None, q0: np.ndarray | None = None) -> None:
+    def __init__(self, params: PkmParams | None = None, q0: np.ndarray | None = None,
+                 geometry: np.ndarray | None = None) -> None:
         from services.pkm.kinematics import HOME, ik
 
         self.params = params or PkmParams()
+        self.geometry = geometry  # the robot as built (``calibration.Geometry.g``); None: the nominal one
         self.P = self.params.pack()
         self.x = np.zeros(6)
         if q0 is None:
@@ -183,7 +185,13 @@ class PkmPlant:
         return self.x[3:]
 
     def ee(self) -> tuple[np.ndarray, np.ndarray]:
-        """Platform position and velocity (world frame)."""
+        """Platform position and velocity (world frame), of the robot as built."""
+        if self.geometry is not None:
+            from services.pkm.calibration import ee_geom
+
+            p, v = np.empty(3), np.empty(3)
+            ee_geom(self.x[:3], self.x[3:], self.geometry, p, v)
+            return p, v
         p = np.empty(3)
         fk(self.x[:3], p)
         J = np.empty((3, 3))

@@ -9,6 +9,11 @@ vision delay (two camera periods: the frame is exposed, transferred and processe
 next ones are taken, seed 002 eq. 74) is compensated by predicting the estimate forward to the
 control instant. A measurement far outside its gate (a paddle hit the model did not see) resets
 the velocity.
+
+``LinearPredictor`` is the seed's own compensation (its eq. 74): the velocity from the last two
+measurements, the position extrapolated linearly across the delay,
+``p̂(k + n + r) = p̂(k − r) + v̂(k − r)·T·(n + r)``.  ``make_estimator`` picks either, so the two can
+be compared on the same rig (``lab pkm track|hit --estimator linear|kalman``).
 """
 
 from __future__ import annotations
@@ -119,3 +124,43 @@ class BallFilter:
     @property
     def ready(self) -> bool:
         return self.n >= 3
+
+
+@dataclass
+class LinearPredictor:
+    """The seed's eq. (74): v̂ = (p(k) − p(k−1))/T from the last two measurements, prediction
+    along a straight line — no model of the flight, no smoothing of the noise.  The same
+    interface as ``BallFilter``."""
+
+    ballistic: bool = True
+    p: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    t: float = -1.0
+    n: int = 0
+    resets: int = 0
+
+    def update(self, t: float, p_wb: np.ndarray, R_world: np.ndarray) -> None:
+        p_wb = np.asarray(p_wb, float)
+        if self.n > 0 and t > self.t:
+            self.v = (p_wb - self.p) / (t - self.t)
+        self.p, self.t = p_wb.copy(), t
+        self.n += 1
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        return self.p + self.v * (t - self.t), self.v.copy()
+
+    @property
+    def ready(self) -> bool:
+        return self.n >= 2
+
+
+ESTIMATORS = ("kalman", "linear")
+
+
+def make_estimator(kind: str, ballistic: bool, sigma: float = 1.0) -> BallFilter | LinearPredictor:
+    """The ball estimator ``kind`` (kalman | linear) for a ball in flight or carried."""
+    if kind == "kalman":
+        return BallFilter(ballistic=ballistic, sigma=sigma)
+    if kind == "linear":
+        return LinearPredictor(ballistic=ballistic)
+    raise ValueError(f"estimator {kind!r}: one of {', '.join(ESTIMATORS)}")

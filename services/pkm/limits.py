@@ -7,6 +7,7 @@ field, its value and the range.
   the frame; farther, its 3-D position from its size is poor — RMS 8 mm at 0.6 m), and the whole
   ball's image inside the 320 × 240 frame; n (periods for the error to vanish) in 1 … 100;
 * hit: the wanted relative velocity no faster than the planner's MVS;
+* track, hit: ``estimator`` the index of one of ``estimator.ESTIMATORS`` (0 kalman, 1 linear);
 * serve: 1 … 1000 balls, 0.5 … 60 s apart, an apex spread of at most 0.2 m; carried on a path:
   a speed up to 2 m/s (the tracking tests' range), a radius up to the workspace's 0.25 m.
 """
@@ -20,6 +21,7 @@ import numpy as np
 from protocol.messages import PkmCommand
 from services.pkm.ball import BALL_RADIUS
 from services.pkm.camera import CX, CY, FOCAL
+from services.pkm.estimator import ESTIMATORS
 from services.pkm.kinematics import WS_RADIUS
 from services.pkm.planner import MVS
 
@@ -43,6 +45,9 @@ def _in_view(p: np.ndarray) -> str | None:
 def check_command(c: PkmCommand) -> str | None:
     """Why the rig cannot do ``c`` (None: it can)."""
     p = c.params
+    if "estimator" in p and (c.action not in ("track", "hit") or p["estimator"] not in range(len(ESTIMATORS))):
+        return (f"estimator = {p['estimator']:g}: 0 ({ESTIMATORS[0]}) or 1 ({ESTIMATORS[1]}), with track or hit"
+                if c.action in ("track", "hit") else f"estimator: only with track or hit, not {c.action}")
     if c.action == "track":
         if "n" in p and not 1.0 <= p["n"] <= 100.0:
             return f"n = {p['n']:g} outside [1, 100] periods"

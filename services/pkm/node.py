@@ -23,6 +23,7 @@ from protocol.messages import Ack, PkmCommand, PkmState
 from protocol.node import ServiceNode, setup_logging
 from protocol.recording import start_recording
 from services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, PADDLE_RADIUS, TABLE_X, TABLE_Y, TABLE_Z
+from services.pkm.estimator import ESTIMATORS
 from services.pkm.kinematics import ARM, COS_PHI, R_BASE, R_PLAT, SIN_PHI
 from services.pkm.limits import check_command
 from services.pkm.rig import JOINT_DT, PkmRig
@@ -53,6 +54,8 @@ def command(rig: PkmRig, c: PkmCommand) -> tuple[bool, str]:
     if why is not None:
         return False, why
     p = c.params
+    if "estimator" in p:
+        rig.set_estimator(ESTIMATORS[int(p["estimator"])])
     if c.action == "serve":
         if p.get("path", 0.0):
             axis = {0: "circle", 1: "x", 2: "y"}.get(int(p.get("axis", 0)), "circle")

@@ -22,9 +22,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, TABLE_Z, Ball, Impact, flight_path
+from services.pkm.calibration import Geometry
 from services.pkm.camera import FOCAL, R_CW, Camera, Detection, detect, to_camera, to_world
 from services.pkm.dynamics import PkmParams, PkmPlant
-from services.pkm.estimator import BallFilter
+from services.pkm.estimator import BallFilter, LinearPredictor, make_estimator
 from services.pkm.joint import computed_torque, joint_reference
 from services.pkm.kinematics import HOME, condition_index, fk, jacobian, safe
 from services.pkm.planner import Planner, Segment
@@ -152,14 +153,16 @@ class PkmRig:
     model_params: PkmParams = field(default_factory=PkmParams)  # what the controller believes
     seed: int = 0
     camera_noise: float = 3.0
+    estimator: str = "kalman"  # kalman | linear (the seed's eq. 74)
+    geometry: Geometry | None = None  # the robot as built (calibration errors); None: as drawn
 
     def __post_init__(self) -> None:
-        self.plant = PkmPlant(self.plant_params)
+        self.plant = PkmPlant(self.plant_params, geometry=None if self.geometry is None else self.geometry.g)
         self.model = self.model_params.pack()
         self.ball = Ball()
         self.camera = Camera(self.seed, self.camera_noise)
         self.rng = np.random.default_rng(self.seed)
-        self.filter = BallFilter()
+        self.filter: BallFilter | LinearPredictor = make_estimator(self.estimator, True)
         self.ctrl = VisualController(T=VISUAL_T, dq_max=self.model_params.dq_max)
         self.planner = Planner()
         p, _v = self.plant.ee()
@@ -217,6 +220,12 @@ class PkmRig:
             self.dp_hit = np.asarray(dp_hit, float).copy()
         self.hit_plan = None
 
+    def set_estimator(self, kind: str) -> None:
+        """Switch the ball estimator (kalman | linear); it starts again from the next frame."""
+        ballistic = self.filter.ballistic
+        self.estimator = kind
+        self.filter = make_estimator(kind, ballistic, 1.0 if ballistic else SIGMA_CARRIED)
+
     def serve(self, count: int = 1, interval: float = 2.2, spread: float = 0.08) -> None:
         """Launch ``count`` balls, one every ``interval`` s, apexes spread ±``spread`` m."""
         self.serve_queue, self.serve_interval, self.serve_spread = count, interval, spread
@@ -227,7 +236,7 @@ class PkmRig:
         centre = to_world(np.array([0.0, 0.0, depth]), HOME)
         self.ball.t = self.t
         self.ball.carry(centre, radius, speed, axis)
-        self.filter = BallFilter(ballistic=False, sigma=SIGMA_CARRIED)
+        self.filter = make_estimator(self.estimator, False, SIGMA_CARRIED)
         self.serve_queue = 0
 
     def _launch(self) -> None:
@@ -240,7 +249,7 @@ class PkmRig:
         v0 = self.launcher.velocity(d) * (1.0 + self.rng.normal(0.0, 0.005, 3))  # scatter the robot must see
         self.ball.t = self.t
         self.ball.serve(LAUNCHER, v0)
-        self.filter = BallFilter(ballistic=True)
+        self.filter = make_estimator(self.estimator, True)
         self.served += 1
         self.hit_plan = None
 

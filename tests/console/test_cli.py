@@ -103,6 +103,8 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["pkm", "serve", "--speed", "1"], "--speed: does not apply to 'serve' (it is for: serve --path)"),
         (["pkm", "track", "--velocity", "0", "0", "1"], "--velocity: does not apply to 'track' (it is for: hit)"),
         (["pkm", "hit", "--target", "0", "0", "0.3"], "--target: does not apply to 'hit' (it is for: track)"),
+        (["pkm", "serve", "--estimator", "linear"], "--estimator: does not apply to 'serve' (it is for: track, hit)"),
+        (["pkm", "track", "--estimator", "ekf"], "--estimator 'ekf': one of kalman, linear"),
         (["task", "formation", "--offset", "1=0,0", "--offset", "2=0.7,0", "--shape", "line"],
          "--shape: does not apply with explicit --offset"),
         (["task", "setpoint", "--target", "0.5,0.5", "--controller", "do"], "needs a moving reference"),

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from protocol.messages import HeliReference
 from services.heli.control import ModelFollowing, derive, hurwitz_gains
+from services.heli.ident import AXES, Identifier
 from services.heli.model import ELEV_MIN, PITCH_STOP, HeliPhysics, HeliPlant, accelerations, hover_u1, wrong_params
 from services.heli.reference import ReferenceModel
 from services.heli.rig import HeliRig
@@ -220,6 +221,9 @@ def test_integral_operator_adaptation_recovers_the_true_parameter_performance_an
 
 
 def test_disturbance_variant_adapts_under_a_gust_and_dry_friction() -> None:
+    """The seed's third claim: with the extra disturbance term the travel error falls and the
+    elevation keeps its true-parameter figure (it rose to 0.12 rad before samples on the stops
+    were left out of the identification)."""
     guess = wrong_params(P, 0.3, seed=1)
     e_plain, _ = _run("integral", guess, SINE, 60.0, gust=0.3, coulomb_travel=0.05)
     e_dist, rig = _run("integral_dist", guess, SINE, 60.0, gust=0.3, coulomb_travel=0.05)
@@ -227,10 +231,57 @@ def test_disturbance_variant_adapts_under_a_gust_and_dry_friction() -> None:
     assert rig.ident is not None and np.isfinite(e_dist).all()
     # the gust is a constant travel acceleration 0.3/J_phi: the disturbance term estimates it
     assert rig.ident.disturbance[2] == pytest.approx(0.3 / HeliPhysics().J_p, rel=0.3), rig.ident.disturbance
-    # and halves the travel error.  (Measured, left as found: the elevation error grows, to ~0.12 rad
-    # RMS — under a steady gust the pitch sits biased, sinθ·u1 is nearly constant and trades off
-    # against the disturbance term in the travel regression.)
-    assert rms_dist[1] < 0.6 * rms_plain[1], (rms_dist, rms_plain)
+    assert rms_dist[1] < 0.2 * rms_plain[1], (rms_dist, rms_plain)  # measured 19.8 vs 185 mrad
+    assert rms_dist[0] < 0.002, rms_dist  # 0.5 mrad, as with the true parameters
+    assert rig.ident.skipped[1] > 0  # the pitch did reach its stop in the transient, and was not used
+    assert rig.ident.p[7] == pytest.approx(P[7], rel=0.15)
+
+
+def _pinned_pitch_data(ident: Identifier, seconds: float, flag: bool) -> None:
+    """Feed ``ident`` what the encoders see while the pitch rests on its stop with u2 pushing into
+    it: θ constant, θ̇ = θ̈ = 0 — an equation the model cannot satisfy with the true p8."""
+    rng = np.random.default_rng(0)
+    for k in range(round(seconds / 1e-3)):
+        q = np.array([0.1 + 0.05 * np.sin(k * 1e-3), PITCH_STOP, 0.0])
+        ident.feed(q, np.zeros(3), 3.5, 4.0 + rng.normal(0, 0.5), contact=np.array([False, flag, False]))
+
+
+@pytest.mark.parametrize("method", ["integral", "de"])
+def test_samples_on_a_stop_are_not_used(method: str) -> None:
+    """The cause of the disturbance variant's elevation error, pinned: fed samples with the pitch
+    on its stop, the identifier drives p8 (the pitch input gain) towards zero, and u2 = v/D2 with
+    D2 ∝ p8 then saturates the motors; flagged as contact, the samples leave p8 alone."""
+    used, flagged = Identifier(P, method), Identifier(P, method)
+    _pinned_pitch_data(used, 3.0, flag=False)
+    _pinned_pitch_data(flagged, 3.0, flag=True)
+    assert flagged.p[7] == pytest.approx(P[7], rel=1e-9) and flagged.skipped[1] > 0
+    assert used.p[7] < 0.5 * P[7], used.p[7]
+
+
+def test_state_variable_filters_make_the_de_regression_exact() -> None:
+    """Both sides under the same filter: on exact angles (no quantization) the true parameters
+    satisfy the differential-equation regression H[q̈] = H[φ]ᵀp to the discretization's error,
+    where the filtered q̈ against unfiltered regressors (the former method) leaves the phase
+    lag of the filter in the residual."""
+    rig = HeliRig(HeliPlant(), adapt="off")
+    rig.set_reference(SINE)
+    ident = Identifier(P, "de")
+    res_new, res_old, ys = [], [], []
+    for k in range(20000):
+        rig.step()
+        s = rig.plant.state
+        ident.feed(s[:3].copy(), s[3:].copy(), *rig.u)
+        if k > 2000 and k % 10 == 0:  # flying, filters settled
+            cols = ident._cols(s[:3], s[3:], *rig.u)
+            for (phi, y), c, idx in zip(ident.de_regression(), cols, AXES.values(), strict=True):
+                res_new.append(y - phi @ P[idx])
+                res_old.append(y - c @ P[idx])
+                ys.append(y)
+    scale = np.sqrt(np.mean(np.square(ys)))
+    new, old = np.sqrt(np.mean(np.square(res_new))) / scale, np.sqrt(np.mean(np.square(res_old))) / scale
+    print(f"residual / RMS H[q̈]: filtered alike {new:.2e}, filtered q̈ only {old:.2e}")
+    assert new < 1e-3, new
+    assert old > 30 * new, (old, new)
 
 
 def test_singular_cases_fall_back_safely() -> None:

@@ -14,6 +14,8 @@ from typer.testing import CliRunner
 from services.console.cli import app
 from services.manipulator.scenario import load_manipulator_scenario
 from services.manipulator.sim import run_swarm
+from services.manipulator.stall import rest_forces, turning_terms
+from services.manipulator.swarm import contributions, terms, top_contributions
 
 ROOT = Path(__file__).resolve().parents[2]
 TOL_ANGLE = 0.2  # [rad] final orientation tolerance (each body)
@@ -44,16 +46,47 @@ def test_scenario_1_arrowhead_reaches_its_targets() -> None:
     assert m["distortion_final_m"] < 0.1 and m["distortion_median_after_transient_m"] < 0.2
     # the obstacle made the formation give way, then it re-formed
     assert m["distortion_max_after_transient_m"] > 0.5
+    # at rest inside the targets: not a stall — but L = 1.64, not 0 (README "Scenario 1's end")
+    assert m["stall"] is None and abs(run.X[-1][:, 5:]).max() < 1e-3
+    assert 1.0 < m["L_end"] < 2.5
+    X = run.X[-1]
+    top = top_contributions(terms(X, run.params), run.params, 5)
+    walls = sum(v for k, v in contributions(terms(X, run.params), run.params).items() if "ζ/LS" in k)
+    assert top[0][0].startswith("F·ζ/LS") and walls > 0.5 * m["L_end"], top
+    inputs, lateral = rest_forces(X, run.params)
+    # what holds it: nothing along the inputs, a force across the platforms no input can answer
+    assert np.abs(inputs).max() < 1e-2 and np.abs(lateral).min() > 0.5, (inputs, lateral)
 
 
-def test_scenario_2_x_formation_stays_safe() -> None:
+def test_scenario_2_x_formation_stays_safe_and_stalls() -> None:
     """Scenario 2 with Tables 3–4 as printed: L̇ ≤ 0 and D(L) invariant hold; the swarm does not
-    reach its targets — the X is held in front of the obstacle (README: a local minimum of L)."""
+    reach its targets — the X is held in front of the obstacle, reported as a stall with the
+    figures of the README (L = 1134, the leader 25 m short)."""
     sc = load_manipulator_scenario(ROOT / "scenarios/manip_x_5.yaml")
-    run = run_swarm(sc, 60.0)
+    run = run_swarm(sc, 110.0)
     m = _safety(run)
-    print(f"scenario 2 (60 s): L {m['L_start']:.1f} → {m['L_end']:.1f}; final errors "
-          f"{np.round(m['final_error_m'], 2)} m; min margins { {k: round(v, 3) for k, v in m['min_margins'].items()} }")
+    margins = {k: round(v, 3) for k, v in m["min_margins"].items()}
+    print(f"scenario 2 (110 s): L {m['L_start']:.1f} → {m['L_end']:.1f}; final errors "
+          f"{np.round(m['final_error_m'], 2)} m; min margins {margins}; stall {m['stall']}")
+    st = m["stall"]
+    assert st is not None and 0 in st["outside"]
+    assert st["L"] == pytest.approx(1134, rel=0.01) and m["final_error_m"][0] == pytest.approx(25.3, abs=0.3)
+    assert {k for k, _ in st["held_by"][:4]} >= {"F·ξ/S A0", "V A0", "F·φ/MO A0"}
+
+
+def test_scenario_2_turns_left_by_the_leaders_distance_bounds_not_its_initial_rate() -> None:
+    """README "the cause of the lift": ω1 = 0.3 rad/s is reversed within 0.1 s; what turns the
+    leader over the next seconds is F_0·ψ/R_0j — its maximum-distance bounds to the rear
+    followers, weighted by its large target error — against the heading coupling σ/Q."""
+    sc = load_manipulator_scenario(ROOT / "scenarios/manip_x_5.yaml")
+    run = run_swarm(sc, 2.0)
+    k01 = int(np.searchsorted(run.t, 0.1))
+    assert run.X[k01, 0, 6] < 0.0  # the initial rate is gone, reversed
+    X = run.X[int(np.searchsorted(run.t, 1.0))]
+    assert X[0, 2] > 0.05  # the leader turns left (θ1 grows)
+    fam = turning_terms(X, run.params, 0)
+    assert min(fam, key=fam.get) == "F·ψ/R A0", fam  # the largest push towards +ω1
+    assert fam["F·ψ/R A0"] < -20.0
 
 
 @pytest.mark.soak

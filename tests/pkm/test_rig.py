@@ -15,29 +15,13 @@ from services.pkm.dynamics import PkmParams
 from services.pkm.kinematics import KAPPA_MIN, WS_RADIUS, WS_Z, condition_index
 from services.pkm.node import command, state_of
 from services.pkm.rig import CAMERA_HZ, JOINT_DT, PkmRig
-
-
-def _track(speed: float, axis: str = "circle", seconds: float = 4.0, **kw: object) -> dict[str, float]:
-    rig = PkmRig(**kw)  # type: ignore[arg-type]
-    rig.step(200)
-    rig.set_mode("track")
-    rig.carry(speed, 0.15, axis)
-    err, joint = [], []
-    while rig.t < seconds:
-        rig.step(20)
-        if rig.t > 1.0:  # after the acquisition transient
-            err.append(np.linalg.norm(rig.true_error))
-            p, _ = rig.ee()
-            joint.append(np.linalg.norm(rig.seg.eval(rig.t)[0] - p))
-    e = np.array(err) * 1e3
-    return {"median_mm": float(np.median(e)), "rms_mm": float(np.sqrt((e ** 2).mean())), "max_mm": float(e.max()),
-            "joint_mm": float(np.median(joint) * 1e3), "guard": rig.guard, "saturated": rig.saturated}
+from services.pkm.study import track
 
 
 @pytest.mark.parametrize(("speed", "axis", "median", "worst"), [(0.0, "circle", 3.0, 8.0), (0.5, "circle", 3.0, 8.0),
                                                                (1.0, "circle", 5.0, 12.0), (1.0, "x", 5.0, 12.0)])
 def test_static_tracking_of_a_carried_ball(speed: float, axis: str, median: float, worst: float) -> None:
-    r = _track(speed, axis)
+    r = track(speed, axis)
     print(f"track {axis} at {speed} m/s: error median {r['median_mm']:.2f} rms {r['rms_mm']:.2f} max "
           f"{r['max_mm']:.2f} mm; joint loop tracks the plan to {r['joint_mm']:.2f} mm")
     assert r["median_mm"] < median and r["max_mm"] < worst
@@ -45,7 +29,7 @@ def test_static_tracking_of_a_carried_ball(speed: float, axis: str, median: floa
 
 
 def test_tracking_with_a_20_percent_wrong_dynamic_model() -> None:
-    r = _track(1.0, plant_params=PkmParams().scaled(1.20))
+    r = track(1.0, plant_params=PkmParams().scaled(1.20))
     print(f"plant 20 % heavier than the model: error median {r['median_mm']:.2f} max {r['max_mm']:.2f} mm, "
           f"joint {r['joint_mm']:.2f} mm")
     assert r["median_mm"] < 5.0 and r["joint_mm"] < 1.5
@@ -132,7 +116,14 @@ def test_console_commands_on_the_rig() -> None:
     assert rig.ball.mode == "path"
     assert command(rig, PkmCommand(cmd_id=2, action="track", target=[0.0, 0.0, 0.3], params={"n": 6}))[0]
     assert rig.mode == "track" and rig.ctrl.n == 6 and np.allclose(rig.target, [0, 0, 0.3])
-    assert command(rig, PkmCommand(cmd_id=3, action="track", params={"n": 0.1})) == (False, "n = 0.1 outside [1, 100] periods")
+    assert command(rig, PkmCommand(cmd_id=16, action="track", params={"estimator": 1.0}))[0]
+    assert rig.estimator == "linear" and type(rig.filter).__name__ == "LinearPredictor"
+    assert command(rig, PkmCommand(cmd_id=17, action="track", params={"estimator": 2.0})) == (
+        False, "estimator = 2: 0 (kalman) or 1 (linear), with track or hit")
+    assert command(rig, PkmCommand(cmd_id=18, action="home", params={"estimator": 0.0})) == (
+        False, "estimator: only with track or hit, not home")
+    refused = command(rig, PkmCommand(cmd_id=3, action="track", params={"n": 0.1}))
+    assert refused == (False, "n = 0.1 outside [1, 100] periods")
     assert command(rig, PkmCommand(cmd_id=4, action="serve", params={"count": 0}))[0] is False
     assert command(rig, PkmCommand(cmd_id=5, action="hit", velocity=[0.0, 0.0, -2.0]))[0]
     assert rig.mode == "hit" and np.allclose(rig.dp_hit, [0, 0, -2.0])
