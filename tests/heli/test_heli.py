@@ -211,6 +211,8 @@ def test_true_parameters_track_sinusoids(adaptive_runs: dict[str, tuple[np.ndarr
 def test_integral_operator_adaptation_recovers_the_true_parameter_performance_and_beats_de(
         adaptive_runs: dict[str, tuple[np.ndarray, HeliRig]]) -> None:
     rms = {k: float(np.linalg.norm(_rms(e, 30.0))) for k, (e, _) in adaptive_runs.items()}
+    print("sine, RMS e1 / e2 over the last 30 s of 60 [mrad]: " + ", ".join(
+        f"{k} {_rms(e, 30.0)[0] * 1e3:.1f} / {_rms(e, 30.0)[1] * 1e3:.1f}" for k, (e, _) in adaptive_runs.items()))
     assert rms["wrong"] > 5 * rms["true"], rms  # the 30 % wrong guess really hurts
     assert rms["integral"] <= 2.0 * rms["true"], rms
     assert rms["integral"] < rms["de"], rms
@@ -228,6 +230,8 @@ def test_disturbance_variant_adapts_under_a_gust_and_dry_friction() -> None:
     e_plain, _ = _run("integral", guess, SINE, 60.0, gust=0.3, coulomb_travel=0.05)
     e_dist, rig = _run("integral_dist", guess, SINE, 60.0, gust=0.3, coulomb_travel=0.05)
     rms_plain, rms_dist = _rms(e_plain, 30.0), _rms(e_dist, 30.0)
+    print(f"gust + dry friction, RMS e1 / e2 [mrad]: integral {rms_plain[0] * 1e3:.1f} / {rms_plain[1] * 1e3:.1f}, "
+          f"integral + disturbance term {rms_dist[0] * 1e3:.1f} / {rms_dist[1] * 1e3:.1f}")
     assert rig.ident is not None and np.isfinite(e_dist).all()
     # the gust is a constant travel acceleration 0.3/J_phi: the disturbance term estimates it
     assert rig.ident.disturbance[2] == pytest.approx(0.3 / HeliPhysics().J_p, rel=0.3), rig.ident.disturbance
