@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from services.pkm.kinematics import ARM, FOREARM, HOME, PHI, R_BASE, R_PLAT, fk
+from services.pkm.kinematics import ARM, FOREARM, HOME, PHI, R_BASE, R_PLAT, fk, lower_sphere_intersection
 
 TOLERANCES = {"arm": 0.5e-3, "forearm": 0.5e-3, "r_base": 0.5e-3, "r_plat": 0.5e-3,
               "phi": math.radians(0.1), "offset": math.radians(0.2)}  # [m] / [rad], ± uniform
@@ -75,35 +75,7 @@ def fk_geom(q: np.ndarray, g: np.ndarray, out: np.ndarray) -> bool:
         c[k, 1] = rad * math.sin(g[4, k])
         c[k, 2] = -g[2, k] * math.sin(th)
         b2[k] = g[3, k] * g[3, k]
-    n0 = c[0, 0] ** 2 + c[0, 1] ** 2 + c[0, 2] ** 2
-    a11 = 2.0 * (c[1, 0] - c[0, 0])
-    a12 = 2.0 * (c[1, 1] - c[0, 1])
-    a13 = 2.0 * (c[1, 2] - c[0, 2])
-    r1 = c[1, 0] ** 2 + c[1, 1] ** 2 + c[1, 2] ** 2 - n0 - (b2[1] - b2[0])
-    a21 = 2.0 * (c[2, 0] - c[0, 0])
-    a22 = 2.0 * (c[2, 1] - c[0, 1])
-    a23 = 2.0 * (c[2, 2] - c[0, 2])
-    r2 = c[2, 0] ** 2 + c[2, 1] ** 2 + c[2, 2] ** 2 - n0 - (b2[2] - b2[0])
-    det = a11 * a22 - a12 * a21
-    if abs(det) < 1e-14:
-        return False
-    ex = (-a13 * a22 + a23 * a12) / det
-    fx = (r1 * a22 - r2 * a12) / det
-    ey = (-a23 * a11 + a13 * a21) / det
-    fy = (r2 * a11 - r1 * a21) / det
-    gx = fx - c[0, 0]
-    gy = fy - c[0, 1]
-    qa = ex * ex + ey * ey + 1.0
-    qb = 2.0 * (ex * gx + ey * gy - c[0, 2])
-    qc = gx * gx + gy * gy + c[0, 2] ** 2 - b2[0]
-    disc = qb * qb - 4.0 * qa * qc
-    if disc < 0.0:
-        return False
-    z = (-qb - math.sqrt(disc)) / (2.0 * qa)
-    out[0] = ex * z + fx
-    out[1] = ey * z + fy
-    out[2] = z
-    return True
+    return lower_sphere_intersection(c, b2, out)
 
 
 @njit(cache=True)

@@ -36,6 +36,7 @@ FOREARM = 0.70  # [m] forearm (parallelogram) length
 PHI = np.array([0.0, 2.0 * math.pi / 3.0, 4.0 * math.pi / 3.0])
 COS_PHI = np.cos(PHI)
 SIN_PHI = np.sin(PHI)
+_FOREARM2 = np.full(3, FOREARM * FOREARM)  # the three spheres' squared radii (a constant to numba)
 
 # Bounded workspace (a cylinder under the base) and the singularity guard.
 WS_RADIUS = 0.25  # [m]
@@ -63,25 +64,20 @@ def ik(p: np.ndarray, out: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def fk(q: np.ndarray, out: np.ndarray) -> bool:
-    """Closed-form forward kinematics: the lower intersection of the three spheres of radius b
-    centred at c_k = E_k − r e_k.  ``False`` if the spheres do not meet."""
-    c = np.empty((3, 3))
-    for k in range(3):
-        rad = R_BASE - R_PLAT + ARM * math.cos(q[k])
-        c[k, 0] = rad * COS_PHI[k]
-        c[k, 1] = rad * SIN_PHI[k]
-        c[k, 2] = -ARM * math.sin(q[k])
-    # 2(c_k − c_0)·p = |c_k|² − |c_0|², k = 1, 2: x, y as affine functions of z
+def lower_sphere_intersection(c: np.ndarray, b2: np.ndarray, out: np.ndarray) -> bool:
+    """The lower (smaller z) common point of three spheres, centres ``c[k]``, squared radii
+    ``b2[k]``.  ``False`` if they do not meet.  Shared by the nominal ``fk`` and the as-built
+    robot of ``calibration``."""
+    # 2(c_k − c_0)·p = |c_k|² − |c_0|² − (b_k² − b_0²), k = 1, 2: x, y as affine functions of z
     n0 = c[0, 0] ** 2 + c[0, 1] ** 2 + c[0, 2] ** 2
     a11 = 2.0 * (c[1, 0] - c[0, 0])
     a12 = 2.0 * (c[1, 1] - c[0, 1])
     a13 = 2.0 * (c[1, 2] - c[0, 2])
-    r1 = c[1, 0] ** 2 + c[1, 1] ** 2 + c[1, 2] ** 2 - n0
+    r1 = c[1, 0] ** 2 + c[1, 1] ** 2 + c[1, 2] ** 2 - n0 - (b2[1] - b2[0])
     a21 = 2.0 * (c[2, 0] - c[0, 0])
     a22 = 2.0 * (c[2, 1] - c[0, 1])
     a23 = 2.0 * (c[2, 2] - c[0, 2])
-    r2 = c[2, 0] ** 2 + c[2, 1] ** 2 + c[2, 2] ** 2 - n0
+    r2 = c[2, 0] ** 2 + c[2, 1] ** 2 + c[2, 2] ** 2 - n0 - (b2[2] - b2[0])
     det = a11 * a22 - a12 * a21
     if abs(det) < 1e-14:
         return False
@@ -94,7 +90,7 @@ def fk(q: np.ndarray, out: np.ndarray) -> bool:
     gy = fy - c[0, 1]
     qa = ex * ex + ey * ey + 1.0
     qb = 2.0 * (ex * gx + ey * gy - c[0, 2])
-    qc = gx * gx + gy * gy + c[0, 2] ** 2 - FOREARM * FOREARM
+    qc = gx * gx + gy * gy + c[0, 2] ** 2 - b2[0]
     disc = qb * qb - 4.0 * qa * qc
     if disc < 0.0:
         return False
@@ -103,6 +99,19 @@ def fk(q: np.ndarray, out: np.ndarray) -> bool:
     out[1] = ey * z + fy
     out[2] = z
     return True
+
+
+@njit(cache=True)
+def fk(q: np.ndarray, out: np.ndarray) -> bool:
+    """Closed-form forward kinematics: the lower intersection of the three spheres of radius b
+    centred at c_k = E_k − r e_k.  ``False`` if the spheres do not meet."""
+    c = np.empty((3, 3))
+    for k in range(3):
+        rad = R_BASE - R_PLAT + ARM * math.cos(q[k])
+        c[k, 0] = rad * COS_PHI[k]
+        c[k, 1] = rad * SIN_PHI[k]
+        c[k, 2] = -ARM * math.sin(q[k])
+    return lower_sphere_intersection(c, _FOREARM2, out)
 
 
 @njit(cache=True)
