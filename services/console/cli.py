@@ -1003,6 +1003,8 @@ def sim(
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
     report_dir: Annotated[Path | None, typer.Option("--report", help="write the seed's figures (PNG) and "
                                                                   "metrics.json here")] = None,
+    law: Annotated[str | None, typer.Option(help="swarm: gradient | printed, (15)'s f/g terms (default: the "
+                                                 "scenario's)")] = None,
 ) -> None:
     """Run a scenario offline on a virtual clock: same plant, firmware and controllers as live."""
     from rich.progress import Progress
@@ -1017,13 +1019,18 @@ def sim(
         raise fail(f"--duration {duration}: must be in (0, 3600] s")
     if seed is not None and seed < 0:
         raise fail(f"--seed {seed}: must be >= 0")
+    if law is not None and law not in ("gradient", "printed"):
+        raise fail(f"--law {law!r}: must be gradient or printed")
     if scenario_kind(scenario) == "manipulator":
         not_for_swarm = {"--seed": (seed, "the swarm's run has no random input: it is the same for every seed"),
                          "--camera": (camera, "a manipulator swarm has no camera: its members exchange states")}
         for opt, (value, why) in not_for_swarm.items():
             if value is not None:
                 raise fail(f"{opt}: does not apply to the manipulator scenario {scenario} ({why})")
-        return _sim_swarm(scenario, duration, json_out, rrd, report_dir, quiet)
+        return _sim_swarm(scenario, duration, json_out, rrd, report_dir, quiet, law)
+    if law is not None:
+        raise fail(f"--law: does not apply to the fleet scenario {scenario} (it chooses the manipulator swarm's "
+                   "f/g terms)")
     try:
         sc = load_scenario(scenario)
         check_or_fail(sc, str(scenario))
@@ -1066,7 +1073,8 @@ def gallery(
 
 
 def swarm_table(m: dict[str, Any]) -> list[Table]:
-    robots = Table(title=f"manipulator swarm {m['scenario']}: {m['duration_s']:.0f} s simulated")
+    robots = Table(title=f"manipulator swarm {m['scenario']}: {m['duration_s']:.0f} s simulated, "
+                         f"law {m.get('law', 'gradient')}")
     for col in ("robot", "final error [m]", f"inside r = {m['target_radius_m']} m", "orientation errors [rad]"):
         robots.add_column(escape(col), justify="right")
     for i, (e, ok, a) in enumerate(zip(m["final_error_m"], m["inside_target"], m["final_orientation_error_rad"],
@@ -1082,6 +1090,10 @@ def swarm_table(m: dict[str, Any]) -> list[Table]:
                   f"{m['distortion_max_after_transient_m']:.2f} / {m['distortion_final_m']:.3f} m")
     swarm.add_row("RK4 steps (rejected), smallest step", f"{m['rk4_steps']} ({m['rejected_steps']}), "
                   f"{m['min_step_s']:.1e} s")
+    ld = m.get("left_domain")
+    if ld is not None:
+        swarm.add_row("LEFT D(L)", f"at t = {ld['t_s']:.2f} s: {ld['function']} would reach {ld['value']:.3g} "
+                      "(no step keeps every avoidance function positive: the run stops there)")
     st = m.get("stall")
     if st is None:
         swarm.add_row("stall (at rest, L > 0 and flat, a robot outside its target)", "none")
@@ -1094,7 +1106,7 @@ def swarm_table(m: dict[str, Any]) -> list[Table]:
 
 
 def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: Path | None, report_dir: Path | None,
-               quiet: bool) -> None:
+               quiet: bool, law: str | None = None) -> None:
     from rich.progress import Progress
 
     from services.manipulator.figures import write_figures
@@ -1105,6 +1117,8 @@ def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: P
         sc = load_manipulator_scenario(path)
     except ScenarioError as exc:
         raise fail(str(exc)) from None
+    if law is not None:
+        sc = sc.model_copy(update={"law": law})
     total = duration or sc.duration
     with Progress(console=err_console, disable=quiet, transient=True) as prog:
         task = prog.add_task(f"simulating {sc.name}", total=total)

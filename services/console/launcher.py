@@ -182,6 +182,9 @@ class Fleet:
         self._vars = self.variables()
         specs = self.specs()
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        if self._ensure_calibration(specs):  # the lab clock starts with the services, not before
+            self._vars = self.variables()
+            specs = self.specs()
         try:
             self._spawn(specs[0])
             self._wait_port(specs[0])
@@ -246,6 +249,20 @@ class Fleet:
                 time.sleep(delay)  # probe back-off, not synchronisation: the port is the signal
                 delay = min(delay * 2, 0.2)
         raise LaunchError(f"router did not listen on 127.0.0.1:{self.port} within {self.opts.ready_timeout} s")
+
+    def _ensure_calibration(self, specs: list[ServiceSpec]) -> bool:
+        """Calibrate the camera here, once per machine, before a rendered-camera localizer starts:
+        calibrating inside it (15-30 s on a loaded 2-core machine) would outlast the wait for it."""
+        if self._vars.get("LAB_CAMERA", "rendered") != "rendered" or not any(s.name == "localizer" for s in specs):
+            return False
+        from services.localizer.calibration import calibration_path, load_or_calibrate
+
+        path = calibration_path(self._vars)
+        if path.is_file():
+            return False
+        self.out(f"[lab] calibrating the camera from rendered checkerboards (once, cached in {path}) ...")
+        load_or_calibrate(path)
+        return True
 
     def _live_services(self) -> set[str]:
         assert self.presence is not None

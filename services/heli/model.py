@@ -87,9 +87,14 @@ def accelerations(p: np.ndarray, s: np.ndarray, u1: float, u2: float, extra: np.
 
 def voltages(u1: float, u2: float) -> tuple[float, float]:
     """Front and back motor voltages for (u1, u2), each clipped to the amplifier's ±24 V."""
-    vf = float(np.clip(0.5 * (u1 + u2), -V_MAX, V_MAX))
-    vb = float(np.clip(0.5 * (u1 - u2), -V_MAX, V_MAX))
+    vf = _clip(0.5 * (u1 + u2), V_MAX)
+    vb = _clip(0.5 * (u1 - u2), V_MAX)
     return vf, vb
+
+
+def _clip(x: float, bound: float) -> float:
+    """``x`` into [−bound, bound]: np.clip's 3 µs per scalar call is a third of a 1 kHz step."""
+    return float(min(max(x, -bound), bound))
 
 
 @dataclass
@@ -118,7 +123,7 @@ class HeliPlant:
 
     def step(self, vf: float, vb: float, dt: float = DT) -> None:
         """Advance ``dt`` with motor voltages (clipped to ±24 V), RK4, then the mechanical stops."""
-        vf, vb = float(np.clip(vf, -V_MAX, V_MAX)), float(np.clip(vb, -V_MAX, V_MAX))
+        vf, vb = _clip(vf, V_MAX), _clip(vb, V_MAX)
         u1, u2 = vf + vb, vf - vb
         s = self.state
         k1 = self._f(s, u1, u2)
@@ -129,10 +134,10 @@ class HeliPlant:
         # stops: inelastic (the rate into the stop is lost)
         if (s[0] <= ELEV_MIN and s[3] < 0) or (s[0] >= ELEV_MAX and s[3] > 0):
             s[3] = 0.0
-        s[0] = np.clip(s[0], ELEV_MIN, ELEV_MAX)
+        s[0] = min(max(s[0], ELEV_MIN), ELEV_MAX)
         if abs(s[1]) >= PITCH_STOP and s[1] * s[4] > 0:
             s[4] = 0.0
-        s[1] = np.clip(s[1], -PITCH_STOP, PITCH_STOP)
+        s[1] = _clip(s[1], PITCH_STOP)
         self.state = s
         self.t += dt
 

@@ -43,6 +43,8 @@ class HeliService:
     def __init__(self, node: ServiceNode, rig: HeliRig | None = None) -> None:
         self.node = node
         self.rig = rig or HeliRig(HeliPlant())
+        if rig is None:  # the rig rests on its stops, motors off, until an experiment asks for it
+            self.rig.running = False
         fleet = node.fleet
         self.cmds = node.subscriber(keys.rig_cmd(fleet, "heli"), HeliCommand, mode="queue", order="dedupe",
                                     name="cmd")
@@ -59,9 +61,10 @@ class HeliService:
             why = check_reference(c.reference)
             if why is not None:
                 return False, why  # refused: the rig keeps its reference
+            rig.start()  # a reference is an experiment: motors on
             rig.set_reference(c.reference)
         elif c.action == "start":
-            rig.running = True
+            rig.start()
         elif c.action == "stop":
             rig.running = False
         elif c.action == "adapt":
@@ -72,6 +75,7 @@ class HeliService:
         elif c.action == "reset":
             p_guess = rig.ctrl.p.copy()
             self.rig = HeliRig(HeliPlant(), p_guess=p_guess, adapt=rig.adapt)
+            self.rig.running = False
         return True, ""
 
     def tick(self) -> HeliState:

@@ -66,6 +66,7 @@ class HeliRig:
         self.t_ref = 0.0
         self.ref_start = (0.0, 0.0)
         self.running = True
+        self._rest: tuple[float, float] | None = None  # the external torques it came to rest under
         self.volts = (0.0, 0.0)  # [V] front, back: what was applied last, after saturation
         enc = self.plant.encoders()
         self.model.reset(float(enc[0]), float(enc[2]))
@@ -91,8 +92,26 @@ class HeliRig:
         vf, vb = self.volts
         return vf + vb, vf - vb
 
+    def start(self) -> None:
+        """Motors on: the reference model restarts from the encoders (a bumpless start)."""
+        if not self.running:
+            enc = self.plant.encoders()
+            self.model.reset(float(enc[0]), float(enc[2]))
+            self.running = True
+            self._rest = None
+
+    def _resting(self) -> bool:
+        """Motors off and the plant on a fixed point of its step (on its stops, at rest, the same
+        external torque): every further step leaves it bit for bit where it is."""
+        return not self.running and self._rest == (self.plant.gust, self.plant.coulomb_travel)
+
     def step(self, n: int = 1) -> None:
-        for _ in range(n):
+        if self._resting():  # nothing moves: time passes, the idle rig costs nothing
+            self.plant.t += n * self.dt
+            self.volts = (0.0, 0.0)
+            return
+        for k in range(n):
+            before = None if self.running else self.plant.state.copy()
             enc = self.plant.encoders()
             self.rates.update(enc, self.dt)
             s = np.concatenate([enc, self.rates.dq])
@@ -108,6 +127,10 @@ class HeliRig:
                 self.ctrl.dist = self.ident.disturbance
             self.plant.step(*self.volts, self.dt)
             self.model.step(um)
+            if before is not None and np.array_equal(before, self.plant.state) and not self.rates.dq.any():
+                self._rest = (self.plant.gust, self.plant.coulomb_travel)
+                self.plant.t += (n - 1 - k) * self.dt
+                return
 
     @property
     def errors(self) -> np.ndarray:

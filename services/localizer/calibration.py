@@ -21,6 +21,7 @@ import hashlib
 import json
 import logging
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -172,16 +173,23 @@ def calibrate(camera: CameraModel = TRUE_CAMERA, views: int = 24, seed: int = 0)
     return Calibration(est, float(rms), ext_rms, len(obj_pts))
 
 
-def default_path(camera: CameraModel = TRUE_CAMERA) -> Path:
+def default_path(camera: CameraModel = TRUE_CAMERA, env: Mapping[str, str] | None = None) -> Path:
+    env = os.environ if env is None else env
     key = hashlib.sha1(np.concatenate([camera.K.ravel(), camera.dist, camera.R.ravel(), camera.C]).tobytes())
-    base = Path(os.environ.get("LAB_CALIBRATION_DIR", Path.home() / ".cache" / "mechalab"))
+    base = Path(env.get("LAB_CALIBRATION_DIR") or Path.home() / ".cache" / "mechalab")
     return base / f"calibration-{key.hexdigest()[:12]}.json"
+
+
+def calibration_path(env: Mapping[str, str] | None = None, camera: CameraModel = TRUE_CAMERA) -> Path:
+    """Where a localizer started with ``env`` finds its calibration ($LAB_CALIBRATION, else the cache)."""
+    env = os.environ if env is None else env
+    return Path(env.get("LAB_CALIBRATION") or default_path(camera, env))
 
 
 def load_or_calibrate(path: str | Path | None = None, camera: CameraModel = TRUE_CAMERA, force: bool = False
                       ) -> Calibration:
     """The cached calibration of ``camera``, computing (and caching) it if there is none."""
-    p = Path(path or os.environ.get("LAB_CALIBRATION") or default_path(camera))
+    p = Path(path) if path else calibration_path(camera=camera)
     if p.is_file() and not force:
         try:
             return Calibration.from_json(json.loads(p.read_text()))

@@ -224,11 +224,12 @@ def main(argv: list[str] | None = None) -> int:
     # calibrate (or load it) before going live on the bus: once live, frames must flow
     cal = load_or_calibrate() if args.camera == "rendered" else None
     try:
-        node = ServiceNode("localizer", stop_event=stop)
+        node = ServiceNode("localizer", stop_event=stop, announce=False)
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
     loc: Any = Localizer(node, cal, failures, occ, seed=_scenario_seed(os.environ.get("LAB_SCENARIO") or None))
+    node.announce()  # live = built (renderer, detector kernels, recording): frames flow from now on
     log.info("localizer up (%s camera)", args.camera)
     loc.run()
     node.close()

@@ -32,7 +32,7 @@ from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
 from services.manipulator.stall import Stall, StallDetector
-from services.manipulator.swarm import Integrator, controls, partials, terms
+from services.manipulator.swarm import Integrator, LeftDomainError, controls, partials, terms
 
 log = logging.getLogger("mechalab.manipulator")
 TICK_HZ = 20.0  # [Hz] of lab time
@@ -134,6 +134,7 @@ class ManipulatorAgent:
                                      "manip.rejected": self.member.integ.rejected,
                                      "manip.stalled": int(self.member.stalls.stall is not None)})
         node.info["swarm"] = "moving"
+        self.halted: LeftDomainError | None = None  # the law left D(L): the agent holds its last state
 
     def _take(self) -> None:
         for env in self.sub.drain():
@@ -157,10 +158,18 @@ class ManipulatorAgent:
             log.info("robot %d: heard the whole swarm, moving", m.robot)
         due = int((now - self.t0) / m.dt)
         version = 0
-        while m.k < due and time.monotonic() < deadline and not self.node.stop_event.is_set():
+        while (m.k < due and self.halted is None and time.monotonic() < deadline
+               and not self.node.stop_event.is_set()):
             self._take()
             if m.ready:
-                m.advance()
+                try:
+                    m.advance()
+                except LeftDomainError as exc:  # every member computes the same: all of them halt here
+                    self.halted = exc
+                    self.node.info["swarm"] = f"HALTED — {exc}"
+                    self.node.event("error", f"robot {m.robot}: {exc}; holding step {m.k}", robot=m.robot,
+                                    function=exc.function)
+                    break
                 self._publish()
             else:
                 version = self.sub.wait_newer(version, max(0.0, min(0.01, deadline - time.monotonic())))

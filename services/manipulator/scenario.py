@@ -18,6 +18,9 @@
     target_radius: 0.25
     params: {alpha: 0.01, gamma: 0.5, zeta: 1.2, xi: 0.5, beta: 0.1, psi: 0.01, phi: 0.5, sigma: 0.1,
              delta: 15, rho: 1}
+    law: gradient            # (15)'s f/g terms: the derivatives of (14), or "printed" as the paper
+                             # prints them (swarm.py lists the differences)
+    printed_slips: [2]       # law printed only: keep these of its four slips (default all)
 
 Unknown keys and bad values raise :class:`ScenarioError` naming the key.
 """
@@ -105,12 +108,16 @@ class ManipulatorScenario(_Strict):
     ghost_walls: Walls = Walls()
     target_radius: Pos = 0.25
     params: Tuning = Tuning()
+    law: Literal["gradient", "printed"] = "gradient"  # (15)'s f/g terms: derivatives of (14), or as printed
+    printed_slips: list[Literal[1, 2, 3, 4]] | None = None  # law printed: only these slips (swarm.py)
 
     @model_validator(mode="after")
     def _check(self) -> ManipulatorScenario:
         ids = [r.id for r in self.robots]
         if len(set(ids)) != len(ids):
             raise ValueError("robots: duplicate id")
+        if self.printed_slips is not None and self.law != "printed":
+            raise ValueError("printed_slips: only with law: printed")
         for r in self.robots[1:]:
             if r.ghost is None:
                 raise ValueError(f"robots: follower {r.id} needs its ghost offset")
@@ -147,7 +154,8 @@ class ManipulatorScenario(_Strict):
             walls=walls, eta=(self.workspace[0], self.workspace[1]), v_max=self.limits.v_max,
             phi_max=self.limits.phi_max, w2_max=self.limits.w2_max, w3_max=self.limits.w3_max,
             alpha=np.full(8, t.alpha), gamma=t.gamma, zeta=t.zeta, xi=np.full(3, t.xi), beta=np.full(4, t.beta),
-            psi=t.psi, phi=t.phi, sigma=t.sigma, delta=np.full(4, t.delta), target_radius=self.target_radius)
+            psi=t.psi, phi=t.phi, sigma=t.sigma, delta=np.full(4, t.delta), target_radius=self.target_radius,
+            law=self.law, slips=tuple(sorted(set(self.printed_slips or (1, 2, 3, 4)))))
 
     def final_targets(self, k: np.ndarray | None = None) -> np.ndarray:
         """(N, 2) where each end effector should end: the leader's target, and each follower's ghost

@@ -19,6 +19,7 @@ from services.manipulator.scenario import ManipulatorScenario
 from services.manipulator.stall import Stall, StallDetector
 from services.manipulator.swarm import (
     Integrator,
+    LeftDomainError,
     SwarmParams,
     centres,
     controls,
@@ -49,6 +50,7 @@ class SwarmRun:
     rejected: int
     min_step: float
     stall: Stall | None = None  # an equilibrium short of the targets (``stall.py``), the first one
+    left_domain: dict[str, Any] | None = None  # the law drove the state out of D(L): when, which function
 
     def metrics(self) -> dict[str, Any]:
         p, sc = self.params, self.scenario
@@ -58,11 +60,14 @@ class SwarmRun:
         ang = np.abs(X[:, 2:5] - p.final)
         dL = np.diff(self.L)
         after = self.t >= TRANSIENT
+        law = p.law if p.law == "gradient" or p.slips == (1, 2, 3, 4) else \
+            f"printed (slips {', '.join(map(str, p.slips))})"
         return {
-            "scenario": sc.name, "robots": p.n, "duration_s": float(self.t[-1]), "wall_s": self.wall_s,
+            "scenario": sc.name, "law": law, "robots": p.n, "duration_s": float(self.t[-1]), "wall_s": self.wall_s,
             "rk4_steps": self.steps, "rejected_steps": self.rejected, "min_step_s": self.min_step,
             "L_start": float(self.L[0]), "L_end": float(self.L[-1]),
-            "L_increases": int((dL > 0).sum()), "L_max_relative_increase": float((dL / np.abs(self.L[:-1])).max()),
+            "L_increases": int((dL > 0).sum()), "L_max_relative_increase":
+                float((dL / np.abs(self.L[:-1])).max()) if dL.size else 0.0,
             "Ldot_max": float(self.Ldot.max()),
             "min_margins": {k: float(self.margins[:, j].min()) for j, k in enumerate(MARGINS)},
             "final_error_m": [float(e) for e in err], "target_radius_m": p.target_radius,
@@ -76,6 +81,7 @@ class SwarmRun:
                 float(np.median(self.distortion[after])) if after.any() else math.nan,
             "distortion_final_m": float(self.distortion[-1]),
             "stall": None if self.stall is None else self.stall.as_dict(),
+            "left_domain": self.left_domain,
         }
 
 
@@ -117,15 +123,22 @@ def run_swarm(sc: ManipulatorScenario, duration: float | None = None,
 
     t0 = time.perf_counter()
     rec(0, X)
+    left: dict[str, Any] | None = None
     for k in range(1, n + 1):
-        X = integ.advance(X)
+        try:
+            X = integ.advance(X)
+        except LeftDomainError as exc:  # an outcome of the law, not an error of the run: stop and report it
+            left = {"t_s": (k - 1) * dt + exc.t, "function": exc.function, "value": exc.value}
+            if (k - 1) % every:
+                rec(k - 1, X)  # the last state inside D(L)
+            break
         if k % every == 0 or k == n:
             rec(k, X)
             if progress is not None:
                 progress(k * dt)
     return SwarmRun(sc, p, np.array(ts), np.array(Xs), np.array(Us), np.array(Ls), np.array(Lds), np.array(Ms),
                     np.array(Ds), time.perf_counter() - t0, integ.steps, integ.rejected, integ.min_h,
-                    first[0] if first else None)
+                    first[0] if first else None, left)
 
 
 def write_json(run: SwarmRun, path: Path) -> None:

@@ -28,11 +28,24 @@ The seed's inconsistencies, resolved (REFERENCE §B):
   l2, l3 (links): ℓ0 → l1, b0 → b1, ℓ1 → l2, ℓ2 → l3.
 * (4) and Remark 2 say ‖d_i − d_j‖ < M_ij², but R_ij = ½(M_ij² − ‖d_i − d_j‖²) > 0 means
   ‖d_i − d_j‖ < M_ij: the latter is used.
-* Several printed terms carry F_i where F_0 (or F_j) is meant (f_03, f_05, f_07: φ_1u0j F_i), the
-  LS terms carry ψ where L has ζ, f_02 carries (x_0 − x_j) where (y_0 − y_j) is meant, and the
-  bracket multiplying a follower's ghost-target error in the leader's f_03/f_04 lacks the σ_i/Q_i
-  that F_i also multiplies in (14). The terms here are the derivatives of (14), not the printed
-  lines; the tests show each printed line that differs, and by how much.
+* The printed f/g list differs from the derivatives of (14) in four places. ``law: gradient`` (the
+  default) uses the derivatives; ``law: printed`` uses every term exactly as printed, which are:
+
+  1. f_02 carries (x_0 − x_j) and (x_i − x_0) in its R terms where (y_0 − y_j), (y_i − y_0) are meant;
+  2. the bracket multiplying a follower's ghost-target error in the leader's f_03/f_04 is
+     [1 + A_i], without the σ_i/Q_i that F_i also multiplies in (14);
+  3. the leader's f_03, f_04, f_05 and f_07 weight its own inter-robot terms φ_mu0j/MO² by "F_i"
+     where F_0 is meant (f_06, f_08 have F_0); i is unbound in those lines, the only index in
+     scope is the sum's j, so ``printed`` reads it as F_j;
+  4. every ghost-wall term (f_i3 … f_i8, leader and followers) is weighted by ψ where L has ζ
+     (ψ = 0.01 against ζ = 1.2 in the Tables: walls 120 times weaker), and its bracket
+     (1 − Δa q1)(x − c) − Δb q1 (y − d) moves the closest point along the wall even where that
+     point is a wall's end (the derivative of the clamped foot is zero there; inside the segment
+     both agree).
+
+  ``slips`` (scenario key ``printed_slips``) keeps a subset of the four, to tell which one matters.
+  Under ``printed`` the controllers are no longer −∇L·(…): L̇ ≤ 0 need not hold, and ``lab sim``
+  measures L̇ from the exact gradient whatever the law. The tests show each printed line.
 * Scenario 1's Table 2 has M_03 = 4.5 m while the initial distance of A_0 and A_3 is 5 m (R_03 < 0:
   the start is outside D(L)); M_30 = 5.5 m and the arrowhead's symmetry (M_01 = 5.5 m) say M_03 =
   5.5 m: the scenario file uses that.
@@ -84,6 +97,8 @@ class SwarmParams:
     sigma: float = 0.1
     delta: np.ndarray = field(default_factory=lambda: np.full(4, 15.0))
     target_radius: float = 0.1
+    law: str = "gradient"  # "gradient": the derivatives of (14); "printed": the f/g terms as printed
+    slips: tuple[int, ...] = (1, 2, 3, 4)  # under "printed", which of the four printed slips apply
 
     @property
     def n(self) -> int:
@@ -276,14 +291,24 @@ def domain_margins(t: Terms) -> dict[str, float]:
 
 
 # --- the f and g terms of (15), derived from (14) ---------------------------------------------------
+LAWS = ("gradient", "printed")
+
+
 @dataclass
 class Partials:
     f: np.ndarray  # (N, 8) f_i1 … f_i8
     g: np.ndarray  # (N, 7) g_i1 … g_i7
     terms: Terms
+    law: str = "gradient"
 
 
-def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None) -> Partials:
+def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None, law: str | None = None) -> Partials:
+    """The f and g terms of (15) under ``law`` (default ``p.law``; see the module docstring)."""
+    law = law or p.law
+    if law not in LAWS:
+        raise ValueError(f"law {law!r}: expected one of {LAWS}")
+    printed = law == "printed"
+    slip = {k: printed and k in p.slips for k in (1, 2, 3, 4)}
     N = len(X)
     t = t or terms(X, p)
     d = X[:, :2]
@@ -295,6 +320,8 @@ def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None) -> Partials:
     kR = np.where(off, p.psi / t.R ** 2, 0.0)
     wR = F[:, None] * kR + (F[:, None] * kR).T  # F_i ψ/R_ij² + F_j ψ/R_ji²
     f[:, 0:2] = (1.0 + B)[:, None] * err + (wR[:, :, None] * (d[:, None, :] - d[None, :, :])).sum(1)
+    if slip[1]:  # (1) f_02 with the x differences
+        f[0, 1] = (1.0 + B[0]) * err[0, 1] + (wR[0] * (d[0, 0] - d[:, 0])).sum()
     # f_i3 … f_i8: through the centres
     fc = np.zeros((N, 3, 2))
     a = p.alpha
@@ -306,13 +333,24 @@ def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None) -> Partials:
         o = p.obstacles
         fc -= F[:, None, None] * ((p.gamma / t.FO ** 2)[..., None] * (C[:, :, None, :] - o[None, None, :, :2])).sum(2)
     # ghost walls: ∂LS/∂c = c − closest point (the closest point's own motion is along the wall, ⊥)
-    fc -= F[:, None, None] * ((p.zeta / t.LS ** 2)[..., None] * (C[:, :, None, :] - t.closest)).sum(2)
+    e_wall = C[:, :, None, :] - t.closest  # (N, m, k, 2)
+    if slip[4]:  # (4) ψ for ζ, and the foot moved along the wall even at its ends
+        a1, b1, a2, b2 = (p.walls[..., j] for j in range(4))  # (N, k)
+        dw = np.stack([a2 - a1, b2 - b1], axis=-1)  # (N, k, 2)
+        qw = dw / (dw ** 2).sum(-1, keepdims=True)
+        e_wall = e_wall - qw[:, None] * (e_wall * dw[:, None]).sum(-1, keepdims=True)
+    fc -= F[:, None, None] * (((p.psi if slip[4] else p.zeta) / t.LS ** 2)[..., None] * e_wall).sum(2)
     kMO = np.where(off[:, :, None, None], p.phi / t.MO ** 2, 0.0)  # (i, j, m, u)
     wMO = F[:, None, None, None] * kMO + np.transpose(F[:, None, None, None] * kMO, (1, 0, 3, 2))
     dc = C[:, None, :, None, :] - C[None, :, None, :, :]
     fc -= (wMO[..., None] * dc).sum((1, 3))
+    if slip[3] and N > 1:  # (3) the leader's own φ/MO² weighted by F_j in f_03, f_04, f_05, f_07
+        wrong = ((F[:, None, None] - F[0]) * kMO[0])[..., None] * dc[0]  # (j, m, u, 2)
+        extra = wrong.sum((0, 2))  # (m, 2)
+        for m, c in ((0, 0), (0, 1), (1, 0), (2, 0)):
+            fc[0, m, c] -= extra[m, c]
     # the followers' ghost targets move with the leader's platform centre
-    fc[0, 0] -= ((1.0 + B[1:])[:, None] * err[1:]).sum(0)
+    fc[0, 0] -= ((1.0 + (t.A if slip[2] else B)[1:])[:, None] * err[1:]).sum(0)  # (2) printed: no σ_i/Q_i
     f[:, 2:] = fc.reshape(N, 6)
     # g_i1 … g_i3: direct angle dependence (F's ρ terms, Q, S)
     g = np.zeros((N, 7))
@@ -326,12 +364,14 @@ def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None) -> Partials:
     g[:, 2] -= F * (p.xi[0] / t.S[:, 0] ** 2 - p.xi[1] / t.S[:, 1] ** 2) * np.sign(th3)
     # g_i4 … g_i7: ∂L/∂(velocity) / velocity
     g[:, 3:] = 1.0 + F[:, None] * p.beta[None, :] / t.U ** 2
-    return Partials(f, g, t)
+    return Partials(f, g, t, law)
 
 
 def gradient(X: np.ndarray, p: SwarmParams, pr: Partials | None = None) -> np.ndarray:
-    """(N, 9) total ∂L/∂X assembled from the partials by the chain rule through (2)."""
-    pr = pr or partials(X, p)
+    """(N, 9) total ∂L/∂X assembled from the partials by the chain rule through (2) — the exact
+    gradient whatever ``p.law`` (a ``printed`` ``pr`` is not used: its terms are not ∂L)."""
+    if pr is None or pr.law != "gradient":
+        pr = partials(X, p, pr.terms if pr is not None else None, law="gradient")
     N = len(X)
     f, g = pr.f, pr.g
     fc = f[:, 2:].reshape(N, 3, 2)
@@ -409,6 +449,15 @@ def margins_min(t: Terms) -> np.ndarray:
     return np.array(list(domain_margins(t).values()))
 
 
+class LeftDomainError(FloatingPointError):
+    """No step, however small, keeps the state in D(L): the law drives the swarm across a barrier
+    (a collision, a bound). ``function`` names the avoidance function that would be crossed."""
+
+    def __init__(self, t: float, function: str, value: float) -> None:
+        super().__init__(f"the state leaves D(L) at t = {t:.3f} s (+ the current step): {function} → {value:.3g}")
+        self.t, self.function, self.value = t, function, value
+
+
 @dataclass
 class Integrator:
     """RK4 on the closed loop with step control near the barriers.
@@ -428,7 +477,8 @@ class Integrator:
     min_h: float = math.inf
 
     def advance(self, X: np.ndarray, span: float | None = None) -> np.ndarray:
-        """Integrate over ``span`` (default one nominal step) in as many RK4 steps as needed."""
+        """Integrate over ``span`` (default one nominal step) in as many RK4 steps as needed;
+        :class:`LeftDomainError` if the step control cannot keep the state inside D(L)."""
         span = self.dt if span is None else span
         h = self.h or self.dt
         t = 0.0
@@ -444,7 +494,10 @@ class Integrator:
                 self.rejected += 1
                 h = step * 0.5
                 if h < 1e-9:
-                    raise FloatingPointError("step size underflow: the state cannot stay in D(L)")
+                    names = list(domain_margins(terms(X, self.p)))
+                    m1 = margins_min(terms(Xn, self.p)) if np.isfinite(Xn).all() else np.full(len(names), -np.inf)
+                    j = int(np.argmin(m1 / np.where(m0 > 0, m0, 1.0)))
+                    raise LeftDomainError(t, names[j], float(m1[j]))
                 continue
             X, m0, t = Xn, m1, t + step
             self.steps += 1

@@ -80,7 +80,8 @@ def state_of(rig: PkmRig) -> PkmState:
     ball = rig.ball_camera()
     t = max(rig.t, 1e-9)
     misses = sum(1 for r in rig.records if r.outcome != "hit")
-    return PkmState(t=rig.t, mode="limit" if rig.guarded else rig.mode, q=[float(x) for x in rig.plant.q],
+    mode = "limit" if rig.guarded else "braked" if rig.braked else rig.mode
+    return PkmState(t=rig.t, mode=mode, q=[float(x) for x in rig.plant.q],
                     dq=[float(x) for x in rig.plant.dq], ee=[float(x) for x in p], ee_velocity=[float(x) for x in v],
                     ball=[float(x) for x in ball] if ball is not None else None,
                     error=[float(x) for x in rig.error], condition=rig.condition(), served=rig.served, hits=rig.hits,
@@ -90,7 +91,7 @@ def state_of(rig: PkmRig) -> PkmState:
 class PkmService:
     def __init__(self, node: ServiceNode, rig: PkmRig | None = None) -> None:
         self.node = node
-        self.rig = rig or PkmRig()
+        self.rig = rig or PkmRig(brake_when_idle=True)
         fleet = node.fleet
         self.cmds = node.subscriber(keys.rig_cmd(fleet, "pkm"), PkmCommand, mode="queue", order="dedupe", name="cmd")
         self.ack = node.publisher(keys.rig_ack(fleet, "pkm"), Ack)

@@ -147,6 +147,10 @@ class Launcher:
         return self.v0 + self.S_inv @ np.asarray(d_apex, float)
 
 
+BRAKE_AFTER = 1.0  # [s] idle this long (and settled) before the service's rig brakes
+BRAKE_BELOW = 0.01  # [rad/s] settled: every joint slower than this
+
+
 @dataclass
 class PkmRig:
     plant_params: PkmParams = field(default_factory=lambda: PkmParams().scaled(1.05))  # the real robot
@@ -155,6 +159,7 @@ class PkmRig:
     camera_noise: float = 3.0
     estimator: str = "kalman"  # kalman | linear (the seed's eq. 74)
     geometry: Geometry | None = None  # the robot as built (calibration errors); None: as drawn
+    brake_when_idle: bool = False  # the service's rig: idle, no ball, settled -> brakes on, loops off
 
     def __post_init__(self) -> None:
         self.plant = PkmPlant(self.plant_params, geometry=None if self.geometry is None else self.geometry.g)
@@ -203,6 +208,8 @@ class PkmRig:
         self.qd = self.q_meas.copy()
         self.dqd = np.zeros(3)
         self.ddqd = np.zeros(3)
+        self.braked = False
+        self.idle_since = 0.0
 
     @property
     def seg(self) -> Segment:
@@ -214,6 +221,7 @@ class PkmRig:
     def set_mode(self, mode: str, target: np.ndarray | None = None, dp_hit: np.ndarray | None = None) -> None:
         assert mode in ("idle", "home", "track", "hit", "stopped")
         self.mode = mode
+        self.idle_since = self.t
         if target is not None:
             self.target = np.asarray(target, float).copy()
         if dp_hit is not None:
@@ -257,8 +265,41 @@ class PkmRig:
     def _encoders(self) -> np.ndarray:
         return np.round(self.plant.q / ENCODER_RES) * ENCODER_RES
 
+    def _may_brake(self) -> bool:
+        """Nothing asked: idle, no ball in play or queued, no ball in the frames still in the pipeline."""
+        return (self.brake_when_idle and self.mode == "idle" and self.ball.mode == "off" and self.serve_queue == 0
+                and all(f.det is None for f in self.pending) and self.hit_plan is None)
+
+    def _brake(self) -> None:
+        """Brakes on: the joints stop where they are (the servo's quantization chatter, ~1e-3
+        rad/s, with them); the joint loop, camera and visual loop rest until something is asked."""
+        self.braked = True
+        self.pending.clear()  # frames of an empty scene
+        self.plant.x[3:] = 0.0
+        self.tau = np.zeros(3)
+        self.dq_meas = np.zeros(3)
+
+    def _release(self) -> None:
+        self.braked = False
+        self.q_meas = self.q_prev = self._encoders()
+        self.qd, self.dqd, self.ddqd = self.q_meas.copy(), np.zeros(3), np.zeros(3)
+        p, _v = self.plant.ee()
+        self.planner.reset(p, self.t)
+        self.next_frame = self.t
+        self.idle_since = self.t
+
     def step(self, n: int) -> None:
         """``n`` joint periods; the camera and the visual loop fire on their own 120 Hz clock."""
+        if self.braked:
+            if self._may_brake():
+                self.t += n * JOINT_DT
+                return
+            self._release()
+        elif (self._may_brake() and self.t - self.idle_since >= BRAKE_AFTER
+              and float(np.abs(self.plant.dq).max()) < BRAKE_BELOW):
+            self._brake()
+            self.t += n * JOINT_DT
+            return
         for _ in range(n):
             if self.t >= self.next_frame - 1e-9:
                 self._frame()

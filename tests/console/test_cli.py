@@ -95,6 +95,8 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["sim", "/nonexistent.yaml"], "/nonexistent.yaml"),
         # an option that does not apply to what it is given with is an error, never ignored
         (["sim", "scenarios/manip_x_5.yaml", "--seed", "3"], "--seed: does not apply to the manipulator scenario"),
+        (["sim", "scenarios/kinematic_2.yaml", "--law", "printed"], "--law: does not apply to the fleet scenario"),
+        (["sim", "scenarios/manip_x_5.yaml", "--law", "sketched"], "--law 'sketched': must be gradient or printed"),
         (["sim", "scenarios/manip_x_5.yaml", "--camera", "ideal"], "a manipulator swarm has no camera"),
         (["heli", "start", "--torque", "0.2"], "--torque: does not apply to 'start' (it is for: gust)"),
         (["heli", "adapt", "--elevation", "0.1"], "--elevation: does not apply to 'adapt'"),

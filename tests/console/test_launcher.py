@@ -123,3 +123,32 @@ def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:
         for pid in pids:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(pid, signal.SIGKILL)
+
+
+def test_a_missing_calibration_is_computed_before_the_services_and_the_lab_clock_start(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No calibration cached: ``lab up`` calibrates first (in its own process), then recomputes
+    the fleet's variables, so the lab clock's epoch is after the calibration; with one cached it
+    does nothing. (The calibration itself is stubbed here: only the order is under test.)"""
+    import services.localizer.calibration as cal
+
+    calls: list[float] = []
+
+    def fake(path: Path, *a: object, **kw: object) -> None:
+        calls.append(time.time())
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text("{}")
+
+    monkeypatch.setattr(cal, "load_or_calibrate", fake)
+    fleet = Fleet(_opts(tmp_path, extra_env={"LAB_CALIBRATION_DIR": str(tmp_path / "cal"), "LAB_CAMERA": "rendered"}),
+                  out=lambda s: None)
+    fleet._vars = fleet.variables()
+    specs = fleet.specs()
+    assert fleet._ensure_calibration(specs) and len(calls) == 1
+    assert cal.calibration_path(fleet._vars).is_file()
+    assert float(fleet.variables()["LAB_EPOCH"]) >= calls[0]  # what start() recomputes after it
+    assert not fleet._ensure_calibration(specs) and len(calls) == 1  # cached: nothing to do
+    ideal = Fleet(_opts(tmp_path, extra_env={"LAB_CALIBRATION_DIR": str(tmp_path / "none"), "LAB_CAMERA": "ideal"}),
+                  out=lambda s: None)
+    ideal._vars = ideal.variables()
+    assert not ideal._ensure_calibration(ideal.specs()) and len(calls) == 1

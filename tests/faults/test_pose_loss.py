@@ -45,9 +45,11 @@ def test_formation_converges_under_pose_loss(tmp_path: Path, name: str, rule: di
 
 
 def test_a_one_second_blackout_stops_every_robot_then_they_resume(tmp_path: Path) -> None:
-    start = 14.0  # [s lab] the fleet's clock starts at launch; the task is sent ~3-6 s later
+    # [s lab] the fleet's clock starts at launch; the task is sent once every service is live and the
+    # camera sees every robot: 3-6 s on an idle 2-core machine, up to ~11 s on a slow one (CI: 10.7)
+    start = 18.0
     run = chaos(tmp_path, {"rules": [{"key": POSES, "receiver": "robot_agent.*", "loss": "100%",
-                                      "window_s": [start, start + 1.0]}]}, duration=18.0)
+                                      "window_s": [start, start + 1.0]}]}, duration=22.0)
     assert run.result.code == 0, run.output[-3000:]
     assert run.result.t_task < start - 4.0, "the task must be running before the blackout"
     figures = {}

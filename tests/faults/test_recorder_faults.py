@@ -45,8 +45,11 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
         killed.append(ctx.console.clock.now())
         ctx.fleet.kill("recorder", signal.SIGKILL)
 
+    live: list[float] = []
+
     def restart(ctx: LiveContext) -> None:
-        ctx.fleet.restart("recorder")
+        ctx.fleet.restart("recorder")  # returns once the new recorder's liveliness token is seen
+        live.append(ctx.console.clock.now())
 
     actions = []
     for at in KILLS:
@@ -67,20 +70,28 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
         assert torn == [], torn[:5]
         gaps = con.execute("SELECT start, \"end\", reason FROM gaps WHERE run = ? ORDER BY start",
                            (run.run.run,)).fetchall()
-        frames = [t for (t,) in con.execute("SELECT capture_time FROM pose_frames WHERE run = ? ORDER BY capture_time",
-                                            (run.run.run,))]
+        rows = con.execute("SELECT frame, capture_time FROM pose_frames WHERE run = ? ORDER BY capture_time",
+                           (run.run.run,)).fetchall()
     finally:
         con.close()
-    assert len(gaps) == len(KILLS), gaps
-    for (start, end, reason), t_kill in zip(gaps, killed, strict=True):
+    frames = [t for _, t in rows]
+    assert len(gaps) == len(KILLS) == len(live), (gaps, killed, live)
+    for (start, end, reason), t_kill, t_live in zip(gaps, killed, live, strict=True):
         assert start <= t_kill + 0.3 and end >= t_kill + DOWN_S - 0.05, (start, end, t_kill)  # covers the outage
-        assert end - start < DOWN_S + 3.0, (start, end)  # and not much more (restart takes ~1-2 s)
+        # and ends with the new recorder's first message: a frame period (40 ms) after it went live,
+        # plus the launcher's poll of the token (0.1 s) and 0.25 s of a loaded machine's scheduling
+        assert end <= t_live + 0.04 + 0.1 + 0.25, (start, end, t_live)
         assert "not running" in reason
         assert not [t for t in frames if start < t < end], (start, end)
-    # what it missed is what fell in the gaps: 25 frames a second, a frame either side at most
-    in_gaps = sum((end - start) * 25.0 for start, end, _ in gaps)
+    # what it missed is what fell in the gaps, whatever the camera's rate: the frame numbers
+    # skipped across each gap add up to the frames lost, and nowhere else is a number skipped
+    in_gaps = 0
+    for start, end, _ in gaps:
+        before = max(f for f, t in rows if t <= start)
+        after = min(f for f, t in rows if t >= end)
+        in_gaps += after - before - 1
     lost = run.summary["frames_lost"]
-    assert abs(lost - in_gaps) <= 2 * len(gaps), (lost, in_gaps, gaps)
+    assert lost == in_gaps, (lost, in_gaps, gaps)
     report("recorder_kill_restart", {"kills": len(KILLS), "gaps_s": [round(e - s, 3) for s, e, _ in gaps],
-                                     "frames_lost": lost, "frames_in_gaps_at_25hz": in_gaps,
+                                     "frames_lost": lost, "frames_skipped_across_gaps": in_gaps,
                                      "frames_recorded": run.summary["frames_recorded"], "torn_rows": len(torn)})

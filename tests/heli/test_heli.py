@@ -299,3 +299,29 @@ def test_singular_cases_fall_back_safely() -> None:
     u1, u2 = ctrl(np.array([0.0, np.deg2rad(89.0), 0.0, 0.0, 0.0, 0.0]), np.zeros(8), np.zeros(2))
     assert np.isfinite([u1, u2]).all() and u2 < 0
     assert ctrl.singular == 2
+
+
+def test_a_stopped_rig_at_rest_skips_its_steps_exactly_and_starts_bumplessly() -> None:
+    """Motors off on the stops, the plant's step is a fixed point: the rig then only advances
+    time (the idle service costs nothing) and ends bit for bit where stepping would leave it;
+    ``start`` restarts the reference model from the encoders and it tracks a step as usual."""
+    fast, slow = HeliRig(), HeliRig()
+    fast.running = slow.running = False
+    fast.step(20)
+    assert fast._resting()
+    fast.step(5000)
+    slow.plant.step(0.0, 0.0)  # the stepping it skipped: the same state
+    for _ in range(5019):
+        slow.plant.step(0.0, 0.0)
+    assert np.array_equal(fast.plant.state, slow.plant.state)
+    assert fast.plant.t == pytest.approx(5.02, abs=1e-9)
+    fast.plant.gust = 0.05  # a torque it did not come to rest under: it steps again (and turns)
+    assert not fast._resting()
+    fast.step(100)
+    assert fast.plant.state[5] != 0.0
+    fast.plant.gust = 0.0
+    fast.start()
+    assert fast.running and fast.model.output[0] == pytest.approx(fast.plant.encoders()[0])
+    fast.set_reference(HeliReference(kind="setpoint", elevation=0.1, travel=0.0))
+    fast.step(8000)
+    assert abs(fast.plant.encoders()[0] - 0.1) < 0.01

@@ -136,6 +136,44 @@ def test_printed_terms_where_the_seed_is_right_and_where_it_is_not() -> None:
     assert abs(missing) > 1e-6 * abs(fc)
 
 
+def test_law_printed_is_the_papers_f_and_g_list_term_for_term() -> None:
+    """``law: printed`` against literal transcriptions of the leader's f_02 and f_03 (every printed
+    slip in them: x for y, "F_i" read as F_j, ψ for ζ on the walls with the foot moved along the
+    wall, no σ_i/Q_i on the ghost bracket); the followers' f_i1, f_i2 and every g as the gradient's;
+    ``gradient()`` stays the exact ∂L whatever the law."""
+    from dataclasses import replace
+
+    sc = S2
+    p = replace(sc.params_(), law="printed")
+    X = _state(sc, 7, 0.3)
+    pp, pg = partials(X, p), partials(X, p, law="gradient")
+    t = pp.terms
+    N = len(X)
+    x, y = X[:, 0], X[:, 1]
+    F, A, R, C = t.F, t.A, t.R, t.C
+    f02 = (1 + A[0]) * (y[0] - t.P[0, 1]) + F[0] * sum(p.psi / R[0, j] ** 2 * (x[0] - x[j]) for j in range(1, N)) \
+        - sum(F[i] * p.psi / R[i, 0] ** 2 * (x[i] - x[0]) for i in range(1, N))
+    assert pp.f[0, 1] == pytest.approx(f02, rel=1e-12)
+    a = p.alpha
+    x01, y01 = C[0, 0]
+    f03 = -F[0] * (a[0] / t.W[0, 0] ** 2 - a[2] / t.W[0, 2] ** 2
+                   + sum(p.gamma / t.FO[0, 0, l] ** 2 * (x01 - p.obstacles[l, 0]) for l in range(len(p.obstacles))))
+    f03 -= sum((p.phi * F[j] / t.MO[0, j, 0, u] ** 2 + p.phi * F[j] / t.MO[j, 0, u, 0] ** 2) * (x01 - C[j, u, 0])
+               for j in range(1, N) for u in range(3))
+    for k in range(3):
+        a1, b1, a2, b2 = p.walls[0, k]
+        q1 = (a2 - a1) / ((a2 - a1) ** 2 + (b2 - b1) ** 2)
+        c, d = t.closest[0, 0, k]
+        f03 -= p.psi * F[0] / t.LS[0, 0, k] ** 2 * ((1 - (a2 - a1) * q1) * (x01 - c) - (b2 - b1) * q1 * (y01 - d))
+    f03 -= sum((1 + A[i]) * (x[i] - (x01 - p.k[i, 0])) for i in range(1, N))
+    assert pp.f[0, 2] == pytest.approx(f03, rel=1e-12)
+    assert pp.f[0, 2] != pytest.approx(pg.f[0, 2], rel=1e-6)
+    assert np.array_equal(pp.f[1:, :2], pg.f[1:, :2]) and np.array_equal(pp.g, pg.g)
+    assert np.array_equal(gradient(X, p, pp), gradient(X, p, pg))
+    with pytest.raises(ValueError, match="law"):
+        partials(X, p, law="sketched")
+
+
 def test_scenario_files_and_their_errors() -> None:
     assert len(S1.robots) == 4 and len(S2.robots) == 5
     p = S1.params_()

@@ -132,3 +132,29 @@ def test_console_commands_on_the_rig() -> None:
     _p0, v0 = rig.ee()
     assert np.linalg.norm(v0) < 1e-3  # stopped: it holds still
     assert command(rig, PkmCommand(cmd_id=7, action="home"))[0] and rig.mode == "home"
+
+
+def test_the_services_idle_rig_brakes_and_costs_nothing_until_asked() -> None:
+    """Idle, no ball: after BRAKE_AFTER settled the service's rig brakes (joints held, loops off);
+    any command that needs motion releases it, and it serves and hits as an unbraked rig does."""
+    from services.pkm.rig import BRAKE_AFTER
+
+    rig = PkmRig(brake_when_idle=True)
+    per_tick = round(1.0 / (50 * JOINT_DT))
+    while not rig.braked:
+        rig.step(per_tick)
+        assert rig.t < BRAKE_AFTER + 1.0, "settled at home, it must brake"
+    assert rig.t >= BRAKE_AFTER and not rig.plant.dq.any()
+    q, ticks, frames = rig.plant.q.copy(), rig.ticks, rig.frames
+    rig.step(round(5.0 / JOINT_DT))
+    assert np.array_equal(rig.plant.q, q) and (rig.ticks, rig.frames) == (ticks, frames)  # nothing ran
+    assert state_of(rig).mode == "braked"
+    assert command(rig, PkmCommand(cmd_id=1, action="hit", velocity=[0.0, 0.0, -2.0]))[0]
+    assert command(rig, PkmCommand(cmd_id=2, action="serve", params={"count": 1}))[0]
+    rig.step(per_tick)
+    assert not rig.braked and rig.ticks > ticks
+    while not rig.records:
+        rig.step(per_tick)
+        assert rig.t < 20.0
+    assert rig.records[-1].outcome == "hit"
+    assert not PkmRig().braked  # offline rigs never brake by themselves
