@@ -72,14 +72,16 @@ class HeliRig:
         self.model.reset(float(enc[0]), float(enc[2]))
         self.rates.update(enc)
 
-    def set_adapt(self, method: str, p0: np.ndarray | None = None) -> None:
-        """off | de | integral | integral_dist (integral with disturbance terms)."""
+    def set_adapt(self, method: str, p0: np.ndarray | None = None, omega_f: float | None = None) -> None:
+        """off | de | integral | integral_dist (integral with disturbance terms); ``omega_f`` the
+        DE method's filter bandwidth (None: the identifier's default)."""
         if method not in ("off", "de", "integral", "integral_dist"):
             raise ValueError(f"adapt {method!r}")
         self.adapt = method
         start = self.ctrl.p if p0 is None else p0
+        kw = {} if omega_f is None else {"omega_f": omega_f}
         self.ident = None if method == "off" else Identifier(start, "de" if method == "de" else "integral",
-                                                             extended=method == "integral_dist", dt=self.dt)
+                                                             extended=method == "integral_dist", dt=self.dt, **kw)
 
     def set_reference(self, ref: HeliReference, t: float | None = None) -> None:
         self.reference = ref

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.messages import HeliReference
-from services.heli.ident import Identifier
 from services.heli.model import HeliPlant
 from services.heli.rig import HeliRig
 
@@ -50,10 +49,8 @@ def run(adapt: str, guess: np.ndarray | None, reference: str, T: float = 60.0, o
     the differential-equation method's filter bandwidth (None: its default)."""
     if reference not in REFERENCES:
         raise ValueError(f"reference {reference!r}: one of {', '.join(REFERENCES)}")
-    rig = HeliRig(HeliPlant(**plant), p_guess=guess, adapt=adapt)
-    if omega_f is not None and rig.ident is not None:
-        rig.ident = Identifier(rig.ctrl.p, rig.ident.method, extended=adapt == "integral_dist", dt=rig.dt,
-                               omega_f=omega_f)
+    rig = HeliRig(HeliPlant(**plant), p_guess=guess)
+    rig.set_adapt(adapt, omega_f=omega_f)
     rig.set_reference({"step": STEP, "sine": SINE, "ramp": HOVER}[reference])
     n, ramp_at = round(T / rig.dt), round(RAMP_AFTER / rig.dt)
     errs, sat = [], 0

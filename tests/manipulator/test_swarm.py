@@ -201,13 +201,14 @@ def test_scenario_files_and_their_errors() -> None:
 def test_lock_step_agents_reproduce_the_centralised_integration_exactly() -> None:
     """Four SwarmMembers, each keeping only its own row and taking the others' from their
     messages (delivered in a shuffled order, with duplicates and stale copies), reproduce the
-    whole-swarm RK4 of ``lab sim`` bit for bit over 10 s — step control at the barriers included."""
+    whole-swarm RK4 of ``lab sim`` bit for bit over 3 s — step control at the barriers included
+    (every one of the 6 rejected steps of Scenario 1's first 10 s falls in its first second)."""
     from services.manipulator.sim import run_swarm
 
     sc = S1
     rng = np.random.default_rng(3)
     members = [SwarmMember(sc, r.id) for r in sc.robots]
-    for _ in range(round(10.0 / sc.dt)):
+    for _ in range(round(3.0 / sc.dt)):
         mail = [(m, o.robot, *o.message()[:2]) for m in members for o in members if o is not m]
         mail += [(m, o.robot, *o.previous[:2]) for m in members for o in members
                  if o is not m and o.previous is not None]  # the republished previous step: stale, ignored
@@ -218,7 +219,8 @@ def test_lock_step_agents_reproduce_the_centralised_integration_exactly() -> Non
         for m in members:
             m.advance()
     D = np.array([m.X[m.i] for m in members])
-    run = run_swarm(sc, 10.0)
+    assert all(m.integ.rejected == 6 for m in members)  # the barriers' step control was exercised
+    run = run_swarm(sc, 3.0)
     assert np.array_equal(D, run.X[-1]), np.abs(D - run.X[-1]).max()
     # every member's view of the whole swarm is the same, and so is its L
     assert all(np.array_equal(m.X, members[0].X) for m in members)
