@@ -73,6 +73,7 @@ services:
       LAB_ZENOH_USER: recorder
       LAB_ZENOH_PASSWORD: ${LAB_PW_RECORDER:-recorder-lab-secret}
       LAB_DB: ${LAB_DB:-}
+      LAB_NICE: ${LAB_NICE_RECORDER:-5}  # behind the camera and the robots (it batches: nothing lost)
     depends_on: [router]
 
   heli:
@@ -82,6 +83,7 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: rig
       LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
+      LAB_NICE: ${LAB_NICE_RIGS:-10}  # the rigs yield to the camera and the robots on a full machine
     depends_on: [router]
 
   pkm:
@@ -91,4 +93,5 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: rig
       LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
+      LAB_NICE: ${LAB_NICE_RIGS:-10}
     depends_on: [router]

@@ -15,7 +15,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, TypeVar
 
 from protocol import keys
@@ -29,6 +29,7 @@ from protocol.bus import (
     open_session,
 )
 from protocol.clock import LabClock, RateLoop, RateMeter, clock_from_env
+from protocol.errors import ConfigError
 from protocol.faults import FaultSpec, faults_from_env
 from protocol.messages import Event, LoopStats, Message, ServiceStats
 from protocol.procstats import cpu_percent, rss_mb
@@ -37,6 +38,29 @@ __all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger("mechalab.node")
+
+
+_NICED = False
+
+
+def apply_priority(env: Mapping[str, str] | None = None) -> int:
+    """Lower this process's CPU priority by ``$LAB_NICE`` (0-19), once: on a full 2-core machine
+    the camera and the robots' loops go before the rigs and the recorder (compose.yaml sets it per
+    service; the same variable works in a container, where raising niceness needs no privilege).
+    Returns the niceness now."""
+    global _NICED
+    env = os.environ if env is None else env
+    raw = env.get("LAB_NICE", "").strip()
+    if raw and not _NICED:
+        try:
+            n = int(raw)
+        except ValueError:
+            raise ConfigError(f"LAB_NICE={raw!r}: an integer 0-19") from None
+        if not 0 <= n <= 19:
+            raise ConfigError(f"LAB_NICE={n}: must be in [0, 19]")
+        os.nice(n)
+        _NICED = True
+    return os.nice(0)
 
 
 def setup_logging(service: str, level: str | None = None) -> None:
@@ -84,6 +108,7 @@ class ServiceNode:
         stop_event: threading.Event | None = None,
         announce: bool = True,
     ) -> None:
+        apply_priority()
         self.stop_event = stop_event or threading.Event()
         if handle_signals:  # before the liveliness token: once live, a SIGTERM must stop us cleanly
             self.install_signal_handlers()

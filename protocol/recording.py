@@ -55,6 +55,9 @@ class RecordingSettings:
         return self.directory / self.run_id / f"{chunk(service, 'service')}.rrd"
 
 
+SAVE_FLUSH_S = 1.0  # [s] how long a saving recording batches its rows into one chunk per entity
+
+
 def start_recording(
     service: str, settings: RecordingSettings | None = None, blueprint: Any = None
 ) -> rr.RecordingStream | None:
@@ -64,7 +67,15 @@ def start_recording(
         return None
     import rerun as rr
 
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=settings.run_id)
+    if settings.mode == "save":  # a file: batch for a second (5x fewer chunks than the 0.2 s default:
+        # a chunk's schema outweighs the few rows a service logs in 0.2 s — 230 kB/s became the figure in
+        # the README for four robots)
+        from datetime import timedelta
+
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=settings.run_id,
+                                 batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=SAVE_FLUSH_S)))
+    else:
+        rec = rr.RecordingStream(APPLICATION_ID, recording_id=settings.run_id)
     if settings.mode == "save":
         path = settings.path_for(service)
         path.parent.mkdir(parents=True, exist_ok=True)

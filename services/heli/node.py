@@ -39,6 +39,9 @@ def rerun_blueprint() -> Any:
     ))
 
 
+RERUN_EVERY = 5  # ticks per Rerun sample (10 Hz, as the robots'): Rerun's cost is the camera's on 2 cores
+
+
 class HeliService:
     def __init__(self, node: ServiceNode, rig: HeliRig | None = None) -> None:
         self.node = node
@@ -52,6 +55,8 @@ class HeliService:
         self.state = node.publisher(keys.rig_state(fleet, "heli"), HeliState, express=False)
         self.rec = start_recording("heli", blueprint=rerun_blueprint())
         self.executed = 0
+        self.ticks = 0
+        self.logged_rest = False  # the resting state is in the recording already
         node.add_stats_hook(lambda: {"cmd.executed": self.executed, "ctrl.singular": self.rig.ctrl.singular})
 
     def command(self, c: HeliCommand) -> tuple[bool, str]:
@@ -91,8 +96,11 @@ class HeliService:
                        reference=[float(y) for y in rig.model.output], error=[float(e) for e in rig.errors],
                        params=[float(p) for p in rig.ctrl.p])
         self.state.put(st)
-        if self.rec is not None:
+        self.ticks += 1
+        resting = rig._resting()
+        if self.rec is not None and self.ticks % RERUN_EVERY == 0 and not (resting and self.logged_rest):
             self._log(st)
+            self.logged_rest = resting
         return st
 
     def _mode(self) -> str:

@@ -11,7 +11,8 @@ pixels (poses = truth), for tests of everything else.
 
 Stats: achieved frame rate and jitter, processing time (median and p99 over the last 250
 frames), latency capture -> publish, detections and misses.  Rerun: the camera frame
-(downsampled 2x, every 5th frame) with the detections drawn, and the poses in the world view.
+(downsampled 2x, every 5th frame, JPEG at quality 80: 22x smaller than the raw frame) with the
+detections drawn, and the poses in the world view.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import time
 from collections import deque
 from typing import Any
 
+import cv2
 import numpy as np
 
 from protocol import keys
@@ -43,6 +45,7 @@ __all__ = ["Localizer", "main"]
 log = logging.getLogger("mechalab.localizer")
 FRAME_HZ = 25.0
 RERUN_EVERY = 5  # frames
+JPEG_QUALITY = 80  # recorded camera frames: 15 kB against 328 kB raw (4 robots), the LEDs still sharp
 
 
 def bodies_at(truths: list[GroundTruth], t: float, max_age: float = 0.5) -> list[Body]:
@@ -145,7 +148,9 @@ class Localizer:
             rec.set_time(TIMELINE, duration=t)
             rec.set_time("frame", sequence=self.frame)
             if img is not None:
-                rec.log("camera/image", rr.Image(img[::2, ::2]))
+                ok, jpeg = cv2.imencode(".jpg", img[::2, ::2], [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+                if ok:
+                    rec.log("camera/image", rr.EncodedImage(contents=jpeg.tobytes(), media_type="image/jpeg"))
                 if found:
                     rec.log("camera/detections", rr.Points2D([(d.px[0] / 2, d.px[1] / 2) for d in found], radii=6.0,
                                                              labels=[str(d.robot) for d in found],

@@ -30,6 +30,7 @@ from services.pkm.rig import JOINT_DT, PkmRig
 
 log = logging.getLogger("mechalab.pkm")
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·JOINT_DT) = 40 joint periods
+RERUN_EVERY = 5  # ticks per Rerun sample of the rig state (10 Hz, as the robots')
 CAMERA_LOG_EVERY = 5  # log every 5th tick's camera frame to Rerun (10 Hz), JPEG, only with a ball in play
 
 
@@ -100,6 +101,7 @@ class PkmService:
         self.executed = 0
         self.reported = 0
         self.ticks = 0
+        self.logged_rest = False  # the braked state is in the recording already
         node.add_stats_hook(lambda: {"cmd.executed": self.executed, "pkm.frames": self.rig.frames,
                                      "pkm.guard": self.rig.guard, "pkm.hits": self.rig.hits})
         if self.rec is not None:
@@ -118,8 +120,10 @@ class PkmService:
         st = state_of(self.rig)
         self.state.put(st)
         self.ticks += 1
-        if self.rec is not None:
+        braked = self.rig.braked
+        if self.rec is not None and self.ticks % RERUN_EVERY == 0 and not (braked and self.logged_rest):
             self._log(st)
+            self.logged_rest = braked
         return st
 
     def _report_hits(self) -> None:

@@ -153,10 +153,9 @@ class RobotHost:
             node.info.update({"link": self.link_kind, "device": getattr(link, "device", f"cc2500 ch {rid}"),
                               "plant": "kinematic" if self.plant.kinematic else "dynamic"})
             node.add_stats_hook(lambda a=agent: self._agent_counters(a))
-            node.announce()  # live = subscribed to its commands
             self.agents.append(agent)
-        # the process node last: when it is live, every hosted robot is
-        self.host = ServiceNode("robots", host_instance, clock=self.clock, faults=self.faults, stop_event=self.stop)
+        self.host = ServiceNode("robots", host_instance, clock=self.clock, faults=self.faults, stop_event=self.stop,
+                                announce=False)
         self.host.info.update({"robots": ",".join(map(str, self.ids)), "link": self.link_kind})
         self.host.add_stats_hook(self._host_counters)
         self.truth = self.host.publisher(keys.truth(self.host.fleet, host_instance), GroundTruth, express=False)
@@ -169,6 +168,12 @@ class RobotHost:
         self.control_loop = self.host.rate_loop("control", CONTROL_HZ)
         for a in self.agents:  # each robot reports the shared loops too
             a.node._loops.extend([self.board_loop, self.control_loop])
+        # live = subscribed to its commands and ready to run them (host session, recording, loops
+        # built: 2-3 s on a loaded 2-core machine, which a console's retries would otherwise fall in);
+        # the process node last: when it is live, every hosted robot is
+        for a in self.agents:
+            a.node.announce()
+        self.host.announce()
 
     def _agent_counters(self, a: Agent) -> dict[str, int]:
         c = {f"link.{k}": v for k, v in a.link.counters().items()}

@@ -82,7 +82,8 @@ def test_every_variable_compose_uses_is_one_the_launcher_sets() -> None:
     assert "LAB_ZENOH_CONNECT" in used
     fleet = Fleet(LaunchOptions(port=1))
     set_by_launcher = set(fleet.variables())
-    optional = {"LAB_ZENOH_CONFIG", "LAB_FAULTS", "LAB_LOG"}  # passed through when the user sets them
+    optional = {"LAB_ZENOH_CONFIG", "LAB_FAULTS", "LAB_LOG",  # passed through when the user sets them
+                "LAB_NICE_RIGS", "LAB_NICE_RECORDER"}
     assert used - optional <= set_by_launcher, used - optional - set_by_launcher
 
 
@@ -144,3 +145,22 @@ def test_compose_identities_are_the_routers_and_the_acl_names_them() -> None:
     for subject in acl["subjects"]:
         assert set(subject["usernames"]) <= set(creds), subject
     assert "console" not in acl["subjects"][0]["usernames"] and "localizer" not in acl["subjects"][1]["usernames"]
+
+
+def test_the_camera_and_robots_go_before_the_rigs_and_the_recorder() -> None:
+    """Priorities as compose.yaml states them (LAB_NICE, applied by each service to itself), and
+    what a service does with the variable: lowers its own priority once, refuses a bad value."""
+    import subprocess
+
+    nice = {n: int(s.environment.get("LAB_NICE") or 0) for n, s in load_compose().items()}
+    assert nice["localizer"] == nice["robots"] == nice["router"] == 0
+    assert nice["heli"] == nice["pkm"] == 10 and nice["recorder"] == 5
+    code = ("from protocol.node import apply_priority as a; import os; b = os.nice(0); "
+            "print(a({'LAB_NICE': '7'}) - b, a({'LAB_NICE': '7'}) - b)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    assert out.stdout.split() == ["7", "7"]  # once per process, not cumulative
+    from protocol.node import apply_priority
+
+    for bad in ("x", "25"):
+        with pytest.raises(ConfigError, match="LAB_NICE"):
+            apply_priority({"LAB_NICE": bad})

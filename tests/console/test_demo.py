@@ -39,7 +39,9 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert {p.name for p in (run_dir / "report").glob("*.png")} >= {f"{name}.png" for name in FIGURES}
     rrds = sorted(run_dir.glob("*.rrd"))
     assert [p.name for p in rrds] == ["heli.rrd", "localizer.rrd", "pkm.rrd", "robots-1-4.rrd"]
-    for rrd in rrds:
+    seconds = summary["frames_published"] / 25.0  # of camera; every service ran at least that long
+    for rrd in rrds:  # recordings a person can keep: ≤ 200 kB per second (camera frames as JPEG)
+        assert rrd.stat().st_size <= 200e3 * seconds, (rrd.name, rrd.stat().st_size / seconds)
         reader = RrdReader(rrd)
         assert [r.recording_id for r in reader.recordings()] == [run_dir.name], rrd
         assert reader.blueprints(), f"{rrd.name} has no blueprint"
