@@ -4,6 +4,7 @@ services reconnect by themselves)."""
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -60,10 +61,16 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
     assert run.result.task is not None and run.result.task.ok, out[-3000:]
     assert run.result.crashed == {}, run.result.crashed
     s = run.summary
-    for r in (1, 2):  # the others kept formation: never stopped, small errors
+    # the others kept formation: never stopped, small errors. Bound on the worst excursion: what
+    # the reference travels within the stale limit (0.147 m/s x 0.18 s = 26 mm) plus 5 mm of steady
+    # error — a robot that never went STALE lags no further on a machine that delays its loops (a
+    # killed and restarted process next to them: 20-25 mm measured on a loaded 2-core VM, RMS 6 mm)
+    v_ref = 2 * math.pi * 0.7 / 30.0  # faults_3_circle: radius 0.7 m, period 30 s
+    for r in (1, 2):
         assert run.entered(r, "STALE", after=marks["kill"]) is None, run.transitions()
         m = s["robots"][str(r)]
-        assert m["max_position_error_m"] < 0.02 and m["converged"], m
+        assert m["max_position_error_m"] < v_ref * 0.18 + 0.005 and m["converged"], m
+        assert m["rms_position_error_m"] < 0.01, m
     assert marks["seen_gone_s"] < 2.5, marks  # the Zenoh lease (1 s) and the router's notice
     e3 = run.run.robots[3]
     e_pos, _ = e3.errors()
