@@ -35,7 +35,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from protocol.scenario import read_yaml, validate_mapping
-from services.manipulator.swarm import SwarmParams, ghost_walls
+from services.manipulator.swarm import SLIPS, SwarmParams, ghost_walls
 
 Pos = Annotated[float, Field(gt=0.0)]
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
@@ -155,7 +155,7 @@ class ManipulatorScenario(_Strict):
             phi_max=self.limits.phi_max, w2_max=self.limits.w2_max, w3_max=self.limits.w3_max,
             alpha=np.full(8, t.alpha), gamma=t.gamma, zeta=t.zeta, xi=np.full(3, t.xi), beta=np.full(4, t.beta),
             psi=t.psi, phi=t.phi, sigma=t.sigma, delta=np.full(4, t.delta), target_radius=self.target_radius,
-            law=self.law, slips=tuple(sorted(set(self.printed_slips or (1, 2, 3, 4)))))
+            law=self.law, slips=tuple(sorted(set(self.printed_slips or SLIPS))))
 
     def final_targets(self, k: np.ndarray | None = None) -> np.ndarray:
         """(N, 2) where each end effector should end: the leader's target, and each follower's ghost

@@ -18,6 +18,8 @@ import numpy as np
 from services.manipulator.scenario import ManipulatorScenario
 from services.manipulator.stall import Stall, StallDetector
 from services.manipulator.swarm import (
+    MARGINS,
+    SLIPS,
     Integrator,
     LeftDomainError,
     SwarmParams,
@@ -30,7 +32,6 @@ from services.manipulator.swarm import (
     terms,
 )
 
-MARGINS = ("W", "FO", "LS", "U", "S", "MO", "R", "Q")
 TRANSIENT = 10.0  # [s] formation distortion is also reported after this (the start is not in formation)
 
 
@@ -60,7 +61,7 @@ class SwarmRun:
         ang = np.abs(X[:, 2:5] - p.final)
         dL = np.diff(self.L)
         after = self.t >= TRANSIENT
-        law = p.law if p.law == "gradient" or p.slips == (1, 2, 3, 4) else \
+        law = p.law if p.law == "gradient" or p.slips == SLIPS else \
             f"printed (slips {', '.join(map(str, p.slips))})"
         return {
             "scenario": sc.name, "law": law, "robots": p.n, "duration_s": float(self.t[-1]), "wall_s": self.wall_s,

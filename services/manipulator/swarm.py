@@ -98,7 +98,7 @@ class SwarmParams:
     delta: np.ndarray = field(default_factory=lambda: np.full(4, 15.0))
     target_radius: float = 0.1
     law: str = "gradient"  # "gradient": the derivatives of (14); "printed": the f/g terms as printed
-    slips: tuple[int, ...] = (1, 2, 3, 4)  # under "printed", which of the four printed slips apply
+    slips: tuple[int, ...] = (1, 2, 3, 4)  # under "printed", which of the four printed slips apply (SLIPS)
 
     @property
     def n(self) -> int:
@@ -292,6 +292,7 @@ def domain_margins(t: Terms) -> dict[str, float]:
 
 # --- the f and g terms of (15), derived from (14) ---------------------------------------------------
 LAWS = ("gradient", "printed")
+SLIPS = (1, 2, 3, 4)  # the printed list's four departures from ∂L (module docstring)
 
 
 @dataclass
@@ -308,7 +309,7 @@ def partials(X: np.ndarray, p: SwarmParams, t: Terms | None = None, law: str | N
     if law not in LAWS:
         raise ValueError(f"law {law!r}: expected one of {LAWS}")
     printed = law == "printed"
-    slip = {k: printed and k in p.slips for k in (1, 2, 3, 4)}
+    slip = {k: printed and k in p.slips for k in SLIPS}
     N = len(X)
     t = t or terms(X, p)
     d = X[:, :2]
@@ -444,6 +445,9 @@ def ghost_walls(centre: np.ndarray, heading: float, front: float, side: float, b
     return np.array([[*fr, *fl], [*fl, *bl], [*fr, *br]])
 
 
+MARGINS = ("W", "FO", "LS", "U", "S", "MO", "R", "Q")  # the keys of domain_margins, in order
+
+
 def margins_min(t: Terms) -> np.ndarray:
     """The smallest avoidance value of each kind (see :func:`domain_margins`)."""
     return np.array(list(domain_margins(t).values()))
@@ -494,10 +498,9 @@ class Integrator:
                 self.rejected += 1
                 h = step * 0.5
                 if h < 1e-9:
-                    names = list(domain_margins(terms(X, self.p)))
-                    m1 = margins_min(terms(Xn, self.p)) if np.isfinite(Xn).all() else np.full(len(names), -np.inf)
+                    m1 = margins_min(terms(Xn, self.p)) if np.isfinite(Xn).all() else np.full(len(MARGINS), -np.inf)
                     j = int(np.argmin(m1 / np.where(m0 > 0, m0, 1.0)))
-                    raise LeftDomainError(t, names[j], float(m1[j]))
+                    raise LeftDomainError(t, MARGINS[j], float(m1[j]))
                 continue
             X, m0, t = Xn, m1, t + step
             self.steps += 1
