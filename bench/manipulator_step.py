@@ -1,5 +1,6 @@
 """Manipulator swarm: time of one evaluation of the controllers (15) — every avoidance function,
-the f and g terms, the accelerations — and of one RK4 step, against the swarm size. The scheme is
+the f and g terms, the accelerations — and of one RK4 step, against the swarm size, in NumPy and
+in the compiled kernel (``kernel.py``, what ``lab sim`` and the live agents run). The scheme is
 pairwise (inter-robot bodies MO, distances R: 9·n(n−1) + n(n−1) terms), so the cost grows as n².
 
 Baseline, measured in the same run: the same f/g terms computed the straightforward way, one
@@ -23,8 +24,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from services.manipulator import kernel
 from services.manipulator.scenario import load_manipulator_scenario
-from services.manipulator.swarm import SwarmParams, centres, controls, ghost_walls, partials, rk4
+from services.manipulator.swarm import SwarmParams, centres, controls, ghost_walls, partials, rk4, rk4_numpy
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -161,18 +163,24 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
     res: dict[str, dict[str, float]] = {}
-    print(f"{'n':>4} {'controls (15)':>14} {'RK4 step':>10} {'per-term Python':>16} {'ratio':>7}")
+    print(f"{'n':>4} {'controls (15)':>14} {'compiled':>10} {'RK4 numpy':>10} {'RK4 compiled':>13} "
+          f"{'per-term Python':>16} {'ratio':>7}")
     for n in a.sizes:
         X, p = swarm(n)
         pr = partials(X, p)
         f, g = per_term(X, p)
         assert np.allclose(f, pr.f, rtol=1e-9, atol=1e-9) and np.allclose(g, pr.g, rtol=1e-9, atol=1e-9)
         t_ctrl = timed(lambda X=X, p=p: controls(X, p), a.repeats)
+        pk = kernel.kernel_for(p)
+        t_comp = timed(lambda X=X, pk=pk: kernel.evaluate(X, pk), a.repeats)
+        t_rk4n = timed(lambda X=X, p=p: rk4_numpy(X, p, 0.01), a.repeats)
         t_rk4 = timed(lambda X=X, p=p: rk4(X, p, 0.01), a.repeats)
         t_base = timed(lambda X=X, p=p: per_term(X, p), max(1, a.repeats // 2))
-        res[str(n)] = {"controls_us": t_ctrl * 1e6, "rk4_us": t_rk4 * 1e6, "per_term_python_us": t_base * 1e6,
-                       "speedup": t_base / t_ctrl}
-        print(f"{n:4d} {t_ctrl * 1e6:11.0f} µs {t_rk4 * 1e3:7.2f} ms {t_base * 1e3:13.2f} ms {t_base / t_ctrl:6.1f}x")
+        res[str(n)] = {"controls_us": t_ctrl * 1e6, "compiled_controls_us": t_comp * 1e6,
+                       "rk4_numpy_us": t_rk4n * 1e6, "rk4_us": t_rk4 * 1e6, "per_term_python_us": t_base * 1e6,
+                       "speedup": t_base / t_ctrl, "compiled_rk4_speedup": t_rk4n / t_rk4}
+        print(f"{n:4d} {t_ctrl * 1e6:11.0f} µs {t_comp * 1e6:7.0f} µs {t_rk4n * 1e3:7.2f} ms {t_rk4 * 1e3:10.3f} ms "
+              f"{t_base * 1e3:13.2f} ms {t_base / t_ctrl:6.1f}x")
     ns = np.array(a.sizes, float)
     slope = float(np.polyfit(np.log(ns[ns >= 8]), np.log([res[str(int(k))]["controls_us"] for k in ns[ns >= 8]]),
                              1)[0]) if (ns >= 8).sum() >= 2 else float("nan")

@@ -208,3 +208,12 @@ def parse_scenario(data: Any, where: str = "scenario") -> Scenario:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     return parse_scenario(read_yaml(path), str(path))
+
+
+def scenario_with(path: Path, out: Path, **keys: Any) -> Path:
+    """A copy of a scenario file with ``keys`` set (e.g. ``sync="lockstep"``), written to ``out``."""
+    data = yaml.safe_load(path.read_text())
+    data.update(keys)
+    out.write_text(yaml.safe_dump(data, sort_keys=False))
+    return out
+

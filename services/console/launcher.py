@@ -182,7 +182,9 @@ class Fleet:
         self._vars = self.variables()
         specs = self.specs()
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        if self._ensure_calibration(specs):  # the lab clock starts with the services, not before
+        prepared = self._ensure_calibration(specs)
+        prepared = self._ensure_swarm_kernel(specs) or prepared
+        if prepared:  # the lab clock starts with the services, not before
             self._vars = self.variables()
             specs = self.specs()
         try:
@@ -263,6 +265,23 @@ class Fleet:
         self.out(f"[lab] calibrating the camera from rendered checkerboards (once, cached in {path}) ...")
         load_or_calibrate(path)
         return True
+
+    def _ensure_swarm_kernel(self, specs: list[ServiceSpec]) -> bool:
+        """Compile the swarm's kernel here, once per checkout (numba caches it beside the module),
+        before a manipulator swarm's agents start: each compiling it itself (~30 s of CPU on a
+        2-core VM, all at once) would outlast the wait for them."""
+        if not any(s.name == "robots" for s in specs) or self._manipulator_ids() is None:
+            return False
+        from services.manipulator.kernel import warm
+        from services.manipulator.scenario import load_manipulator_scenario
+
+        assert self.opts.scenario is not None
+        t0 = time.monotonic()
+        warm(load_manipulator_scenario(self.opts.scenario).params_())
+        took = time.monotonic() - t0
+        if took > 3.0:
+            self.out(f"[lab] compiled the swarm's closed loop in {took:.0f} s (once; numba caches it)")
+        return took > 3.0
 
     def _live_services(self) -> set[str]:
         assert self.presence is not None

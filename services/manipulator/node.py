@@ -2,7 +2,10 @@
 services.manipulator --scenario F --robot ID``), and the host that ``lab up --scenario`` starts in
 the ``robots`` service when the scenario is ``kind: manipulator``.
 
-Each agent owns its 9-state. Lock-step on the swarm's step k: it advances from k to k + 1 only
+Each agent owns its 9-state. The scenario's ``sync`` says how agents keep time. ``free`` (the
+default): :class:`FreeAgent` steps its control loop at 1/dt on lab time and never waits; it
+predicts its peers by the law and corrects them by their messages (``free.py`` says why and what
+a silent peer does). ``lockstep``: :class:`ManipulatorAgent`, on the swarm's step k: it advances from k to k + 1 only
 when it holds every other member's ``ManipulatorState`` of step k, publishes its step k + 1, and
 republishes its previous step (a copy dropped on the way is never more than one step behind).
 Over the step it integrates the closed loop (1) + (15) of the whole swarm from the states it
@@ -30,6 +33,8 @@ from protocol.errors import ConfigError, ScenarioError
 from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
+from services.manipulator.free import FreeMember
+from services.manipulator.kernel import evaluate, kernel_for
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
 from services.manipulator.stall import Stall, StallDetector
 from services.manipulator.swarm import Integrator, LeftDomainError, controls, partials, terms
@@ -72,7 +77,7 @@ class SwarmMember:
         self.stalls = StallDetector(self.p)  # the same detector as lab sim's, over every step
         self.new_stall: Stall | None = None  # set at the step a stall is detected, until taken
         self._evaluate()
-        self.previous: tuple[float, np.ndarray, np.ndarray] | None = None  # the message of step k − 1
+        self.previous: tuple[float, np.ndarray, np.ndarray, float] | None = None  # the message of step k − 1
 
     def receive(self, robot: int, t: float, state: list[float]) -> None:
         """A peer's state at swarm time ``t`` (older steps than the current one are dropped)."""
@@ -86,9 +91,9 @@ class SwarmMember:
         """Every other member's state of the current step is here."""
         return all(self.k in box for box in self.inbox.values())
 
-    def message(self) -> tuple[float, np.ndarray, np.ndarray]:
-        """(swarm time, own state, own accelerations) of the current step."""
-        return self.k * self.dt, self.X[self.i].copy(), self.u.copy()
+    def message(self) -> tuple[float, np.ndarray, np.ndarray, float]:
+        """(swarm time, own state, own accelerations, L) of the current step."""
+        return self.k * self.dt, self.X[self.i].copy(), self.u.copy(), self.L
 
     def advance(self) -> None:
         """One step, k → k + 1 (call when :attr:`ready`)."""
@@ -103,11 +108,18 @@ class SwarmMember:
         self._evaluate()
 
     def _evaluate(self) -> None:
-        """Own accelerations and L at the current step, from one evaluation of the terms of (14)."""
-        pr = partials(self.X, self.p)
-        self.u = controls(self.X, self.p, pr)[self.i]
-        self.L = float(pr.terms.lyapunov())
-        st = self.stalls.update(self.k * self.dt, self.X, pr.terms)
+        """Own accelerations and L at the current step, from one evaluation of the terms of (14)
+        (the compiled kernel under ``law: gradient``)."""
+        pk = kernel_for(self.p)
+        if pk is not None:
+            u, L, _ = evaluate(self.X, pk)
+            self.u, self.L = u[self.i], float(L)
+        else:
+            pr = partials(self.X, self.p)
+            self.u = controls(self.X, self.p, pr)[self.i]
+            self.L = float(pr.terms.lyapunov())
+        X = self.X
+        st = self.stalls.update(self.k * self.dt, X, lambda: terms(X, self.p))
         if st is not None:
             self.new_stall = st
 
@@ -141,10 +153,11 @@ class ManipulatorAgent:
             b = env.body
             self.member.receive(b.robot, b.t, b.state)
 
-    def _publish(self, msg: tuple[float, np.ndarray, np.ndarray] | None = None) -> None:
-        t, x, u = msg or self.member.message()
+    def _publish(self, msg: tuple[float, np.ndarray, np.ndarray, float] | None = None) -> None:
+        """A step's message (default the current one; the republished previous one carries its own L)."""
+        t, x, u, L = msg or self.member.message()
         self.pub.put(ManipulatorState(robot=self.member.robot, t=t, state=[float(v) for v in x],
-                                      control=[float(v) for v in u], lyapunov=self.member.lyapunov()))
+                                      control=[float(v) for v in u], lyapunov=L))
 
     def tick(self, now: float, deadline: float) -> None:
         """Run the steps due by lab time ``now``, waiting for the others until wall ``deadline``."""
@@ -194,24 +207,94 @@ class ManipulatorAgent:
         self.node.info["swarm"] = "moving" if m.stalls.stall is None else m.stalls.stall.text()[:200]
 
     def _log(self) -> None:
-        """This member's bodies, end effector and ghost target in the shared swarm view."""
-        import rerun as rr
-
-        from protocol.rerun_log import TIMELINE
-
         m = self.member
-        t = terms(m.X, m.p)
-        self.rec.set_time(TIMELINE, duration=m.k * m.dt)
-        base = f"swarm/A{m.i}"
-        self.rec.log(f"{base}/bodies", rr.Points2D(t.C[m.i], radii=m.p.radii, colors=[[90, 160, 230]]))
-        self.rec.log(f"{base}/end_effector", rr.Points2D([m.X[m.i, :2]], radii=0.15, labels=[f"A{m.i}"]))
-        self.rec.log(f"{base}/target", rr.Points2D([t.P[m.i]], radii=m.p.target_radius, colors=[[60, 200, 90]]))
-        self.rec.log(f"plots/lyapunov/A{m.i}", rr.Scalars(m.lyapunov()))
+        _log_member(self.rec, m.X, m.p, m.i, m.k * m.dt, m.lyapunov())
 
     def run(self) -> None:
         period = 1.0 / TICK_HZ
         for _k, t in self.node.rate_loop("swarm", TICK_HZ):
             self.tick(t, time.monotonic() + 0.8 * period / self.node.clock.time_scale)
+
+
+class FreeAgent:
+    """A :class:`~services.manipulator.free.FreeMember` on the bus (``sync: free``): its control
+    loop runs at 1/dt on lab time (swarm time = lab time since it heard the whole swarm), takes the
+    step each tick calls for (more to catch up after a late tick), publishes each new state, and
+    never waits for a peer."""
+
+    def __init__(self, node: ServiceNode, sc: ManipulatorScenario, robot: int) -> None:
+        self.node = node
+        self.member = FreeMember(sc, robot, stale_after=sc.stale_after)
+        self.sub = node.subscriber(keys.manipulator(node.fleet, "*"), ManipulatorState, mode="queue", order="all",
+                                   name="swarm")
+        self.pub = node.publisher(keys.manipulator(node.fleet, robot), ManipulatorState)
+        self.t0: float | None = None
+        self.seen: set[int] = set()
+        self.rec = start_recording(f"manipulator{robot}")
+        m = self.member
+        node.add_stats_hook(lambda: {"manip.step": m.k, "manip.rk4_steps": m.integ.steps,
+                                     "manip.rejected": m.integ.rejected, "manip.corrections": m.corrections,
+                                     "manip.stops": m.stops, "manip.halted": int(m.halted is not None),
+                                     "manip.stalled": int(m.stalls.stall is not None)})
+        node.info["swarm"] = "waiting for the swarm"
+        self._was = ""
+
+    def _take(self) -> None:
+        for env in self.sub.drain():
+            b = env.body
+            if b.robot != self.member.robot:
+                self.seen.add(b.robot)
+                self.member.receive(b.robot, b.t, b.state)
+
+    def _publish(self) -> None:
+        t, x, u = self.member.message()
+        self.pub.put(ManipulatorState(robot=self.member.robot, t=t, state=[float(v) for v in x],
+                                      control=[float(v) for v in u], lyapunov=self.member.L))
+
+    def tick(self, now: float) -> None:
+        m = self.member
+        self._take()
+        if self.t0 is None:
+            if not self.seen >= set(m.heard):  # every peer's step 0 not here yet: keep announcing ours
+                self._publish()
+                return
+            self.t0 = now
+            log.info("robot %d: heard the whole swarm, moving (sync free)", m.robot)
+        took = m.advance_to(now - self.t0)
+        if took:
+            self._publish()
+        if m.stopped != self._was:
+            if m.stopped:
+                self.node.event("error" if m.halted else "warning", f"robot {m.robot}: stopped — {m.stopped}",
+                                robot=m.robot)
+            else:
+                self.node.event("info", f"robot {m.robot}: every peer fresh again, moving", robot=m.robot)
+            self._was = m.stopped
+        st, m.new_stall = m.new_stall, None
+        if st is not None:
+            self.node.event("warning", f"swarm {st.text()}", since_s=st.since, L=st.L)
+        self.node.info["swarm"] = (m.stopped or ("moving" if m.stalls.stall is None else m.stalls.stall.text()))[:200]
+        if self.rec is not None and m.k % 5 == 0 and took:
+            _log_member(self.rec, m.X, m.p, m.i, m.t, m.L)
+
+    def run(self) -> None:
+        for _k, t in self.node.rate_loop("swarm", 1.0 / self.member.dt):
+            self.tick(t)
+
+
+def _log_member(rec, X: np.ndarray, p, i: int, t: float, L: float) -> None:  # noqa: ANN001
+    """One member's bodies, end effector and ghost target in the shared swarm view."""
+    import rerun as rr
+
+    from protocol.rerun_log import TIMELINE
+
+    tm = terms(X, p)
+    rec.set_time(TIMELINE, duration=t)
+    base = f"swarm/A{i}"
+    rec.log(f"{base}/bodies", rr.Points2D(tm.C[i], radii=p.radii, colors=[[90, 160, 230]]))
+    rec.log(f"{base}/end_effector", rr.Points2D([X[i, :2]], radii=0.15, labels=[f"A{i}"]))
+    rec.log(f"{base}/target", rr.Points2D([tm.P[i]], radii=p.target_radius, colors=[[60, 200, 90]]))
+    rec.log(f"plots/lyapunov/A{i}", rr.Scalars(L))
 
 
 def agent_main(argv: list[str] | None = None) -> int:
@@ -223,7 +306,7 @@ def agent_main(argv: list[str] | None = None) -> int:
     try:
         sc = load_manipulator_scenario(a.scenario)
         node = ServiceNode("manipulator", str(a.robot), handle_signals=True, announce=False)
-        agent = ManipulatorAgent(node, sc, a.robot)
+        agent: ManipulatorAgent | FreeAgent = (FreeAgent if sc.sync == "free" else ManipulatorAgent)(node, sc, a.robot)
     except (ConfigError, ScenarioError) as exc:
         log.error("%s", exc)
         return 2

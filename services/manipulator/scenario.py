@@ -21,6 +21,9 @@
     law: gradient            # (15)'s f/g terms: the derivatives of (14), or "printed" as the paper
                              # prints them (swarm.py lists the differences)
     printed_slips: [2]       # law printed only: keep these of its four slips (default all)
+    sync: free               # live: free (each agent at its own rate, never waiting; default) or
+                             # lockstep (every agent waits for every peer's step: lab sim bit for bit)
+    stale_after: 0.5         # [s] sync free: a peer silent this long stops an agent (free.py)
 
 Unknown keys and bad values raise :class:`ScenarioError` naming the key.
 """
@@ -110,12 +113,16 @@ class ManipulatorScenario(_Strict):
     params: Tuning = Tuning()
     law: Literal["gradient", "printed"] = "gradient"  # (15)'s f/g terms: derivatives of (14), or as printed
     printed_slips: list[Literal[1, 2, 3, 4]] | None = None  # law printed: only these slips (swarm.py)
+    sync: Literal["free", "lockstep"] = "free"  # how the live agents keep time (node.py, free.py)
+    stale_after: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5  # [s] sync free: a silent peer stops an agent
 
     @model_validator(mode="after")
     def _check(self) -> ManipulatorScenario:
         ids = [r.id for r in self.robots]
         if len(set(ids)) != len(ids):
             raise ValueError("robots: duplicate id")
+        if self.stale_after < 2 * self.dt:
+            raise ValueError(f"stale_after: {self.stale_after} s is shorter than two steps of dt = {self.dt} s")
         if self.printed_slips is not None and self.law != "printed":
             raise ValueError("printed_slips: only with law: printed")
         for r in self.robots[1:]:

@@ -15,6 +15,7 @@ The same detector runs in ``lab sim`` (over the samples) and in each live agent 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,12 +54,15 @@ class StallDetector:
         self._rest: deque[tuple[float, float]] = deque()  # (t, L) since the swarm came to rest
         self.stall: Stall | None = None
 
-    def update(self, t: float, X: np.ndarray, terms: Terms) -> Stall | None:
-        L = float(np.real(terms.lyapunov()))
+    def update(self, t: float, X: np.ndarray, terms: Terms | Callable[[], Terms]) -> Stall | None:
+        """``terms`` at X, or a function that gives them (evaluated only while the swarm is at rest)."""
         if np.abs(X[:, 5:]).max() >= V_EPS:
             self._rest.clear()
             self.stall = None
             return None
+        if callable(terms):
+            terms = terms()
+        L = float(np.real(terms.lyapunov()))
         self._rest.append((t, L))
         if self.stall is not None or t - self._rest[0][0] < self.window:
             return None

@@ -426,7 +426,18 @@ def closed_loop(X: np.ndarray, p: SwarmParams) -> np.ndarray:
 
 
 def rk4(X: np.ndarray, p: SwarmParams, dt: float) -> np.ndarray:
-    """One RK4 step of the closed loop."""
+    """One RK4 step of the closed loop (the compiled kernel under ``law: gradient``)."""
+    from services.manipulator.kernel import kernel_for
+    from services.manipulator.kernel import rk4 as rk4_compiled
+
+    pk = kernel_for(p)
+    if pk is not None:
+        return rk4_compiled(np.ascontiguousarray(X, float), pk, float(dt))
+    return rk4_numpy(X, p, dt)
+
+
+def rk4_numpy(X: np.ndarray, p: SwarmParams, dt: float) -> np.ndarray:
+    """One RK4 step of the closed loop, in NumPy (any law; the reference of the compiled one)."""
     k1 = closed_loop(X, p)
     k2 = closed_loop(X + 0.5 * dt * k1, p)
     k3 = closed_loop(X + 0.5 * dt * k2, p)
@@ -451,6 +462,14 @@ MARGINS = ("W", "FO", "LS", "U", "S", "MO", "R", "Q")  # the keys of domain_marg
 def margins_min(t: Terms) -> np.ndarray:
     """The smallest avoidance value of each kind (see :func:`domain_margins`)."""
     return np.array(list(domain_margins(t).values()))
+
+
+def margins_at(X: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """:func:`margins_min` at a state (the compiled kernel under ``law: gradient``: the margins do
+    not depend on the law)."""
+    from services.manipulator.kernel import margins, packed
+
+    return margins(np.ascontiguousarray(X, float), packed(p))
 
 
 class LeftDomainError(FloatingPointError):
@@ -486,19 +505,19 @@ class Integrator:
         span = self.dt if span is None else span
         h = self.h or self.dt
         t = 0.0
-        m0 = margins_min(terms(X, self.p))
+        m0 = margins_at(X, self.p)
         while t < span - 1e-12:
             step = min(h, span - t)
             Xn = rk4(X, self.p, step)
             ok = bool(np.isfinite(Xn).all())
             if ok:
-                m1 = margins_min(terms(Xn, self.p))
+                m1 = margins_at(Xn, self.p)
                 ok = bool(np.all(m1 > 0.0) and np.all(m1 >= 0.5 * m0))
             if not ok:
                 self.rejected += 1
                 h = step * 0.5
                 if h < 1e-9:
-                    m1 = margins_min(terms(Xn, self.p)) if np.isfinite(Xn).all() else np.full(len(MARGINS), -np.inf)
+                    m1 = margins_at(Xn, self.p) if np.isfinite(Xn).all() else np.full(len(MARGINS), -np.inf)
                     j = int(np.argmin(m1 / np.where(m0 > 0, m0, 1.0)))
                     raise LeftDomainError(t, MARGINS[j], float(m1[j]))
                 continue

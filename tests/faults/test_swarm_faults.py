@@ -2,7 +2,9 @@
 arrives 30 ± 20 ms late with 10 % reordered, 5 % twice and 3 % with a flipped bit. Lock-step and
 the republished previous step keep the swarm moving; the checksum turns each corrupted copy into
 a loss; so the trajectory is still ``lab sim``'s to the last bit, and every avoidance function
-stays positive."""
+stays positive. The same under ``sync: free``: no agent waits, each predicts its peers by the law
+and is corrected by what arrives; a lost copy changes nothing, and none is silent long enough
+(``stale_after``) to stop an agent."""
 
 from __future__ import annotations
 
@@ -18,12 +20,13 @@ from protocol import keys
 from protocol.bus import BusSettings, Subscriber, close_session, open_session
 from protocol.clock import clock_from_env
 from protocol.messages import ManipulatorState, ServiceStats
+from protocol.scenario import scenario_with
 from services.console.launcher import Fleet, LaunchOptions
 from services.manipulator.scenario import load_manipulator_scenario
 from services.manipulator.sim import run_swarm
 from services.manipulator.swarm import domain_margins, terms
+from services.manipulator.watch import States, states_until
 from tests.faults.harness import report
-from tests.helpers.swarm_live import States, states_until
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -34,12 +37,14 @@ FAULTS = {"seed": 11, "rules": [{"key": "lab/*/robot/*/manip", "receiver": "mani
                                  "corrupt": "3%"}]}
 
 
+@pytest.mark.parametrize("sync", ["lockstep", "free"])
 def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    sc = load_manipulator_scenario(SCENARIO)
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sync: str) -> None:
+    scenario = scenario_with(SCENARIO, tmp_path / "swarm.yaml", sync=sync)
+    sc = load_manipulator_scenario(scenario)
     monkeypatch.setenv("LAB_FAULTS", yaml.safe_dump(FAULTS))  # every service the launcher starts reads it
     fleet = Fleet(LaunchOptions(port=0, rerun="off", recordings=tmp_path, echo_logs=False, fleet=f"f{os.getpid()}",
-                                only=("robots",), scenario=SCENARIO), out=lambda s: None)
+                                only=("robots",), scenario=scenario), out=lambda s: None)
     fleet.start()
     session = None
     seen: States = {}
@@ -70,12 +75,13 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
     assert k_end * sc.dt >= SWARM_T, {r: max(s, default=0) for r, s in seen.items()}
     assert set(counters) == set(agents), counters
     # the faults happened, to every agent ...
-    figures: dict[str, object] = {"swarm_s": k_end * sc.dt, "wall_s": round(wall, 1)}
+    figures: dict[str, object] = {"sync": sync, "swarm_s": k_end * sc.dt, "wall_s": round(wall, 1)}
     for a, c in counters.items():
         got = {k.removeprefix("rx.swarm."): v for k, v in c.items() if k.startswith("rx.swarm.")}
         assert got["fault.loss.dropped"] > 0 and got["fault.corrupt.packets"] > 0, got
         assert got["fault.duplicate.extra"] > 0 and got["fault.delay.reordered"] > 0, got
         assert got["rejected"] > 0, got  # the corrupted copies, caught by the checksum
+        assert c.get("manip.stops", 0) == 0, c  # never silent for stale_after: no agent stopped
         figures[a] = {k: got.get(k, 0) for k in ("received", "rejected", "fault.loss.dropped",
                                                  "fault.corrupt.packets", "fault.duplicate.extra",
                                                  "fault.delay.reordered")}
@@ -91,4 +97,4 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
     margin = min(min(domain_margins(terms(run.X[k], sc.params_())).values()) for k in common)
     assert margin > 0, margin
     figures.update({"steps_compared": len(common), "largest_difference": worst, "smallest_avoidance": margin})
-    report("swarm_faults", figures)
+    report(f"swarm_faults_{sync}", figures)

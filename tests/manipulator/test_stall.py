@@ -63,7 +63,7 @@ def test_live_members_detect_the_stall_lab_sim_does(run: SwarmRun) -> None:
         for m in members:
             for other in members:
                 if other is not m:
-                    t, x, _u = other.message()
+                    t, x, _u, _L = other.message()
                     m.receive(other.robot, t, list(x))
         for m in members:
             m.advance()

@@ -1,8 +1,10 @@
 """The swarm live: ``lab up``'s launcher with a ``kind: manipulator`` scenario starts one agent
-process per manipulator (the robot agent's manipulator variant); each integrates only its own
-state from the others' messages. The trajectories agree with ``lab sim``'s, L falls, every
-avoidance function stays positive, the recorder stores the states and ``lab report`` draws the
-seed's panels from the database."""
+process per manipulator (the robot agent's manipulator variant), under both ``sync`` modes:
+``lockstep`` (each agent waits for every peer's step) and ``free`` (each at its own rate, peers
+predicted by the law and corrected by their messages, never waiting). The trajectories are
+``lab sim``'s to the last bit (free: as long as no agent stopped for a silent peer, which the
+agents' counters say), L falls, every avoidance function stays positive, the recorder stores the
+states and ``lab report`` draws the seed's panels from the database."""
 
 from __future__ import annotations
 
@@ -16,13 +18,14 @@ from typer.testing import CliRunner
 from protocol import keys
 from protocol.bus import BusSettings, Subscriber, close_session, open_session
 from protocol.clock import clock_from_env
-from protocol.messages import ManipulatorState
+from protocol.messages import ManipulatorState, ServiceStats
+from protocol.scenario import scenario_with
 from services.console.cli import app
 from services.console.launcher import Fleet, LaunchOptions
 from services.manipulator.scenario import load_manipulator_scenario
 from services.manipulator.sim import run_swarm
 from services.manipulator.swarm import domain_margins, terms
-from tests.helpers.swarm_live import States, states_until
+from services.manipulator.watch import States, agent_counters, states_until
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -30,11 +33,13 @@ SCENARIO = ROOT / "scenarios/manip_arrowhead_4.yaml"
 SWARM_T = 8.0  # [s] of swarm time to run live
 
 
-def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
-    sc = load_manipulator_scenario(SCENARIO)
+@pytest.mark.parametrize("sync", ["lockstep", "free"])
+def test_swarm_runs_live_as_separate_processes(tmp_path: Path, sync: str) -> None:
+    scenario = scenario_with(SCENARIO, tmp_path / "swarm.yaml", sync=sync)
+    sc = load_manipulator_scenario(scenario)
     p = sc.params_()
     fleet = Fleet(LaunchOptions(port=0, rerun="off", recordings=tmp_path, echo_logs=False, fleet=f"s{os.getpid()}",
-                                only=("robots", "recorder"), scenario=SCENARIO), out=lambda s: None)
+                                only=("robots", "recorder"), scenario=scenario), out=lambda s: None)
     fleet.start()
     session = None
     seen: States = {}
@@ -46,7 +51,10 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
                          clock=clock_from_env(), mode="queue", order="all", maxlen=100_000)
         live = {k for k in fleet.presence.alive() if "/manipulator/" in k} if fleet.presence else set()
         assert len(live) == len(sc.robots), live  # one agent process per manipulator
+        stats = Subscriber(session, keys.stats(fleet.opts.fleet, "manipulator"), ServiceStats, receiver="t",
+                           clock=clock_from_env(), mode="latest_per_key")
         seen, k_end, wall = states_until(sub, [r.id for r in sc.robots], sc.dt, SWARM_T, timeout=60.0)
+        stops = agent_counters(stats, [str(r.id) for r in sc.robots], k_end, "manip.stops")
     finally:
         if session is not None:
             close_session(session)
@@ -60,7 +68,9 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path) -> None:
     X_live = np.array([seen[r.id][k_end].state for r in sc.robots])
     diff = np.abs(X_live - run.X[-1]).max()
     print(f"live vs lab sim at t = {k_end * sc.dt:.2f} s: largest difference of any state {diff:.3g}")
-    assert diff == 0.0  # lock-step on the same closed loop: bit for bit, whatever the network did
+    print(f"sync {sync}: stops for a silent peer per agent {stops}")
+    if sync == "lockstep" or not any(stops.values()):
+        assert diff == 0.0  # the same closed loop, peers exact or predicted exactly: bit for bit
     Ls = [seen[sc.robots[0].id][k].lyapunov for k in common[1:]]
     assert Ls[-1] < 0.5 * Ls[0]
     worst = min(min(domain_margins(terms(np.array([seen[r.id][k].state for r in sc.robots]), p)).values())

@@ -1,11 +1,12 @@
-"""What a test's own subscriber sees of a live manipulator swarm, step by step."""
+"""What an outside subscriber (a test, a benchmark) sees of a live manipulator swarm, step by step,
+and the agents' counters from their heartbeats."""
 
 from __future__ import annotations
 
 import time
 
 from protocol.bus import Subscriber
-from protocol.messages import ManipulatorState
+from protocol.messages import ManipulatorState, ServiceStats
 
 States = dict[int, dict[int, ManipulatorState]]  # robot -> swarm step -> its state
 
@@ -32,3 +33,19 @@ def states_until(sub: Subscriber[ManipulatorState], robots: list[int], dt: float
             break
         version = sub.wait_newer(version, 0.5)
     return seen, k_end, time.monotonic() - t0
+
+
+def agent_counters(stats: Subscriber[ServiceStats], agents: list[str], k_end: int, name: str,
+                   timeout: float = 10.0) -> dict[str, int]:
+    """Counter ``name`` of each agent, from a heartbeat it sent after passing step ``k_end``
+    (agents missing after ``timeout`` s of waiting are left out: the caller asserts on the set)."""
+    out: dict[str, int] = {}
+    deadline = time.monotonic() + timeout
+    version = 0
+    while len(out) < len(agents) and time.monotonic() < deadline:
+        for env in stats.latest_per_key().values():
+            c = env.body.counters
+            if env.body.instance in agents and c.get("manip.step", 0) >= k_end:
+                out[env.body.instance] = int(c.get(name, 0))
+        version = stats.wait_newer(version, 0.5)
+    return out
