@@ -342,6 +342,7 @@ class LoopStats(_Model):
     achieved_hz: Annotated[float, Field(ge=0.0, le=1.0e7)]
     jitter_ms: Annotated[float, Field(ge=0.0, le=1.0e6)]
     missed: Count
+    ticks: Count = 0  # ticks run since start (missed / (ticks + missed): the fraction of slots lost)
 
 
 class ServiceStats(Message):

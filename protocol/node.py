@@ -190,7 +190,7 @@ class ServiceNode:
         for lp in self._loops:
             r = lp.report()
             loops.append(LoopStats(name=r.name, nominal_hz=r.nominal_hz, achieved_hz=r.achieved_hz,
-                                   jitter_ms=r.jitter_ms, missed=r.missed))
+                                   jitter_ms=r.jitter_ms, missed=r.missed, ticks=r.ticks))
         # measured once per heartbeat (cpu_percent is "since the previous call"): hooks read these
         self.last_cpu_percent = min(cpu_percent(), 1.0e4)
         self.last_rss_mb = rss_mb()

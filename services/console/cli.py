@@ -1267,7 +1267,19 @@ def compare_table(summary: dict[str, Any]) -> Table:
     return t
 
 
+# commands that only talk to a running fleet: they start below the fleet's own priority (a
+# Python process importing the CLI costs ~1.3 s of a core on a 2-core VM, taken from the camera and
+# the robots' loops at equal priority; measured, bench/estop.py: the e-stop tail under a command
+# every 2 s). Not `stop`: an e-stop goes out at once; not the commands that start services.
+BELOW_THE_FLEET = frozenset({"status", "task", "params", "heli", "pkm", "record", "write-to-file", "joystick"})
+CLI_NICE = 5
+
+
 def main() -> None:
+    import sys
+
+    if len(sys.argv) > 1 and sys.argv[1] in BELOW_THE_FLEET:
+        os.nice(CLI_NICE)
     app()
 
 

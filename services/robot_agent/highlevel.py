@@ -161,6 +161,10 @@ class HighLevel:
         self.wheel_speed[idx] = speed
 
     # --- commands -----------------------------------------------------------------------------
+    def executed(self, i: int, cmd_id: int) -> bool:
+        """Robot index ``i`` has run (or refused) command ``cmd_id`` already."""
+        return cmd_id in self._done[i]
+
     def on_command(self, i: int, cmd: RobotCommand, t: float) -> tuple[bool, str]:
         """Execute ``cmd`` for robot index ``i`` once; returns (ok, reason) for the ack."""
         done = self._done[i]

@@ -65,6 +65,7 @@ log = logging.getLogger("mechalab.robot_agent")
 
 BOARD_HZ = 100.0  # [Hz] low-level tick (10 x 1 ms substeps)
 CONTROL_HZ = 50.0  # [Hz] high-level loop
+URGENT = ("estop", "release")  # commands run on arrival, not at the next control tick
 TELEMETRY_EVERY = 5  # control ticks per telemetry message (10 Hz)
 TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
 DEFAULT_ARENA = (-2.0, -1.6, 2.0, 1.6)
@@ -121,6 +122,7 @@ class RobotHost:
                             dict(sc.limits) if sc else None, obstacles, torque=not kinematic)
         self.link_kind = link
         self.agents: list[Agent] = []
+        self._hl_lock = threading.Lock()  # the high level: the control tick or an urgent command
         self.host: ServiceNode | None = None
         self.rec: Any = None
         self._threads: list[threading.Thread] = []
@@ -143,9 +145,9 @@ class RobotHost:
                 rid, i, node, link,
                 poses=node.subscriber(keys.poses(fleet), PoseFrame, mode="latest", order="newest", name="poses"),
                 cmds=[node.subscriber(keys.robot_cmd(fleet, rid), RobotCommand, mode="queue", order="dedupe",
-                                      name="cmd"),
+                                      name="cmd", on_message=lambda env, i=i: self._urgent(i, env.body)),
                       node.subscriber(keys.robot_cmd(fleet, "all"), RobotCommand, mode="queue", order="dedupe",
-                                      name="cmd_all")],
+                                      name="cmd_all", on_message=lambda env, i=i: self._urgent(i, env.body))],
                 ack=node.publisher(keys.robot_ack(fleet, rid), Ack),
                 # not latency critical: let Zenoh batch them (express sends one write per message)
                 telemetry=node.publisher(keys.telemetry(fleet, rid), Telemetry, express=False),
@@ -271,53 +273,61 @@ class RobotHost:
 
     # --- the high-level side ----------------------------------------------------------------------
     def _control(self) -> None:
-        hl = self.hl
         dt = 1.0 / CONTROL_HZ
         for k, _t in self.control_loop:
-            t = self.clock.now()
-            reports: list[list[tuple[int, float, TelemetryFrame]]] = []  # [rank] -> (robot index, sent, report)
-            frames: dict[tuple[str, int, int], tuple[list[int], PoseFrame]] = {}
-            for a in self.agents:
-                for rank, (t_sent, tel) in enumerate(self._receive_lowlevel(a)):
-                    if rank == len(reports):
-                        reports.append([])
-                    reports[rank].append((a.index, t_sent, tel))
-                env = a.poses.latest()
-                if env is not None and a.poses.version != a.pose_version:
-                    a.pose_version = a.poses.version
-                    # robots that received the same frame are updated together (each only from its own)
-                    frames.setdefault((env.sender, env.incarnation, env.seq), ([], env.body))[0].append(a.index)
-                for sub in a.cmds:
-                    for cmd_env in sub.drain():
-                        self._command(a, cmd_env.body, t)
-            for batch in reports:  # oldest reports of every robot first, then the next ones
-                self._apply_reports(batch)
-            for egos, frame in frames.values():
-                ids = np.array([p.id for p in frame.poses], dtype=np.int64)
-                poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
-                hl.on_poses(np.array(egos), frame.capture_time, ids, poses)
-            out = hl.step(t, dt)
-            for a in self.agents:
-                st = str(out.state[a.index])
-                if st != a.last_state:  # every transition is an event (recorded, timed to the tick)
-                    a.node.event("info", f"robot {a.rid}: {a.last_state} -> {st}", robot=a.rid,
-                                 old=a.last_state, new=st, t=t)
-                    a.last_state = st
-            for a in self.agents:
-                i = a.index
-                a.cmd_seq = (a.cmd_seq + 1) & 0xFFFF
-                mode = int(out.mode[i])
-                frame_out = CommandFrame(a.cmd_seq, mode if mode in (Mode.VELOCITY, Mode.TORQUE) else Mode.BRAKE,
-                                         float(out.wheels[i, 0]), float(out.wheels[i, 1]))
-                try:
-                    a.link.high_send(frame_out.pack())
-                except LinkError as exc:
-                    log.warning("robot %d: %s", a.rid, exc)
-            if k % TELEMETRY_EVERY == 0:
+            with self._hl_lock:  # e-stop runs on arrival, between ticks (_urgent)
+                t, out = self._control_tick(dt)
+            if k % TELEMETRY_EVERY == 0:  # outside the lock: an e-stop need not wait for these
                 for a in self.agents:
                     self._publish_telemetry(a, t, out.state[a.index])
                 if self.rec is not None:
                     self._log_rerun(t)
+
+    def _control_tick(self, dt: float) -> tuple[float, Any]:
+        """One high-level tick (with the high level's lock held): reports, poses, commands, the
+        controllers, the command frames down the links; (its lab time, the controllers' output)."""
+        hl = self.hl
+        t = self.clock.now()
+        reports: list[list[tuple[int, float, TelemetryFrame]]] = []  # [rank] -> (robot index, sent, report)
+        frames: dict[tuple[str, int, int], tuple[list[int], PoseFrame]] = {}
+        for a in self.agents:
+            for rank, (t_sent, tel) in enumerate(self._receive_lowlevel(a)):
+                if rank == len(reports):
+                    reports.append([])
+                reports[rank].append((a.index, t_sent, tel))
+            env = a.poses.latest()
+            if env is not None and a.poses.version != a.pose_version:
+                a.pose_version = a.poses.version
+                # robots that received the same frame are updated together (each only from its own)
+                frames.setdefault((env.sender, env.incarnation, env.seq), ([], env.body))[0].append(a.index)
+            for sub in a.cmds:
+                for cmd_env in sub.drain():
+                    if cmd_env.body.action not in URGENT:  # those ran on arrival (_urgent)
+                        self._command(a, cmd_env.body, t)
+        for batch in reports:  # oldest reports of every robot first, then the next ones
+            self._apply_reports(batch)
+        for egos, frame in frames.values():
+            ids = np.array([p.id for p in frame.poses], dtype=np.int64)
+            poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
+            hl.on_poses(np.array(egos), frame.capture_time, ids, poses)
+        out = hl.step(t, dt)
+        for a in self.agents:
+            st = str(out.state[a.index])
+            if st != a.last_state:  # every transition is an event (recorded, timed to the tick)
+                a.node.event("info", f"robot {a.rid}: {a.last_state} -> {st}", robot=a.rid,
+                             old=a.last_state, new=st, t=t)
+                a.last_state = st
+        for a in self.agents:
+            i = a.index
+            a.cmd_seq = (a.cmd_seq + 1) & 0xFFFF
+            mode = int(out.mode[i])
+            frame_out = CommandFrame(a.cmd_seq, mode if mode in (Mode.VELOCITY, Mode.TORQUE) else Mode.BRAKE,
+                                     float(out.wheels[i, 0]), float(out.wheels[i, 1]))
+            try:
+                a.link.high_send(frame_out.pack())
+            except LinkError as exc:
+                log.warning("robot %d: %s", a.rid, exc)
+        return t, out
 
     def _receive_lowlevel(self, a: Agent) -> list[tuple[float, TelemetryFrame]]:
         """The reports off ``a``'s link, each with the lab time the board measured it: its board
@@ -354,6 +364,24 @@ class RobotHost:
                             np.array([x.speed for x in tels]), np.array([x.status for x in tels]),
                             np.array([x.battery_mv for x in tels]) / 1000.0,
                             np.array([min(x.ir_mm) for x in tels]) / 1000.0, np.array([x.torque for x in tels]))
+
+    def _urgent(self, i: int, cmd: RobotCommand) -> None:
+        """E-stop and its release, on arrival (the subscriber's own thread), not at the next control
+        tick: latched, the board sent a BRAKE frame at once, acked. Waiting for the tick cost up to a
+        period (20 ms) plus however late the loop ran: measured (``bench/estop.py``, full fleet, a
+        ``lab`` command every 2 s) p99 152 ms, max 304 ms. Both go this way so that their order is
+        the order they arrived in; the control loop skips them when it drains the queue."""
+        if cmd.action not in URGENT or not self.agents or i >= len(self.agents):
+            return
+        a = self.agents[i]
+        with self._hl_lock:
+            self._command(a, cmd, self.clock.now())
+            if cmd.action == "estop" and (not cmd.targets or a.rid in cmd.targets):
+                a.cmd_seq = (a.cmd_seq + 1) & 0xFFFF
+                try:
+                    a.link.high_send(CommandFrame(a.cmd_seq, Mode.BRAKE, 0.0, 0.0).pack())
+                except LinkError as exc:
+                    log.warning("robot %d: %s", a.rid, exc)
 
     def _command(self, a: Agent, cmd: RobotCommand, t: float) -> None:
         if cmd.targets and a.rid not in cmd.targets:

@@ -1,0 +1,143 @@
+"""mechalab's offline sim against a peer: 16 robots on a circle swap to their antipodes through the
+centre. mechalab: ``lab sim`` (the FleetSim of ``lab sim``: 1 ms wheel dynamics with motors,
+firmware, RS232 link, 50 Hz VFO + APF, 25 Hz ideal camera) with each robot's setpoint its
+antipode. IR-SIM (pip ``ir-sim``; installed on demand into ``.bench-venv``, not a dependency of
+mechalab): the same starts and goals, differential-drive robots of the same radius under its RVO
+behaviour at its usual 0.1 s step, the same duration. Each side runs in its own process, on one
+core, one after the other; the figure is simulated seconds per wall second (the real-time
+factor), the ratio mechalab / IR-SIM, collisions and how many robots reached their goals. Also
+64 robots (mechalab only: its real-time factor). The last line is JSON.
+
+    python bench/fleet_peers.py [--robots 16] [--duration 40] [--large 64]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV = ROOT / ".bench-venv"
+RADIUS = 0.086  # [m] a robot's footprint (0.172 m apart is contact)
+V_MAX = 0.3  # [m/s] both sides
+REACHED = 0.1  # [m] a robot reached its goal (IR-SIM's goal threshold too)
+
+
+def ring(n: int, r: float) -> list[tuple[float, float, float]]:
+    """n starts on a circle, facing the centre."""
+    return [(r * math.cos(2 * math.pi * k / n), r * math.sin(2 * math.pi * k / n), 2 * math.pi * k / n + math.pi)
+            for k in range(n)]
+
+
+def ring_radius(n: int) -> float:
+    """Room on the circle for n robots 2.5 footprints apart (1.3 m for 16)."""
+    return max(1.3, 2.5 * 2 * RADIUS * n / (2 * math.pi))
+
+
+def mechalab(n: int, duration: float) -> dict[str, float | int]:
+    from protocol.scenario import parse_scenario
+    from services.robot_agent.sim import FleetSim
+
+    r = ring_radius(n)
+    starts = ring(n, r)
+    lim = r + 0.6
+    sc = parse_scenario({
+        "name": f"swap_{n}", "duration": duration, "seed": 1, "arena": [-lim, -lim, lim, lim], "camera": "ideal",
+        "robots": [{"id": k + 1, "pose": list(p), "controller": "vfo_apf"} for k, p in enumerate(starts)],
+        "reference": {"kind": "setpoint", "targets": {k + 1: [-p[0], -p[1]] for k, p in enumerate(starts)}}})
+    sim = FleetSim(sc)
+    t = time.perf_counter()
+    res = sim.run()
+    wall = time.perf_counter() - t
+    m = res.metrics
+    reached = sum(1 for v in m["robots"].values() if v["final_position_error_m"] <= REACHED)
+    return {"rtf": duration / wall, "wall_s": wall, "collisions": int(m["collisions"]), "converged": reached,
+            "min_distance_m": m["min_robot_distance_m"]}
+
+
+IRSIM_RUN = r'''
+import json, sys, time
+import numpy as np
+import irsim
+world, duration = sys.argv[1], float(sys.argv[2])
+env = irsim.make(world, display=False, log_level="ERROR")
+steps = round(duration / env.step_time)
+t = time.perf_counter()
+collisions = 0
+for _ in range(steps):
+    env.step()
+    collisions += sum(bool(r.collision) for r in env.robot_list)
+wall = time.perf_counter() - t
+reached = sum(bool(np.linalg.norm(r.state[:2, 0] - r.goal[:2, 0]) <= float(sys.argv[3])) for r in env.robot_list)
+print(json.dumps({"rtf": duration / wall, "wall_s": wall, "collisions": collisions, "converged": reached}))
+'''
+
+
+def ensure_irsim() -> Path:
+    py = VENV / "bin" / "python"
+    if not py.exists() or subprocess.run([str(py), "-c", "import irsim"], capture_output=True).returncode:
+        print("installing ir-sim into .bench-venv (once) ...", flush=True)
+        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
+        subprocess.run([str(py), "-m", "pip", "install", "--quiet", "ir-sim"], check=True)
+    return py
+
+
+def irsim(n: int, duration: float) -> dict[str, float | int]:
+    py = ensure_irsim()
+    r = ring_radius(n)
+    starts = ring(n, r)
+    half = r + 0.6
+    world = {
+        "world": {"height": 2 * half, "width": 2 * half, "step_time": 0.1, "sample_time": 0.1,
+                  "offset": [-half, -half], "collision_mode": "stop", "control_mode": "auto"},
+        "robot": [{"number": n, "distribution": {"name": "manual"}, "kinematics": {"name": "diff"},
+                   "shape": {"name": "circle", "radius": RADIUS},
+                   "state": [[x, y, th] for x, y, th in starts], "goal": [[-x, -y, th] for x, y, th in starts],
+                   "goal_threshold": REACHED, "vel_max": [V_MAX, 2.0], "vel_min": [-V_MAX, -2.0],
+                   "behavior": {"name": "rvo", "vxmax": V_MAX, "vymax": V_MAX, "acce": 1.0, "factor": 1.0}}]}
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "swap.yaml"
+        path.write_text(yaml.safe_dump(world))
+        out = subprocess.run([str(py), "-c", IRSIM_RUN, str(path), str(duration), str(REACHED)], check=True,
+                             capture_output=True, text=True, cwd=tmp)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robots", type=int, default=16)
+    ap.add_argument("--duration", type=float, default=40.0)
+    ap.add_argument("--large", type=int, default=64, help="a second, larger fleet: mechalab's figure alone (0: none)")
+    a = ap.parse_args()
+    ours = mechalab(a.robots, a.duration)
+    peer = irsim(a.robots, a.duration)
+    ratio = ours["rtf"] / peer["rtf"]
+    print(f"{a.robots} robots swapping to their antipodes, {a.duration:.0f} s simulated, one core each:")
+    print(f"  mechalab lab sim (1 ms plant, firmware, link, VFO + APF): {ours['rtf']:.1f}x real time, "
+          f"{ours['collisions']} collisions, {ours['converged']}/{a.robots} at their goals "
+          f"(closest pair {ours['min_distance_m']:.3f} m)")
+    print(f"  IR-SIM RVO (0.1 s step):                                  {peer['rtf']:.1f}x real time, "
+          f"{peer['collisions']} collision steps, {peer['converged']}/{a.robots} at their goals")
+    print(f"  ratio mechalab / IR-SIM: {ratio:.2f}")
+    out = {"bench": "fleet_peers", "robots": a.robots, "duration_s": a.duration, "mechalab_rtf": round(ours["rtf"], 2),
+           "irsim_rtf": round(peer["rtf"], 2), "ratio": round(ratio, 3), "collisions": ours["collisions"],
+           "converged": ours["converged"], "irsim_collisions": peer["collisions"], "irsim_converged": peer["converged"]}
+    if a.large:
+        big = mechalab(a.large, a.duration)
+        print(f"  mechalab, {a.large} robots: {big['rtf']:.1f}x real time, {big['collisions']} collisions, "
+              f"{big['converged']}/{a.large} at their goals")
+        out.update({f"mechalab_rtf_{a.large}": round(big["rtf"], 2), f"collisions_{a.large}": big["collisions"],
+                    f"converged_{a.large}": big["converged"]})
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
