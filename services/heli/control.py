@@ -9,7 +9,8 @@ Outputs ``y = [ε, φ]`` follow the reference model: ``e1 = x_M1 − ε``, ``e2 
   ``e2⁽⁴⁾ = R2 + D2 u2`` (u_M enters R2 through x_M4', x_M8').  Imposing
   ``e2⁽⁴⁾ = −σ24 e2⁽³⁾ − σ23 ë2 − σ22 ė2 − σ21 e2`` gives u2.  This is the seed's 2×2 system
   (19) with u1 substituted; the seed's printed r2 and d1 are garbled, so h2, h3, R2 and D2 are
-  derived here with sympy (and checked against finite differences in the tests).
+  derived with sympy (``derive.py``; the service runs the code generated from them,
+  ``control_derived.py``, and never imports sympy — checked equal in the tests).
   ``D2 = −(p8 p10 / p4) (r1 − v1) / cos²θ`` — zero when u1 is: the singular case.
 
 Singular cases: when the elevation loop asks for |u1| < U1_MIN (no thrust to steer travel with)
@@ -20,12 +21,11 @@ u2 falls back to levelling the pitch (PD) and u1 to the hover value — safe, no
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import cache
 from typing import Any
 
 import numpy as np
-import sympy as sp
 
+from services.heli.control_derived import FNS
 from services.heli.model import hover_u1
 
 U1_MIN = 0.5  # [V] below this the travel law is not used
@@ -36,56 +36,6 @@ def hurwitz_gains(poles: list[float]) -> np.ndarray:
     """[σ_1 .. σ_n] of s^n + σ_n s^(n-1) + … + σ_1 with roots at −poles (all > 0: Hurwitz)."""
     c = np.poly(-np.asarray(poles, float))  # [1, σ_n, …, σ_1]
     return c[1:][::-1].copy()
-
-
-@dataclass
-class Derived:
-    """The sympy expressions and their compiled forms: f(state, x_M, p, σ, u_M) -> value."""
-
-    h2: Any
-    h3: Any
-    R2: Any
-    D2: Any
-    fns: dict[str, Any] = field(default_factory=dict)
-
-
-@cache
-def derive() -> Derived:
-    e, th, ph, de, dth, dph = sp.symbols("e th ph de dth dph")
-    xm = sp.symbols("xm1:9")
-    p = sp.symbols("p1:11")
-    s1 = sp.symbols("s11 s12")
-    s2 = sp.symbols("s21 s22 s23 s24")
-    km = sp.symbols("k1:9")  # companion last rows: k1..k4 elevation, k5..k8 travel
-    bm = sp.symbols("b1 b2")
-    um = sp.symbols("um1 um2")
-    u2 = sp.Symbol("u2")
-    dist = sp.symbols("d1:4")  # constant accelerations: uncertainty and disturbance (0 unless estimated)
-    r1 = -p[0] * sp.cos(e) - p[1] * sp.sin(e) - p[2] * de - dist[0] + xm[2]
-    e1, de1 = xm[0] - e, xm[1] - de
-    v1 = -s1[1] * de1 - s1[0] * e1
-    u1 = (r1 - v1) / (p[3] * sp.cos(th))
-    dd_e = p[0] * sp.cos(e) + p[1] * sp.sin(e) + p[2] * de + p[3] * sp.cos(th) * u1 + dist[0]
-    dd_th = p[4] * sp.cos(th) + p[5] * sp.sin(th) + p[6] * dth + p[7] * u2 + dist[1]
-    dd_ph = p[8] * dph + p[9] * sp.sin(th) * u1 + dist[2]
-    dxm = [xm[1], xm[2], xm[3], sum(km[i] * xm[i] for i in range(4)) + bm[0] * um[0],
-           xm[5], xm[6], xm[7], sum(km[4 + i] * xm[4 + i] for i in range(4)) + bm[1] * um[1]]
-    q = [e, th, ph, de, dth, dph, *xm]
-    qdot = [de, dth, dph, dd_e, dd_th, dd_ph, *dxm]
-
-    def D(g: sp.Expr) -> sp.Expr:
-        return sum(sp.diff(g, a) * b for a, b in zip(q, qdot, strict=True))
-
-    h2 = xm[6] - dd_ph
-    h3 = D(h2)
-    h4 = sp.expand(D(h3), deep=False)
-    D2 = sp.diff(h4, u2)
-    R2 = h4.subs(u2, 0)
-    args = [(e, th, ph, de, dth, dph), xm, (*p, *dist), (*s1, *s2), km, bm, um]
-    out = Derived(h2, h3, R2, D2)
-    for name, expr in (("h2", h2), ("h3", h3), ("R2", R2), ("D2", D2), ("u1", u1)):
-        out.fns[name] = sp.lambdify(args, expr, modules="numpy", cse=True)
-    return out
 
 
 @dataclass
@@ -101,7 +51,7 @@ class ModelFollowing:
     singular: int = 0  # control periods spent in the safe fallback
 
     def __post_init__(self) -> None:
-        self.d = derive()
+        self.fns = FNS
 
     def set_model(self, A: np.ndarray, B: np.ndarray) -> None:
         self.km = np.concatenate([A[3, :4], A[7, 4:]])
@@ -111,7 +61,7 @@ class ModelFollowing:
         """[e1, ė1, e2, ė2, ë2, e2⁽³⁾] (the last two from the model, as the law sees them)."""
         a = self._args(s, xm, np.zeros(2))
         return np.array([xm[0] - s[0], xm[1] - s[3], xm[4] - s[2], xm[5] - s[5],
-                         self.d.fns["h2"](*a), self.d.fns["h3"](*a)])
+                         self.fns["h2"](*a), self.fns["h3"](*a)])
 
     def _args(self, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> list[Any]:
         return [tuple(s), tuple(xm), (*self.p, *self.dist), (*self.sigma1, *self.sigma2), tuple(self.km),
@@ -120,7 +70,7 @@ class ModelFollowing:
     def __call__(self, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> tuple[float, float]:
         """(u1, u2) for the state ``s`` (estimated), model state ``xm`` and model input ``um``."""
         a = self._args(s, xm, um)
-        f = self.d.fns
+        f = self.fns
         th = s[1]
         u1 = float(f["u1"](*a)) if abs(np.cos(th)) > COS_MIN else float("nan")
         if not np.isfinite(u1) or abs(u1) < U1_MIN:

@@ -10,7 +10,8 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from protocol.messages import HeliReference
-from services.heli.control import ModelFollowing, derive, hurwitz_gains
+from services.heli.control import ModelFollowing, hurwitz_gains
+from services.heli.derive import derive
 from services.heli.ident import AXES, Identifier
 from services.heli.model import ELEV_MIN, PITCH_STOP, HeliPhysics, HeliPlant, accelerations, hover_u1, wrong_params
 from services.heli.reference import ReferenceModel
@@ -74,6 +75,27 @@ def test_stops_saturation_and_encoders() -> None:
     enc = plant.encoders()
     assert np.abs(enc - plant.state[:3]).max() <= np.pi / 4096 + 1e-12
     assert enc[2] / (2 * np.pi / 8192) == pytest.approx(round(enc[2] / (2 * np.pi / 8192)))
+
+
+def test_the_generated_law_is_the_sympy_derivation_and_the_service_does_not_import_sympy() -> None:
+    import subprocess
+    import sys
+
+    from services.heli import control_derived
+    from services.heli.derive import ARGS, NAMES
+
+    d = derive()
+    rng = np.random.default_rng(5)
+    sizes = (6, 8, 13, 6, 8, 2, 2)
+    assert len(sizes) == len(ARGS)
+    for _ in range(50):
+        args = [tuple(rng.uniform(-1.0, 1.0, n)) for n in sizes]
+        for name in NAMES:
+            ref = d.fns[name](*args)
+            assert control_derived.FNS[name](*args) == pytest.approx(ref, rel=1e-12, abs=1e-12), name
+    code = "import sys, services.heli.node; print('sympy' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_derived_d2_is_the_closed_form_and_gains_are_hurwitz() -> None:
