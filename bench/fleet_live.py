@@ -39,11 +39,13 @@ def main() -> None:
     ap.add_argument("--robots", type=int, default=4)
     ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios/formation_4_obstacle.yaml")
     ap.add_argument("--every", type=float, default=3.0, help="seconds between the load's commands")
+    ap.add_argument("--without", default="", help="services left out, comma separated (e.g. heli,pkm)")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp)
         fleet = Fleet(LaunchOptions(port=0, robots=a.robots, scenario=a.scenario, rerun="save", recordings=rec,
-                                    echo_logs=False, fleet=f"l{os.getpid()}"), out=lambda s: None)
+                                    echo_logs=False, fleet=f"l{os.getpid()}",
+                                    without=tuple(w for w in a.without.split(",") if w)), out=lambda s: None)
         fleet.start()
         endpoint = f"tcp/127.0.0.1:{fleet.port}"
         con = load = None
@@ -99,7 +101,8 @@ def main() -> None:
     robot_loops = [v for k, v in loops.items() if k.split(":")[1] in ("board", "control")]
     loop_missed = max((v["fraction"] for v in robot_loops), default=float("nan"))
     span = a.span
-    out = {"bench": "fleet_live", "span_s": span, "robots": len(ids), "load_commands": load.ran if load else 0,
+    out = {"bench": "fleet_live", "span_s": span, "without": a.without, "robots": len(ids),
+           "load_commands": load.ran if load else 0,
            "frames": len(frames), "frames_expected": round(span * FRAME_HZ), "frames_skipped": skipped,
            "frames_published_late": published_late, "frames_late_fraction": late_fraction,
            "stale_entered": len(stale), "loop_missed_fraction": loop_missed, "estop_ms": round(estop_ms, 1),
