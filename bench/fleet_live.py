@@ -37,13 +37,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--for", dest="span", type=float, default=300.0, help="seconds of the run")
     ap.add_argument("--robots", type=int, default=4)
-    ap.add_argument("--scenario", type=Path, default=ROOT / "scenarios/formation_4_obstacle.yaml")
+    ap.add_argument("--scenario", default=str(ROOT / "scenarios/formation_4_obstacle.yaml"),
+                    help="a fleet scenario, or 'none' for --robots in lab up's default layout")
     ap.add_argument("--every", type=float, default=3.0, help="seconds between the load's commands")
+    ap.add_argument("--camera", choices=["rendered", "ideal"], default="rendered")
     ap.add_argument("--without", default="", help="services left out, comma separated (e.g. heli,pkm)")
     a = ap.parse_args()
+    os.environ["LAB_CAMERA"] = a.camera  # lab up passes it to the localizer, as `LAB_CAMERA=ideal lab up` does
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp)
-        fleet = Fleet(LaunchOptions(port=0, robots=a.robots, scenario=a.scenario, rerun="save", recordings=rec,
+        scenario = None if a.scenario == "none" else Path(a.scenario)
+        fleet = Fleet(LaunchOptions(port=0, robots=a.robots, scenario=scenario, rerun="save", recordings=rec,
                                     echo_logs=False, fleet=f"l{os.getpid()}",
                                     without=tuple(w for w in a.without.split(",") if w)), out=lambda s: None)
         fleet.start()
@@ -101,7 +105,7 @@ def main() -> None:
     robot_loops = [v for k, v in loops.items() if k.split(":")[1] in ("board", "control")]
     loop_missed = max((v["fraction"] for v in robot_loops), default=float("nan"))
     span = a.span
-    out = {"bench": "fleet_live", "span_s": span, "without": a.without, "robots": len(ids),
+    out = {"bench": "fleet_live", "span_s": span, "camera": a.camera, "without": a.without, "robots": len(ids),
            "load_commands": load.ran if load else 0,
            "frames": len(frames), "frames_expected": round(span * FRAME_HZ), "frames_skipped": skipped,
            "frames_published_late": published_late, "frames_late_fraction": late_fraction,
