@@ -238,6 +238,7 @@ class ManipulatorState(Message):
     state: Annotated[list[Real], Field(min_length=9, max_length=9)]  # x,y,θ1,θ2,θ3,v,ω1,ω2,ω3
     control: Annotated[list[Real], Field(min_length=4, max_length=4)] = [0.0, 0.0, 0.0, 0.0]
     lyapunov: Real = 0.0
+    ready: bool = False  # sync free, before the start: the sender has heard every member (all ready: go)
 
 
 # --- radio ----------------------------------------------------------------------------------------

@@ -2,7 +2,8 @@
 functions (3)–(13), L (14), the f/g terms and controllers (15), the model (1), one RK4 step and the
 smallest value of every avoidance function — the same arithmetic as ``swarm.py``'s vectorised
 NumPy, as loops over robots, bodies, obstacles and walls (checked equal in the tests to 1e-12
-relative). Why: one NumPy closed-loop evaluation of a 4-robot swarm is ~300 small array
+relative; ``error_model="numpy"``: a division by zero gives inf as NumPy does, which the step
+control rejects, instead of raising). Why: one NumPy closed-loop evaluation of a 4-robot swarm is ~300 small array
 operations (1.6 ms on a 2-core VM), so a step-controlled RK4 step cost 7 ms and four agents, each
 integrating the swarm at 100 steps per second, could not keep real time on two cores.
 
@@ -51,7 +52,7 @@ def kernel_for(p: SwarmParams) -> Packed | None:
     return packed(p) if p.law == "gradient" else None
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _centres(X, w):  # noqa: ANN001, ANN202
     N = X.shape[0]
     C = np.empty((N, 3, 2))
@@ -70,7 +71,7 @@ def _centres(X, w):  # noqa: ANN001, ANN202
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _terms(X, pk):  # noqa: ANN001, ANN202
     """Every function of (14) at X: C, P, W, FO, LS, closest, U, S, MO, R, Q, F, A, B, V."""
     r, w, target0, kk, final, rho, M, eps_h, obs, walls = pk[3], pk[4], pk[5], pk[6], pk[7], pk[8], pk[9], \
@@ -173,7 +174,7 @@ def _terms(X, pk):  # noqa: ANN001, ANN202
     return C, P, W, FO, LS, closest, U, S, MO, R, Q, F, A, B, V
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _controls(X, pk, T):  # noqa: ANN001, ANN202
     """(N, 4) accelerations of (15), the f/g terms the derivatives of (14) (``partials``)."""
     l1, l2, l3, final, rho, obs = pk[0], pk[1], pk[2], pk[7], pk[8], pk[11]
@@ -264,7 +265,7 @@ def _controls(X, pk, T):  # noqa: ANN001, ANN202
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _rhs(X, U, l1, l2, l3):  # noqa: ANN001, ANN202
     N = X.shape[0]
     dX = np.empty_like(X)
@@ -282,12 +283,12 @@ def _rhs(X, U, l1, l2, l3):  # noqa: ANN001, ANN202
     return dX
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _closed_loop(X, pk):  # noqa: ANN001, ANN202
     return _rhs(X, _controls(X, pk, _terms(X, pk)), pk[0], pk[1], pk[2])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def rk4(X, pk, h):  # noqa: ANN001, ANN201
     """One RK4 step of the closed loop (1) + (15)."""
     k1 = _closed_loop(X, pk)
@@ -297,7 +298,7 @@ def rk4(X, pk, h):  # noqa: ANN001, ANN201
     return X + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _margins(T):  # noqa: ANN001, ANN202
     W, FO, LS, U, S, MO, R, Q = T[2], T[3], T[4], T[6], T[7], T[8], T[9], T[10]
     N = W.shape[0]
@@ -318,13 +319,13 @@ def _margins(T):  # noqa: ANN001, ANN202
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def margins(X, pk):  # noqa: ANN001, ANN201
     """The smallest value of every avoidance function (``swarm.MARGINS`` order)."""
     return _margins(_terms(X, pk))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def evaluate(X, pk):  # noqa: ANN001, ANN201
     """(controls (N, 4), L, margins (8,)) at one state, from one evaluation of the terms."""
     T = _terms(X, pk)
@@ -336,7 +337,7 @@ def warm(p: SwarmParams) -> None:
     """Compile (or load from numba's cache) every kernel a run of ``p`` calls."""
     pk = packed(p)
     X = np.zeros((p.n, 9))
-    X[:, 0], X[:, 1] = 1.0 + np.arange(p.n), 1.0
+    X[:, 0], X[:, 1], X[:, 3], X[:, 4] = 1.0 + 2.0 * np.arange(p.n), 1.0, 0.5, -0.5  # off every singularity
     rk4(X, pk, 0.01)
     evaluate(X, pk)
     margins(X, pk)

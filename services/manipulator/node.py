@@ -230,6 +230,7 @@ class FreeAgent:
         self.pub = node.publisher(keys.manipulator(node.fleet, robot), ManipulatorState)
         self.t0: float | None = None
         self.seen: set[int] = set()
+        self.ready: set[int] = set()  # peers that said they have heard every member
         self.rec = start_recording(f"manipulator{robot}")
         m = self.member
         node.add_stats_hook(lambda: {"manip.step": m.k, "manip.rk4_steps": m.integ.steps,
@@ -244,22 +245,28 @@ class FreeAgent:
             b = env.body
             if b.robot != self.member.robot:
                 self.seen.add(b.robot)
+                if b.ready or b.t > 0.0:
+                    self.ready.add(b.robot)
                 self.member.receive(b.robot, b.t, b.state)
 
-    def _publish(self) -> None:
+    def _publish(self, ready: bool = True) -> None:
         t, x, u = self.member.message()
         self.pub.put(ManipulatorState(robot=self.member.robot, t=t, state=[float(v) for v in x],
-                                      control=[float(v) for v in u], lyapunov=self.member.L))
+                                      control=[float(v) for v in u], lyapunov=self.member.L, ready=ready))
 
     def tick(self, now: float) -> None:
         m = self.member
         self._take()
         if self.t0 is None:
-            if not self.seen >= set(m.heard):  # every peer's step 0 not here yet: keep announcing ours
-                self._publish()
+            # a barrier: go when every member has heard every member (each says so: ``ready``), so
+            # all start within a tick of each other — going on hearing everyone alone let an agent
+            # start while a later one was still loading, and its silence (> stale_after) stopped it
+            heard_all = self.seen >= set(m.heard)
+            if not (heard_all and self.ready >= set(m.heard)):
+                self._publish(ready=heard_all)
                 return
             self.t0 = now
-            log.info("robot %d: heard the whole swarm, moving (sync free)", m.robot)
+            log.info("robot %d: the whole swarm is ready, moving (sync free)", m.robot)
         took = m.advance_to(now - self.t0)
         if took:
             self._publish()

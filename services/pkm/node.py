@@ -201,9 +201,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     svc = PkmService(node)
     svc.rig.step(1)  # compile (or load from numba's cache) the joint loop before the first tick
-    node.announce()
     log.info("pkm up: 2 kHz joint loop and 120 Hz camera in %d-period ticks at %.0f Hz",
              round(1 / (TICK_HZ * JOINT_DT)), TICK_HZ)
+    node.announce()  # after the line: a supervisor that sees it live finds the line in its log
     svc.run()
     node.close()
     return 0
