@@ -36,12 +36,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from services.manipulator.kernel import evaluate, kernel_for
-from services.manipulator.scenario import ManipulatorScenario
+from services.manipulator.kernel import controls_and_lyapunov
+from services.manipulator.scenario import STALE_AFTER, ManipulatorScenario
 from services.manipulator.stall import Stall, StallDetector
-from services.manipulator.swarm import V_, Integrator, LeftDomainError, SwarmParams, controls, partials, rhs, terms
-
-STALE_AFTER = 0.5  # [s] of swarm time a peer may be silent before the member stops
+from services.manipulator.swarm import V_, Integrator, LeftDomainError, SwarmParams, rhs, terms
 
 
 def row_step(x: np.ndarray, u: np.ndarray, p: SwarmParams, h: float) -> np.ndarray:
@@ -147,7 +145,8 @@ class FreeMember:
 
     def step(self) -> None:
         """One control period, k → k + 1."""
-        stale = [r for r, a in self.ages().items() if a > self.stale_after]
+        ages = self.ages()
+        stale = [r for r, a in ages.items() if a > self.stale_after]
         if self.halted is None and not stale:
             self.stopped = ""
             try:
@@ -158,7 +157,7 @@ class FreeMember:
             if not self.stopped and stale:
                 self.stops += 1
             self.stopped = f"halted: {self.halted}" if self.halted is not None else \
-                "peer " + ", ".join(f"{r} silent {self.ages()[r]:.2f} s" for r in stale)
+                "peer " + ", ".join(f"{r} silent {ages[r]:.2f} s" for r in stale)
             self.u = -np.asarray(self.p.delta) * self.X[self.i, V_:]
             self.X[self.i] = row_step(self.X[self.i], self.u, self.p, self.dt)
         self.k += 1
@@ -173,13 +172,8 @@ class FreeMember:
             self._evaluate()
 
     def _evaluate(self) -> None:
-        pk = kernel_for(self.p)
-        if pk is not None:
-            u, L, _ = evaluate(self.X, pk)
-            self.u, self.L = u[self.i], float(L)
-        else:
-            pr = partials(self.X, self.p)
-            self.u, self.L = controls(self.X, self.p, pr)[self.i], float(pr.terms.lyapunov())
+        U, self.L = controls_and_lyapunov(self.X, self.p)
+        self.u = U[self.i]
         X = self.X
         st = self.stalls.update(self.t, X, lambda: terms(X, self.p))
         if st is not None:

@@ -333,6 +333,20 @@ def evaluate(X, pk):  # noqa: ANN001, ANN201
     return _controls(X, pk, T), L, _margins(T)
 
 
+def controls_and_lyapunov(X: np.ndarray, p: SwarmParams) -> tuple[np.ndarray, float]:
+    """(N, 4) accelerations of (15) and L (14) at X from one evaluation of the terms: the compiled
+    kernel under ``law: gradient``, the NumPy path otherwise (what every swarm member evaluates
+    once per step)."""
+    pk = kernel_for(p)
+    if pk is not None:
+        u, L, _ = evaluate(X, pk)
+        return u, float(L)
+    from services.manipulator.swarm import controls, partials
+
+    pr = partials(X, p)
+    return controls(X, p, pr), float(pr.terms.lyapunov())
+
+
 def warm(p: SwarmParams) -> None:
     """Compile (or load from numba's cache) every kernel a run of ``p`` calls."""
     pk = packed(p)

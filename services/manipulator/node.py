@@ -34,10 +34,10 @@ from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from services.manipulator.free import FreeMember
-from services.manipulator.kernel import evaluate, kernel_for
+from services.manipulator.kernel import controls_and_lyapunov
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
 from services.manipulator.stall import Stall, StallDetector
-from services.manipulator.swarm import Integrator, LeftDomainError, controls, partials, terms
+from services.manipulator.swarm import Integrator, LeftDomainError, terms
 
 log = logging.getLogger("mechalab.manipulator")
 TICK_HZ = 20.0  # [Hz] of lab time
@@ -110,14 +110,8 @@ class SwarmMember:
     def _evaluate(self) -> None:
         """Own accelerations and L at the current step, from one evaluation of the terms of (14)
         (the compiled kernel under ``law: gradient``)."""
-        pk = kernel_for(self.p)
-        if pk is not None:
-            u, L, _ = evaluate(self.X, pk)
-            self.u, self.L = u[self.i], float(L)
-        else:
-            pr = partials(self.X, self.p)
-            self.u = controls(self.X, self.p, pr)[self.i]
-            self.L = float(pr.terms.lyapunov())
+        U, self.L = controls_and_lyapunov(self.X, self.p)
+        self.u = U[self.i]
         X = self.X
         st = self.stalls.update(self.k * self.dt, X, lambda: terms(X, self.p))
         if st is not None:

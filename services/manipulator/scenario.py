@@ -41,6 +41,7 @@ from protocol.scenario import read_yaml, validate_mapping
 from services.manipulator.swarm import SLIPS, SwarmParams, ghost_walls
 
 Pos = Annotated[float, Field(gt=0.0)]
+STALE_AFTER = 0.5  # [s] of swarm time a peer may be silent before a free-running agent stops (free.py)
 Vec2 = Annotated[list[float], Field(min_length=2, max_length=2)]
 
 
@@ -114,7 +115,7 @@ class ManipulatorScenario(_Strict):
     law: Literal["gradient", "printed"] = "gradient"  # (15)'s f/g terms: derivatives of (14), or as printed
     printed_slips: list[Literal[1, 2, 3, 4]] | None = None  # law printed: only these slips (swarm.py)
     sync: Literal["free", "lockstep"] = "free"  # how the live agents keep time (node.py, free.py)
-    stale_after: Annotated[float, Field(gt=0.0, le=10.0)] = 0.5  # [s] sync free: a silent peer stops an agent
+    stale_after: Annotated[float, Field(gt=0.0, le=10.0)] = STALE_AFTER  # [s] sync free: a silent peer stops an agent
 
     @model_validator(mode="after")
     def _check(self) -> ManipulatorScenario:
