@@ -78,7 +78,9 @@ def _heartbeat(router: Router, service: str, timeout: float = 20.0) -> ServiceSt
         while time.monotonic() < deadline:
             v = sub.wait_newer(v, 1.0)
             env = sub.latest()
-            if env is not None and env.body.uptime_s > 2.0:  # settled
+            # settled: every loop has run at least twice (a rate needs two ticks; uptime alone was
+            # not enough on a slow VM, where building the localizer outlasted 2 s of it)
+            if env is not None and env.body.uptime_s > 2.0 and all(lp.ticks >= 2 for lp in env.body.loops):
                 return env.body
         raise AssertionError(f"no heartbeat from {service}")
     finally:
