@@ -10,6 +10,7 @@ Prints median and p99 per case and the ratio of medians against UDP; the last li
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -18,13 +19,8 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import contextlib
 
 from protocol.bus import BusSettings, close_session, open_session
 from protocol.clock import LabClock

@@ -111,14 +111,21 @@ def irsim(n: int, duration: float) -> dict[str, float | int]:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
+def _num(x: float, digits: int) -> float | None:
+    """Rounded, or None where there is no figure (JSON has no NaN)."""
+    return None if math.isnan(x) else round(x, digits)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=16)
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--large", type=int, default=64, help="a second, larger fleet: mechalab's figure alone (0: none)")
+    ap.add_argument("--peer", choices=["irsim", "none"], default="irsim",
+                    help="none: mechalab's side only (the suite's smoke run, where IR-SIM cannot be installed)")
     a = ap.parse_args()
     ours = mechalab(a.robots, a.duration)
-    peer = irsim(a.robots, a.duration)
+    peer = irsim(a.robots, a.duration) if a.peer == "irsim" else {"rtf": math.nan, "collisions": -1, "converged": -1}
     ratio = ours["rtf"] / peer["rtf"]
     print(f"{a.robots} robots swapping to their antipodes, {a.duration:.0f} s simulated, one core each:")
     print(f"  mechalab lab sim (1 ms plant, firmware, link, VFO + APF): {ours['rtf']:.1f}x real time, "
@@ -128,7 +135,7 @@ def main() -> None:
           f"{peer['collisions']} collision steps, {peer['converged']}/{a.robots} at their goals")
     print(f"  ratio mechalab / IR-SIM: {ratio:.2f}")
     out = {"bench": "fleet_peers", "robots": a.robots, "duration_s": a.duration, "mechalab_rtf": round(ours["rtf"], 2),
-           "irsim_rtf": round(peer["rtf"], 2), "ratio": round(ratio, 3), "collisions": ours["collisions"],
+           "irsim_rtf": _num(peer["rtf"], 2), "ratio": _num(ratio, 3), "collisions": ours["collisions"],
            "converged": ours["converged"], "irsim_collisions": peer["collisions"], "irsim_converged": peer["converged"]}
     if a.large:
         big = mechalab(a.large, a.duration)

@@ -18,12 +18,8 @@ import json
 import math
 import os
 import statistics
-import sys
 import time
 from collections.abc import Iterator
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from protocol.scenario import parse_scenario
 from services.robot_agent import dynamics, estimator, firmware, motor, sensors, vfo

@@ -16,11 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.heli.model import HeliPhysics, wrong_params
 from services.heli.study import REFERENCES, Outcome, run

@@ -13,11 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from protocol.messages import HeliReference
 from services.heli.model import HeliPlant, hover_u1

@@ -16,13 +16,10 @@ import argparse
 import json
 import math
 import statistics
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.manipulator import kernel
 from services.manipulator.scenario import load_manipulator_scenario
@@ -183,8 +180,9 @@ def main() -> None:
               f"{t_base * 1e3:13.2f} ms {t_base / t_ctrl:6.1f}x")
     ns = np.array(a.sizes, float)
     slope = float(np.polyfit(np.log(ns[ns >= 8]), np.log([res[str(int(k))]["controls_us"] for k in ns[ns >= 8]]),
-                             1)[0]) if (ns >= 8).sum() >= 2 else float("nan")
-    print(f"growth of the vectorised evaluation for n ≥ 8: ~n^{slope:.2f} (the pairwise terms: n²)")
+                             1)[0]) if (ns >= 8).sum() >= 2 else None  # JSON has no NaN
+    if slope is not None:
+        print(f"growth of the vectorised evaluation for n ≥ 8: ~n^{slope:.2f} (the pairwise terms: n²)")
     print(json.dumps({"sizes": res, "growth_exponent": slope}))
 
 

@@ -16,13 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import statistics
-import sys
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 from typing import Any
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.pkm.calibration import Geometry
 from services.pkm.study import hits, track
@@ -70,7 +67,14 @@ def main() -> None:
                                         for k in ("track_1_mm", "model_error_mm", "joint_mm", "offset_mm")}
         summary[f"built_x{scale:g}"]["hits"] = sum(r["hits"] for r in rs)
         summary[f"built_x{scale:g}"]["served"] = sum(r["served"] for r in rs)
-    print(json.dumps(summary))
+    print(json.dumps(_no_nan(summary)))
+
+
+def _no_nan(x: Any) -> Any:
+    """NaN (a median of no hits) as null: JSON has no NaN."""
+    if isinstance(x, dict):
+        return {k: _no_nan(v) for k, v in x.items()}
+    return None if isinstance(x, float) and math.isnan(x) else x
 
 
 if __name__ == "__main__":

@@ -64,7 +64,9 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
     # the others kept formation: never stopped, small errors. Bound on the worst excursion: what
     # the reference travels within the stale limit (0.147 m/s x 0.18 s = 26 mm) plus 5 mm of steady
     # error — a robot that never went STALE lags no further on a machine that delays its loops (a
-    # killed and restarted process next to them: 20-25 mm measured on a loaded 2-core VM, RMS 6 mm)
+    # killed and restarted process next to them). Measured on the 2-core VM: 2-11 mm over 5 runs
+    # with the harness's fleet (no rigs); 34-44 mm and one STALE in 3 of ~20 runs while heli and
+    # pkm ran beside it — their ~25 % of a core, not the restart alone, delayed the loops.
     v_ref = 2 * math.pi * 0.7 / 30.0  # faults_3_circle: radius 0.7 m, period 30 s
     for r in (1, 2):
         assert run.entered(r, "STALE", after=marks["kill"]) is None, run.transitions()
