@@ -9,7 +9,7 @@ home joint angles, against where it is) and how far the joint loop misses its pl
 position — what the visual loop wins back.  The baseline is the nominal robot with the Kalman
 filter, measured in the same run; ratios are against it.  The last line is JSON.
 
-    python bench/pkm_study.py [--balls 25] [--geometries 5] [--workers 2]
+    python bench/pkm_study.py [--balls 25] [--geometries 5] [--workers 2] [--seconds 4] [--scales 1,3]
 """
 
 from __future__ import annotations
@@ -27,12 +27,12 @@ from services.pkm.study import hits, track
 SPEEDS = (0.0, 0.5, 1.0)
 
 
-def case(job: tuple[str, str, int | None, float, int]) -> tuple[str, dict[str, Any]]:
-    name, est, geo_seed, scale, balls = job
+def case(job: tuple[str, str, int | None, float, int, float]) -> tuple[str, dict[str, Any]]:
+    name, est, geo_seed, scale, balls, seconds = job
     g = None if geo_seed is None else Geometry.drawn(geo_seed, scale)
     kw: dict[str, Any] = {"estimator": est, "geometry": g}
-    out: dict[str, Any] = {f"track_{v:g}_mm": track(v, "circle", **kw)["median_mm"] for v in SPEEDS}
-    out["joint_mm"] = track(1.0, "circle", **kw)["joint_mm"]
+    out: dict[str, Any] = {f"track_{v:g}_mm": track(v, "circle", seconds, **kw)["median_mm"] for v in SPEEDS}
+    out["joint_mm"] = track(1.0, "circle", seconds, **kw)["joint_mm"]
     hs = [hits(balls, s, **kw) for s in (0, 1)]
     out["hits"] = sum(h["hits"] for h in hs)
     out["served"] = sum(h["served"] for h in hs)
@@ -47,10 +47,14 @@ def main() -> None:
     ap.add_argument("--balls", type=int, default=25, help="served balls per seed (two seeds)")
     ap.add_argument("--geometries", type=int, default=5, help="drawn robots per tolerance scale")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seconds", type=float, default=4.0, help="seconds of each carried-ball tracking run")
+    ap.add_argument("--scales", default="1,3", help="tolerance scales of the drawn robots, comma separated")
     a = ap.parse_args()
-    jobs = [("nominal kalman", "kalman", None, 0.0, a.balls), ("nominal linear", "linear", None, 0.0, a.balls)]
-    for scale in (1.0, 3.0):
-        jobs += [(f"built ×{scale:g} tol #{s}", "kalman", s, scale, a.balls) for s in range(a.geometries)]
+    scales = [float(x) for x in a.scales.split(",")]
+    jobs = [("nominal kalman", "kalman", None, 0.0, a.balls, a.seconds),
+            ("nominal linear", "linear", None, 0.0, a.balls, a.seconds)]
+    for scale in scales:
+        jobs += [(f"built ×{scale:g} tol #{s}", "kalman", s, scale, a.balls, a.seconds) for s in range(a.geometries)]
     with ProcessPoolExecutor(a.workers) as ex:
         res = dict(ex.map(case, jobs))
     base = res["nominal kalman"]
@@ -61,7 +65,7 @@ def main() -> None:
               f"{r['hits']:3d}/{r['served']:<3d} {r['dv_median']:7.3f} {r['offset_mm']:9.2f} "
               f"{r['model_error_mm']:8.2f} {r['joint_mm']:8.2f} {r['track_1_mm'] / base['track_1_mm']:11.2f}")
     summary: dict[str, Any] = {"nominal_kalman": base, "nominal_linear": res["nominal linear"]}
-    for scale in (1.0, 3.0):
+    for scale in scales:
         rs = [r for n, r in res.items() if n.startswith(f"built ×{scale:g} ")]
         summary[f"built_x{scale:g}"] = {k: round(statistics.median(r[k] for r in rs), 3)
                                         for k in ("track_1_mm", "model_error_mm", "joint_mm", "offset_mm")}
