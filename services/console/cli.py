@@ -15,27 +15,41 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import typer
 from rich.console import Console as RichConsole
 from rich.markup import escape
-from rich.table import Table
 
 from protocol import keys
 from protocol.bus import BusSettings, credentials
 from protocol.errors import ConfigError, ScenarioError
 from protocol.gains import GAINS, LIMITS, validate_limits
 from protocol.messages import RobotCommand, Task
-from protocol.references import REFERENCE_PARAMS, validate_reference_params
+from protocol.references import validate_reference_params
 from services.console.commands import Console, SendResult, formation_offsets, task_command
 from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.status import collect_status
-from services.console.views import ack_table, status_view, summary_tables
+from services.console.views import (
+    ack_table,
+    compare_table,
+    params_tables,
+    sim_tables,
+    status_view,
+    summary_tables,
+    swarm_table,
+)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help=__doc__.splitlines()[0])
 console = RichConsole()
 err_console = RichConsole(stderr=True)
+
+# option choices: typer checks them (exit 2, naming the choices) and --help lists them
+RerunMode = Literal["save", "connect", "spawn", "off"]
+SimCamera = Literal["ideal", "noisy", "rendered"]  # lab sim's camera models
+LiveCamera = Literal["rendered", "ideal"]  # the live localizer has no noisy model: it renders or passes the truth
+Link = Literal["rs232", "cc2500"]
+Law = Literal["gradient", "printed"]
 
 
 def fail(msg: str, code: int = 2) -> typer.Exit:
@@ -101,7 +115,7 @@ def up(
     only: Annotated[list[str] | None, typer.Option(help="run only these services (router always runs)")] = None,
     without: Annotated[list[str] | None, typer.Option(help="do not run these services")] = None,
     time_scale: Annotated[float, typer.Option(help="lab time / wall time")] = 1.0,
-    rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "save",
+    rerun: Annotated[RerunMode, typer.Option(help="where the services' Rerun streams go")] = "save",
     quiet: Annotated[bool, typer.Option(help="do not echo service logs (kept in recordings/<run>/logs)")] = False,
     recordings: Annotated[Path, typer.Option(help="directory of runs")] = Path("recordings"),
     secure: Annotated[bool, typer.Option(help="router access control (protocol/secure/router.json5): every "
@@ -110,8 +124,6 @@ def up(
     """Start the router and every service of compose.yaml as local processes."""
     if not 0.01 <= time_scale <= 100:
         raise fail(f"--time-scale {time_scale}: must be in [0.01, 100]")
-    if rerun not in ("save", "connect", "spawn", "off"):
-        raise fail(f"--rerun {rerun!r}: must be save, connect, spawn or off")
     if for_ is not None and not 0 < for_ <= 86400:
         raise fail(f"--for {for_}: must be in (0, 86400] s")
     if not 0 <= port <= 65535:
@@ -506,26 +518,14 @@ def params_reference(kind: KindOpt, param: ParamOpt = None, start_in: StartOpt =
 @params_app.command("list")
 def params_list() -> None:
     """Every parameter: name, range, default, unit, meaning."""
-    for title, table in (("gains", GAINS), ("limits", LIMITS)):
-        t = Table(title=title, title_justify="left")
-        for col in ("name", "min", "max", "default", "unit", "meaning"):
-            t.add_column(escape(col))
-        for name, spec in table.items():
-            t.add_row(name, f"{spec.lo:g}", f"{spec.hi:g}", f"{spec.default:g}", spec.unit, spec.doc)
-        console.print(t)
-    for kind, table in REFERENCE_PARAMS.items():
-        if not table:
-            continue
-        t = Table(title=f"reference {kind}", title_justify="left")
-        for col in ("name", "min", "max", "default", "unit", "meaning"):
-            t.add_column(escape(col))
-        for name, spec in table.items():
-            t.add_row(name, f"{spec.lo:g}", f"{spec.hi:g}", f"{spec.default:g}", spec.unit, spec.doc)
+    for t in params_tables():
         console.print(t)
 
 
 # --- lab heli ------------------------------------------------------------------------------------
-HELI_ACTIONS = ("reference", "start", "stop", "adapt", "gust", "reset")
+HeliAction = Literal["reference", "start", "stop", "adapt", "gust", "reset"]
+HeliKind = Literal["setpoint", "step", "ramp", "sine"]
+HeliAdapt = Literal["off", "de", "integral", "integral_dist"]
 
 
 def options_apply(action: str, given: dict[str, tuple[Any, tuple[str, ...]]]) -> None:
@@ -538,8 +538,8 @@ def options_apply(action: str, given: dict[str, tuple[Any, tuple[str, ...]]]) ->
 
 @app.command()
 def heli(
-    action: Annotated[str, typer.Argument(help="reference | start | stop | adapt | gust | reset")],
-    kind: Annotated[str | None, typer.Option(help="reference: setpoint | step | ramp | sine (default step)")] = None,
+    action: Annotated[HeliAction, typer.Argument(help="what the rig is to do")],
+    kind: Annotated[HeliKind | None, typer.Option(help="reference: its kind (default step)")] = None,
     elevation: Annotated[float | None, typer.Option(help="reference: [rad] elevation set point (sine: its centre)")
                          ] = None,
     travel: Annotated[float | None, typer.Option(help="reference: [rad] travel set point (sine: its centre)")] = None,
@@ -548,8 +548,7 @@ def heli(
     period: Annotated[float | None, typer.Option(help="reference sine: [s] period (default 20)")] = None,
     rate: Annotated[tuple[float, float] | None, typer.Option(help="reference ramp: [rad/s] rates, elevation travel")
                     ] = None,
-    method: Annotated[str | None, typer.Option(help="adapt: off | de | integral | integral_dist (default integral)")
-                      ] = None,
+    method: Annotated[HeliAdapt | None, typer.Option(help="adapt: the identification (default integral)")] = None,
     torque: Annotated[float | None, typer.Option(help="gust: [N m] torque on the travel axis")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
@@ -558,8 +557,6 @@ def heli(
     from protocol.messages import HeliCommand, HeliReference, HeliState
     from services.console.commands import new_cmd_id
 
-    if action not in HELI_ACTIONS:
-        raise fail(f"action {action!r}: one of {', '.join(HELI_ACTIONS)}")
     options_apply(action, {"--kind": (kind, ("reference",)), "--elevation": (elevation, ("reference",)),
                            "--travel": (travel, ("reference",)), "--amplitude": (amplitude, ("reference",)),
                            "--period": (period, ("reference",)), "--rate": (rate, ("reference",)),
@@ -643,12 +640,13 @@ def _command_until_acked(settings: Any, who: str, cmd: Any, cmd_key: str, ack_ke
         close_session(session)
 
 
-PKM_ACTIONS = ("serve", "track", "hit", "stop", "home")
+PkmAction = Literal["serve", "track", "hit", "stop", "home"]
+PkmAxis = Literal["circle", "x", "y"]
 
 
 @app.command()
 def pkm(
-    action: Annotated[str, typer.Argument(help="serve | track | hit | stop | home")],
+    action: Annotated[PkmAction, typer.Argument(help="what the rig is to do")],
     count: Annotated[int | None, typer.Option(help="serve: balls to launch (default 1)")] = None,
     interval: Annotated[float | None, typer.Option(help="serve: [s] time between balls (default 2.2)")] = None,
     spread: Annotated[float | None, typer.Option(help="serve: [m] random spread of the apex (default 0.08)")] = None,
@@ -656,7 +654,7 @@ def pkm(
     speed: Annotated[float | None, typer.Option(help="serve --path: [m/s] ball speed (default 0.5)")] = None,
     radius: Annotated[float | None, typer.Option(help="serve --path: [m] circle radius / line amplitude "
                                                       "(default 0.15)")] = None,
-    axis: Annotated[str | None, typer.Option(help="serve --path: circle | x | y (default circle)")] = None,
+    axis: Annotated[PkmAxis | None, typer.Option(help="serve --path: the path (default circle)")] = None,
     target: Annotated[tuple[float, float, float] | None, typer.Option(
         help="track: [m] ball position wanted in the camera frame")] = None,
     n: Annotated[float | None, typer.Option(help="track: periods for the error to vanish (λ = 1/(nT), default 4)")
@@ -672,8 +670,6 @@ def pkm(
     from protocol.messages import PkmCommand, PkmState
     from services.console.commands import new_cmd_id
 
-    if action not in PKM_ACTIONS:
-        raise fail(f"action {action!r}: one of {', '.join(PKM_ACTIONS)}")
     options_apply(action, {"--count": (count, ("serve",)), "--interval": (interval, ("serve",)),
                            "--spread": (spread, ("serve",)), "--path": (path or None, ("serve",)),
                            "--speed": (speed, ("serve",)), "--radius": (radius, ("serve",)),
@@ -691,8 +687,6 @@ def pkm(
             raise fail(f"{wrong[0]}: does not apply to 'serve{' --path' if path else ''}' (it is for: serve"
                        f"{'' if path else ' --path'})")
     axes = {"circle": 0.0, "x": 1.0, "y": 2.0}
-    if axis is not None and axis not in axes:
-        raise fail(f"--axis {axis!r}: one of circle, x, y")
     params: dict[str, float] = {}
     if action == "serve":
         params = ({"path": 1.0, "speed": 0.5 if speed is None else speed, "radius": 0.15 if radius is None else radius,
@@ -965,32 +959,6 @@ def replay(
 
 
 # --- lab sim ----------------------------------------------------------------------------------
-def sim_tables(metrics: dict) -> list[Table]:
-    ev = metrics.get("evaluation", {}).get("robots", {})
-    robots = Table(title=f"scenario {metrics['scenario']} (seed {metrics['seed']}, camera {metrics.get('camera')})")
-    for col in ("robot", "RMS pos. error [mm]", "final pos. error [mm]", "final heading error [deg]",
-                "converged at [s]", "max error [mm]", "APF [s]", "least dist. [m]", "V_l bound radius [mm]"):
-        robots.add_column(escape(col), justify="right")
-    for rid, m in metrics["robots"].items():
-        head = m["final_heading_error_rad"]
-        conv = m["converge_time_s"]
-        e = ev.get(rid, {})
-        near = e.get("min_robot_distance_m")
-        rad = (e.get("lyapunov") or {}).get("ultimate_radius_m")
-        robots.add_row(rid, f"{m['rms_position_error_m'] * 1e3:.1f}", f"{m['final_position_error_m'] * 1e3:.1f}",
-                       "-" if head is None else f"{head * 57.29578:.2f}", "no" if conv is None else f"{conv:.1f}",
-                       f"{m['max_position_error_m'] * 1e3:.0f}", f"{e.get('apf_active_s', 0.0):.1f}",
-                       "-" if near is None else f"{near:.3f}", "-" if rad is None else f"{rad * 1e3:.0f}")
-    fleet = Table(show_header=False, title="fleet")
-    d, c = metrics["min_robot_distance_m"], metrics["min_obstacle_clearance_m"]
-    fleet.add_row("min distance between robots (centres)", "-" if d is None else f"{d:.3f} m")
-    fleet.add_row("min clearance to obstacles (edges)", "-" if c is None else f"{c:.3f} m")
-    fleet.add_row("collisions", str(metrics["collisions"]))
-    rtf = metrics["real_time_factor"]
-    fleet.add_row("wall time / real-time factor", f"{metrics['wall_time_s']:.2f} s / {rtf:.1f}x")
-    return [robots, fleet]
-
-
 @app.command()
 def sim(
     scenario: Annotated[Path, typer.Argument(help="scenario YAML")],
@@ -998,13 +966,12 @@ def sim(
     json_out: Annotated[Path | None, typer.Option("--json", help="write the metrics JSON here")] = None,
     rrd: Annotated[Path | None, typer.Option(help="write a Rerun recording here")] = None,
     duration: Annotated[float | None, typer.Option(help="simulated seconds (default: the scenario's)")] = None,
-    camera: Annotated[str | None, typer.Option(help="fleet: ideal | noisy | rendered (default: the scenario's)")
+    camera: Annotated[SimCamera | None, typer.Option(help="fleet: the camera model (default: the scenario's)")
                       ] = None,
     quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
     report_dir: Annotated[Path | None, typer.Option("--report", help="write the seed's figures (PNG) and "
                                                                   "metrics.json here")] = None,
-    law: Annotated[str | None, typer.Option(help="swarm: gradient | printed, (15)'s f/g terms (default: the "
-                                                 "scenario's)")] = None,
+    law: Annotated[Law | None, typer.Option(help="swarm: (15)'s f/g terms (default: the scenario's)")] = None,
 ) -> None:
     """Run a scenario offline on a virtual clock: same plant, firmware and controllers as live."""
     from rich.progress import Progress
@@ -1013,14 +980,10 @@ def sim(
     from services.console.sim import run_scenario, write_json, write_rrd
     from services.manipulator.scenario import scenario_kind
 
-    if camera is not None and camera not in ("ideal", "noisy", "rendered"):
-        raise fail(f"--camera {camera!r}: must be ideal, noisy or rendered")
     if duration is not None and not 0 < duration <= 3600:
         raise fail(f"--duration {duration}: must be in (0, 3600] s")
     if seed is not None and seed < 0:
         raise fail(f"--seed {seed}: must be >= 0")
-    if law is not None and law not in ("gradient", "printed"):
-        raise fail(f"--law {law!r}: must be gradient or printed")
     if scenario_kind(scenario) == "manipulator":
         not_for_swarm = {"--seed": (seed, "the swarm's run has no random input: it is the same for every seed"),
                          "--camera": (camera, "a manipulator swarm has no camera: its members exchange states")}
@@ -1072,39 +1035,6 @@ def gallery(
     typer.echo(gallery_table(results))
 
 
-def swarm_table(m: dict[str, Any]) -> list[Table]:
-    robots = Table(title=f"manipulator swarm {m['scenario']}: {m['duration_s']:.0f} s simulated, "
-                         f"law {m.get('law', 'gradient')}")
-    for col in ("robot", "final error [m]", f"inside r = {m['target_radius_m']} m", "orientation errors [rad]"):
-        robots.add_column(escape(col), justify="right")
-    for i, (e, ok, a) in enumerate(zip(m["final_error_m"], m["inside_target"], m["final_orientation_error_rad"],
-                                       strict=True)):
-        robots.add_row(f"A{i}", f"{e:.3f}", "yes" if ok else "no", " ".join(f"{x:.3f}" for x in a))
-    swarm = Table(show_header=False, title="Lyapunov function and constraints")
-    swarm.add_row("L start / end", f"{m['L_start']:.1f} / {m['L_end']:.3f}")
-    swarm.add_row("L increases between samples; max L̇", f"{m['L_increases']}; {m['Ldot_max']:.2e}")
-    swarm.add_row("smallest avoidance values (all > 0: inside D(L))",
-                  " ".join(f"{k} {v:.3f}" for k, v in m["min_margins"].items()))
-    swarm.add_row("formation distortion: max / after 10 s median, max / final",
-                  f"{m['distortion_max_m']:.2f} / {m['distortion_median_after_transient_m']:.3f}, "
-                  f"{m['distortion_max_after_transient_m']:.2f} / {m['distortion_final_m']:.3f} m")
-    swarm.add_row("RK4 steps (rejected), smallest step", f"{m['rk4_steps']} ({m['rejected_steps']}), "
-                  f"{m['min_step_s']:.1e} s")
-    ld = m.get("left_domain")
-    if ld is not None:
-        swarm.add_row("LEFT D(L)", f"at t = {ld['t_s']:.2f} s: {ld['function']} would reach {ld['value']:.3g} "
-                      "(no step keeps every avoidance function positive: the run stops there)")
-    st = m.get("stall")
-    if st is None:
-        swarm.add_row("stall (at rest, L > 0 and flat, a robot outside its target)", "none")
-    else:
-        who = ", ".join(f"A{i} {e:.2f} m" for i, e in zip(st["outside"], st["errors_m"], strict=True))
-        swarm.add_row("STALLED", f"since t = {st['since_s']:.1f} s at L = {st['L']:.4g}; outside: {who}")
-        swarm.add_row("  held by (largest terms of L)", ", ".join(f"{k} {v:.3g}" for k, v in st["held_by"]))
-    swarm.add_row("wall time", f"{m['wall_s']:.1f} s")
-    return [robots, swarm]
-
-
 def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: Path | None, report_dir: Path | None,
                quiet: bool, law: str | None = None) -> None:
     from rich.progress import Progress
@@ -1142,7 +1072,7 @@ def demo(
     for_: Annotated[float, typer.Option("--for", help="seconds of formation tracking")] = 40.0,
     scenario: Annotated[Path | None, typer.Option(help="scenario YAML (default: formation_4_obstacle)")] = None,
     port: Annotated[int, typer.Option(help="router port (0: a free one)")] = 0,
-    rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "save",
+    rerun: Annotated[RerunMode, typer.Option(help="where the services' Rerun streams go")] = "save",
     recordings: RecOpt = Path("recordings"),
     live: Annotated[bool, typer.Option(help="show the live table")] = True,
 ) -> None:
@@ -1152,8 +1082,6 @@ def demo(
 
     if not 1 <= for_ <= 3600:
         raise fail(f"--for {for_}: must be in [1, 3600] s")
-    if rerun not in ("save", "connect", "spawn", "off"):
-        raise fail(f"--rerun {rerun!r}: must be save, connect, spawn or off")
     path = scenario or DEMO_SCENARIO
     fleet_scenario(path, "demo")
     try:
@@ -1170,26 +1098,22 @@ def chaos(
     scenario: Annotated[Path, typer.Argument(help="scenario YAML (its robots, obstacles, reference)")],
     faults: Annotated[str, typer.Option(help="fault spec: a YAML file or the YAML text (see README, Faults)")],
     for_: Annotated[float, typer.Option("--for", help="seconds of the task under faults")] = 30.0,
-    camera: Annotated[str, typer.Option(help="rendered | ideal")] = "rendered",
-    link: Annotated[str, typer.Option(help="rs232 | cc2500")] = "rs232",
+    camera: Annotated[LiveCamera, typer.Option(help="the localizer's camera")] = "rendered",
+    link: Annotated[Link, typer.Option(help="the robots' link")] = "rs232",
     port: Annotated[int, typer.Option(help="router port (0: a free one)")] = 0,
-    rerun: Annotated[str, typer.Option(help="save | connect | spawn | off")] = "off",
+    rerun: Annotated[RerunMode, typer.Option(help="where the services' Rerun streams go")] = "off",
     recordings: RecOpt = Path("recordings"),
     live: Annotated[bool, typer.Option(help="show the live table")] = True,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the summary JSON here too")] = None,
     secure: Annotated[bool, typer.Option(help="with the router's access control on")] = False,
 ) -> None:
-    """Run a scenario on the live fleet under a fault spec; print converged or not, least distances,
-    stops, and what was lost or rejected where."""
+    """Run a scenario on the live robot fleet (router, localizer, robots, recorder: no rigs) under a
+    fault spec; print converged or not, least distances, stops, and what was lost or rejected where."""
     import json
 
-    from services.console.demo import DemoOptions, run_demo
+    from services.console.demo import ROBOT_FLEET, DemoOptions, run_demo
 
     fleet_scenario(scenario, "chaos")
-    if camera not in ("rendered", "ideal"):
-        raise fail(f"--camera {camera!r}: must be rendered or ideal")
-    if link not in ("rs232", "cc2500"):
-        raise fail(f"--link {link!r}: must be rs232 or cc2500")
     if not 1 <= for_ <= 3600:
         raise fail(f"--for {for_}: must be in [1, 3600] s")
     from protocol.faults import faults_from_env
@@ -1200,7 +1124,8 @@ def chaos(
         raise fail(f"--faults: {str(exc).removeprefix('LAB_FAULTS: ')}") from None
     try:
         res = run_demo(DemoOptions(duration=for_, scenario=scenario, port=port, rerun=rerun, recordings=recordings,
-                                   live=live, faults=faults, camera=camera, link=link, secure=secure), console)
+                                   live=live, faults=faults, camera=camera, link=link, secure=secure,
+                                   only=ROBOT_FLEET), console)
     except ConfigError as exc:
         raise fail(str(exc)) from None
     if json_out is not None and res.summary is not None:
@@ -1212,8 +1137,9 @@ def chaos(
 @app.command()
 def compare(
     scenario: Annotated[Path, typer.Argument(help="fleet scenario YAML")],
-    camera: Annotated[str | None, typer.Option(help="ideal | rendered (default: the scenario's)")] = None,
-    link: Annotated[str | None, typer.Option(help="rs232 | cc2500 (default: the scenario's)")] = None,
+    camera: Annotated[LiveCamera | None, typer.Option(help="the localizer's camera (default: the scenario's)")
+                      ] = None,
+    link: Annotated[Link | None, typer.Option(help="the robots' link (default: the scenario's)")] = None,
     for_: Annotated[float | None, typer.Option("--for", help="seconds of the reference (default: the "
                                                              "scenario's duration)")] = None,
     json_out: Annotated[Path | None, typer.Option("--json", help="write the comparison JSON here too")] = None,
@@ -1247,24 +1173,6 @@ def compare(
     if json_out is not None:
         json_out.write_text(json.dumps(summary, indent=1) + "\n")
     typer.echo(json.dumps(summary))
-
-
-def compare_table(summary: dict[str, Any]) -> Table:
-    t = Table(title=f"{summary['scenario']}: offline vs live, RMS after {summary['settle_s']:.0f} s (run "
-                    f"{summary['run']})", title_justify="left")
-    for col in ("robot", "offline RMS [mm]", "live RMS [mm]", "live/offline", "offline least dist. [m]",
-                "live least dist. [m]"):
-        t.add_column(escape(col), justify="right")
-    for rid, r in summary["robots"].items():
-        def mm(v: float | None) -> str:
-            return "-" if v is None else f"{v * 1e3:.2f}"
-
-        def m3(v: float | None) -> str:
-            return "-" if v is None else f"{v:.3f}"
-
-        t.add_row(rid, mm(r["offline_rms_m"]), mm(r["live_rms_m"]), "-" if r["ratio"] is None else f"{r['ratio']:.2f}",
-                  m3(r["offline_min_distance_m"]), m3(r["live_min_distance_m"]))
-    return t
 
 
 # commands that only talk to a running fleet: they start below the fleet's own priority (a

@@ -44,6 +44,12 @@ __all__ = ["DEMO_SCENARIO", "Action", "DemoOptions", "DemoResult", "LiveContext"
 DEMO_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "formation_4_obstacle.yaml"
 
 
+# the services a robot-fleet run under faults needs (the router always runs): the rigs are no part of
+# what it measures, and on two cores their ~25 % of a core delayed the robots' loops (a restarted
+# robot's neighbours lagged 34-44 mm instead of 2-11 mm)
+ROBOT_FLEET = ("localizer", "robots", "recorder")
+
+
 @dataclass
 class DemoOptions:
     duration: float = 40.0  # [s] of formation tracking

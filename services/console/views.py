@@ -1,4 +1,5 @@
-"""Rich tables of the console: services, robots, acks, the demo's live view and its summary."""
+"""Rich tables of the console: services, robots, acks, the demo's live view and its summary, the
+parameters, `lab sim`'s and `lab compare`'s results.  The CLI's commands print them; none computes."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from rich.table import Table
 from services.console.commands import SendResult
 from services.console.status import FleetStatus, ServiceRow
 
-__all__ = ["ack_table", "robots_table", "services_table", "status_view", "summary_tables"]
+__all__ = ["ack_table", "compare_table", "params_tables", "robots_table", "services_table", "sim_tables", "status_view",
+           "summary_tables", "swarm_table"]
 
 _STATE_STYLE = {"RUN": "green", "IDLE": "cyan", "ESTOP": "bold red", "WATCHDOG": "red", "STALE": "yellow",
                 "PROXIMITY": "magenta"}
@@ -169,3 +171,97 @@ def _mm(v: float | None) -> str:
 
 def _deg(v: float | None) -> str:
     return "-" if v is None or not math.isfinite(v) else f"{math.degrees(v):.2f}"
+
+
+def params_tables() -> list[Table]:
+    """``lab params list``: the gains, the limits and each reference's parameters."""
+    from protocol.gains import GAINS, LIMITS
+    from protocol.references import REFERENCE_PARAMS
+
+    out = []
+    for title, table in (("gains", GAINS), ("limits", LIMITS), *((f"reference {k}", v) for k, v in
+                                                                 REFERENCE_PARAMS.items() if v)):
+        t = Table(title=title, title_justify="left")
+        for col in ("name", "min", "max", "default", "unit", "meaning"):
+            t.add_column(escape(col))
+        for name, spec in table.items():
+            t.add_row(name, f"{spec.lo:g}", f"{spec.hi:g}", f"{spec.default:g}", spec.unit, spec.doc)
+        out.append(t)
+    return out
+
+
+def sim_tables(metrics: dict) -> list[Table]:
+    ev = metrics.get("evaluation", {}).get("robots", {})
+    robots = Table(title=f"scenario {metrics['scenario']} (seed {metrics['seed']}, camera {metrics.get('camera')})")
+    for col in ("robot", "RMS pos. error [mm]", "final pos. error [mm]", "final heading error [deg]",
+                "converged at [s]", "max error [mm]", "APF [s]", "least dist. [m]", "V_l bound radius [mm]"):
+        robots.add_column(escape(col), justify="right")
+    for rid, m in metrics["robots"].items():
+        head = m["final_heading_error_rad"]
+        conv = m["converge_time_s"]
+        e = ev.get(rid, {})
+        near = e.get("min_robot_distance_m")
+        rad = (e.get("lyapunov") or {}).get("ultimate_radius_m")
+        robots.add_row(rid, f"{m['rms_position_error_m'] * 1e3:.1f}", f"{m['final_position_error_m'] * 1e3:.1f}",
+                       "-" if head is None else f"{head * 57.29578:.2f}", "no" if conv is None else f"{conv:.1f}",
+                       f"{m['max_position_error_m'] * 1e3:.0f}", f"{e.get('apf_active_s', 0.0):.1f}",
+                       "-" if near is None else f"{near:.3f}", "-" if rad is None else f"{rad * 1e3:.0f}")
+    fleet = Table(show_header=False, title="fleet")
+    d, c = metrics["min_robot_distance_m"], metrics["min_obstacle_clearance_m"]
+    fleet.add_row("min distance between robots (centres)", "-" if d is None else f"{d:.3f} m")
+    fleet.add_row("min clearance to obstacles (edges)", "-" if c is None else f"{c:.3f} m")
+    fleet.add_row("collisions", str(metrics["collisions"]))
+    rtf = metrics["real_time_factor"]
+    fleet.add_row("wall time / real-time factor", f"{metrics['wall_time_s']:.2f} s / {rtf:.1f}x")
+    return [robots, fleet]
+
+
+def swarm_table(m: dict[str, Any]) -> list[Table]:
+    robots = Table(title=f"manipulator swarm {m['scenario']}: {m['duration_s']:.0f} s simulated, "
+                         f"law {m.get('law', 'gradient')}")
+    for col in ("robot", "final error [m]", f"inside r = {m['target_radius_m']} m", "orientation errors [rad]"):
+        robots.add_column(escape(col), justify="right")
+    for i, (e, ok, a) in enumerate(zip(m["final_error_m"], m["inside_target"], m["final_orientation_error_rad"],
+                                       strict=True)):
+        robots.add_row(f"A{i}", f"{e:.3f}", "yes" if ok else "no", " ".join(f"{x:.3f}" for x in a))
+    swarm = Table(show_header=False, title="Lyapunov function and constraints")
+    swarm.add_row("L start / end", f"{m['L_start']:.1f} / {m['L_end']:.3f}")
+    swarm.add_row("L increases between samples; max L̇", f"{m['L_increases']}; {m['Ldot_max']:.2e}")
+    swarm.add_row("smallest avoidance values (all > 0: inside D(L))",
+                  " ".join(f"{k} {v:.3f}" for k, v in m["min_margins"].items()))
+    swarm.add_row("formation distortion: max / after 10 s median, max / final",
+                  f"{m['distortion_max_m']:.2f} / {m['distortion_median_after_transient_m']:.3f}, "
+                  f"{m['distortion_max_after_transient_m']:.2f} / {m['distortion_final_m']:.3f} m")
+    swarm.add_row("RK4 steps (rejected), smallest step", f"{m['rk4_steps']} ({m['rejected_steps']}), "
+                  f"{m['min_step_s']:.1e} s")
+    ld = m.get("left_domain")
+    if ld is not None:
+        swarm.add_row("LEFT D(L)", f"at t = {ld['t_s']:.2f} s: {ld['function']} would reach {ld['value']:.3g} "
+                      "(no step keeps every avoidance function positive: the run stops there)")
+    st = m.get("stall")
+    if st is None:
+        swarm.add_row("stall (at rest, L > 0 and flat, a robot outside its target)", "none")
+    else:
+        who = ", ".join(f"A{i} {e:.2f} m" for i, e in zip(st["outside"], st["errors_m"], strict=True))
+        swarm.add_row("STALLED", f"since t = {st['since_s']:.1f} s at L = {st['L']:.4g}; outside: {who}")
+        swarm.add_row("  held by (largest terms of L)", ", ".join(f"{k} {v:.3g}" for k, v in st["held_by"]))
+    swarm.add_row("wall time", f"{m['wall_s']:.1f} s")
+    return [robots, swarm]
+
+
+def compare_table(summary: dict[str, Any]) -> Table:
+    t = Table(title=f"{summary['scenario']}: offline vs live, RMS after {summary['settle_s']:.0f} s (run "
+                    f"{summary['run']})", title_justify="left")
+    for col in ("robot", "offline RMS [mm]", "live RMS [mm]", "live/offline", "offline least dist. [m]",
+                "live least dist. [m]"):
+        t.add_column(escape(col), justify="right")
+    for rid, r in summary["robots"].items():
+        def mm(v: float | None) -> str:
+            return "-" if v is None else f"{v * 1e3:.2f}"
+
+        def m3(v: float | None) -> str:
+            return "-" if v is None else f"{v:.3f}"
+
+        t.add_row(rid, mm(r["offline_rms_m"]), mm(r["live_rms_m"]), "-" if r["ratio"] is None else f"{r['ratio']:.2f}",
+                  m3(r["offline_min_distance_m"]), m3(r["live_min_distance_m"]))
+    return t

@@ -10,9 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 from protocol.scenario import load_scenario
-from services.console.cli import app, compare_table
+from services.console.cli import app
 from services.console.compare import compare
 from services.console.fleet_figures import FIGURES, write_fleet_figures
+from services.console.views import compare_table
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -53,8 +54,8 @@ def test_lab_compare_refuses_what_it_cannot_run(tmp_path: Path) -> None:
     runner = CliRunner(env={"COLUMNS": "200"})
     circle = str(SCENARIOS / "circle_1.yaml")
     for args, needle in ((["compare", str(SCENARIOS / "manip_x_5.yaml")], "lab compare runs fleet scenarios"),
-                         (["compare", circle, "--camera", "noisy"], "must be ideal or rendered"),
-                         (["compare", circle, "--link", "wifi"], "must be rs232 or cc2500"),
+                         (["compare", circle, "--camera", "noisy"], "'noisy' is not one of 'rendered', 'ideal'"),
+                         (["compare", circle, "--link", "wifi"], "'wifi' is not one of 'rs232', 'cc2500'"),
                          (["compare", circle, "--for", "1"], "must be in [2, 3600]")):
         res = runner.invoke(app, args)
         assert res.exit_code == 2 and needle in " ".join(res.output.split()), (args, res.output)

@@ -23,14 +23,11 @@ from sqlalchemy import Engine, select
 
 from services.console import db
 from services.console.analysis import Run, load_run
-from services.console.demo import Action, DemoOptions, DemoResult, LiveContext, run_demo
+from services.console.demo import ROBOT_FLEET, Action, DemoOptions, DemoResult, LiveContext, run_demo
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "faults_3_circle.yaml"
 IDS = (1, 2, 3)
-# the services a robot-fleet fault run needs (the router always runs): the rigs (heli, pkm) are no part
-# of what these tests assert, and on two cores their ~25 % of a core delayed the robots' loops
-FLEET = ("localizer", "robots", "recorder")
 RESULTS = Path(__file__).resolve().parent / "results"  # measured figures, one JSON per test (git-ignored)
 
 
@@ -127,7 +124,7 @@ def chaos(tmp_path: Path, faults: dict[str, Any] | None = None, duration: float 
     opts = DemoOptions(duration=duration, scenario=kw.pop("scenario", SCENARIO), port=kw.pop("port", 0), rerun="off",
                        recordings=tmp_path, live=False, settle=kw.pop("settle", 4.0),
                        faults=yaml.safe_dump(faults) if faults else "", camera=kw.pop("camera", "ideal"),
-                       actions=list(actions or []), only=kw.pop("only", FLEET), **kw)
+                       actions=list(actions or []), only=kw.pop("only", ROBOT_FLEET), **kw)
     res = run_demo(opts, out)
     text = out.file.getvalue()  # type: ignore[attr-defined]
     assert res.db_url, text[-3000:]

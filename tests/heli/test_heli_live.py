@@ -52,9 +52,9 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
         assert "heli: adapt ok" in lab("adapt", "--method", "integral")
         assert "heli: gust ok" in lab("gust", "--torque", "0.1")
         bad = runner.invoke(app, ["heli", "spin", "--router", ep, "--fleet", name])
-        assert bad.exit_code != 0 and "one of reference" in bad.output
+        assert bad.exit_code != 0 and "'spin' is not one of 'reference'" in " ".join(bad.output.split())
         bad = runner.invoke(app, ["heli", "adapt", "--method", "magic", "--router", ep, "--fleet", name])
-        assert bad.exit_code != 0 and "bad heli command" in bad.output
+        assert bad.exit_code != 0 and "'magic' is not one of 'off'" in " ".join(bad.output.split())
         # out of the rig's range: refused by the console before sending (exit 2) ...
         bad = runner.invoke(app, ["heli", "reference", "--kind", "setpoint", "--elevation", "3", "--router", ep,
                                   "--fleet", name])

@@ -69,7 +69,7 @@ def test_pkm_service_tracks_and_hits(tmp_path: Path) -> None:
         assert sum("hit, paddle velocity" in t for t in texts) >= 2, texts
         assert "pkm: stop ok" in lab("stop")
         bad = runner.invoke(app, ["pkm", "dance", "--router", ep, "--fleet", name])
-        assert bad.exit_code != 0 and "one of serve" in bad.output
+        assert bad.exit_code != 0 and "'dance' is not one of 'serve'" in " ".join(bad.output.split())
         refused = runner.invoke(app, ["pkm", "track", "--n", "0.5", "--router", ep, "--fleet", name])
         assert refused.exit_code == 2 and "n = 0.5 outside [1, 100] periods" in refused.output
         refused = runner.invoke(app, ["pkm", "track", "--target", "0", "0", "1.2", "--router", ep, "--fleet", name])

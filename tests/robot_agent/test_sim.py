@@ -160,7 +160,8 @@ def test_lab_sim_cli_writes_the_metrics_contract_and_a_recording(tmp_path: Path)
 
 @pytest.mark.parametrize(("args", "needle"), [
     (["sim", "/nope.yaml"], "no such scenario file"),
-    (["sim", str(SCENARIOS / "crossing.yaml"), "--camera", "fisheye"], "must be ideal, noisy or rendered"),
+    (["sim", str(SCENARIOS / "crossing.yaml"), "--camera", "fisheye"],
+     "'fisheye' is not one of 'ideal', 'noisy', 'rendered'"),
     (["sim", str(SCENARIOS / "crossing.yaml"), "--duration", "-1"], "must be in (0, 3600]"),
 ])
 def test_lab_sim_bad_input(args: list[str], needle: str) -> None:
