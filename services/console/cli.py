@@ -27,7 +27,14 @@ from protocol.errors import ConfigError, ScenarioError
 from protocol.gains import GAINS, LIMITS, validate_limits
 from protocol.messages import RobotCommand, Task
 from protocol.references import validate_reference_params
-from services.console.commands import Console, SendResult, formation_offsets, task_command
+from services.console.commands import (
+    AckCollector,
+    Console,
+    SendResult,
+    formation_offsets,
+    send_until_acked,
+    task_command,
+)
 from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.status import collect_status
 from services.console.views import (
@@ -603,8 +610,8 @@ def _rig_command(settings: Any, rig: str, cmd: Any, state_type: type) -> tuple[A
 
 def _command_until_acked(settings: Any, who: str, cmd: Any, cmd_key: str, ack_key: str, state_key: str | None = None,
                          state_type: type | None = None) -> tuple[Any, Any]:
-    """Send ``cmd`` on ``cmd_key`` until an ack of it comes on ``ack_key`` (3 tries of 0.6 s); the
-    ack and, with ``state_key``, the latest state."""
+    """Send ``cmd`` on ``cmd_key`` until an ack of it comes on ``ack_key`` (3 tries of 0.6 s: the
+    console's one retry loop, ``send_until_acked``); the ack and, with ``state_key``, the latest state."""
     from protocol.bus import Publisher, Subscriber, close_session, open_session
     from protocol.clock import clock_from_env
     from protocol.messages import Ack
@@ -621,16 +628,9 @@ def _command_until_acked(settings: Any, who: str, cmd: Any, cmd_key: str, ack_ke
         states = None if state_key is None else Subscriber(session, state_key, state_type, receiver="lab",
                                                            clock=clock, mode="latest")
         pub = Publisher(session, cmd_key, type(cmd), sender="lab", clock=clock)
-        got = None
-        for _attempt in range(3):
-            pub.put(cmd)
-            deadline = time.monotonic() + 0.6
-            while got is None and (left := deadline - time.monotonic()) > 0:
-                env = acks.get(left)  # an ack of an older command is skipped
-                if env is not None and env.body.cmd_id == cmd.cmd_id:
-                    got = env.body
-            if got is not None:
-                break
+        acks_of = AckCollector(acks, cmd.cmd_id, [who], lambda a: who)  # one responder: any ack of the command
+        send_until_acked(lambda _: pub.put(cmd), acks_of, timeout=0.6, retries=2)
+        got = acks_of.got.get(who)
         if got is None:
             raise fail(f"no acknowledgement from the {who} (is it running? lab status)", 1)
         if states is None:

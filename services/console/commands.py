@@ -14,12 +14,14 @@ import math
 import os
 import secrets
 import time
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 from protocol import keys
 from protocol.bus import BusSettings, Presence, Publisher, Subscriber, alive_now, close_session, open_session
 from protocol.clock import clock_from_env
+from protocol.codec import Envelope
 from protocol.errors import ConfigError
 from protocol.faults import FaultSpec, faults_from_env
 from protocol.gains import CONTROLLER_GAINS, GAINS, validate_gains, validate_limits
@@ -27,7 +29,7 @@ from protocol.messages import Ack, Reference, RobotCommand, Task, Telemetry
 from protocol.node import sync_clock
 from protocol.references import validate_reference_params
 
-__all__ = ["Console", "SendResult", "formation_offsets", "new_cmd_id"]
+__all__ = ["AckCollector", "Console", "SendResult", "formation_offsets", "new_cmd_id", "send_until_acked"]
 
 SHAPES = ("square", "line", "column", "wedge")
 
@@ -85,6 +87,57 @@ class SendResult:
     @property
     def ok(self) -> bool:
         return not self.missing and not self.refused and bool(self.expected)
+
+
+R = TypeVar("R", bound=Hashable)
+
+
+class AckCollector(Generic[R]):
+    """The acks of one command from the responders expected, read off a queue subscriber of acks
+    (acks of other commands, of responders not expected, and repeats are skipped)."""
+
+    def __init__(self, acks: Subscriber[Ack], cmd_id: int, expected: list[R], responder: Callable[[Ack], R | None],
+                 on_ack: Callable[[R, Envelope[Ack]], None] | None = None) -> None:
+        self.acks, self.cmd_id, self.expected = acks, cmd_id, list(expected)
+        self.responder, self.on_ack = responder, on_ack
+        self.got: dict[R, Ack] = {}
+
+    @property
+    def missing(self) -> list[R]:
+        return [r for r in self.expected if r not in self.got]
+
+    def collect(self, until: float) -> None:
+        """Take acks until every expected responder acked or ``until`` (monotonic)."""
+        while self.missing:
+            left = until - time.monotonic()
+            if left <= 0:
+                return
+            env = self.acks.get(timeout=left)
+            if env is None:
+                return
+            a = env.body
+            r = self.responder(a) if a.cmd_id == self.cmd_id else None
+            if r is not None and r in self.expected and r not in self.got:
+                self.got[r] = a
+                if self.on_ack is not None:
+                    self.on_ack(r, env)
+
+
+def send_until_acked(send: Callable[[list[R]], None], acks: AckCollector[R], timeout: float, retries: int) -> int:
+    """The console's one command/ack/retry loop (robots, rigs, recorder): ``send`` to every
+    expected responder, collect for ``timeout``, then ``send`` to the silent ones again, up to
+    ``retries`` times — safe because a responder executes a ``cmd_id`` once and acks repeats.
+    Returns the sends made."""
+    sends = 1
+    send(acks.missing)
+    acks.collect(time.monotonic() + timeout)
+    for _ in range(retries):
+        if not acks.missing:
+            break
+        sends += 1
+        send(acks.missing)
+        acks.collect(time.monotonic() + timeout)
+    return sends
 
 
 class Console:
@@ -157,27 +210,11 @@ class Console:
                                            RobotCommand, sender=self.sender, clock=self.clock)
         return self._pubs[target]
 
-    def _collect(self, res: SendResult, sent_at: float, until: float) -> None:
-        """Acks of ``res``'s command until all expected came or ``until`` (monotonic).  Latency is
-        the ack's own stamp less ``sent_at`` (both lab time): when the robot acked, not when this
-        console got round to reading it (it may have been asking who is live meanwhile)."""
-        while set(res.expected) - set(res.acks):
-            remaining = until - time.monotonic()
-            if remaining <= 0:
-                return
-            env = self.acks.get(timeout=remaining)
-            if env is None:
-                return
-            a = env.body
-            if a.cmd_id == res.cmd_id and a.robot is not None and a.robot in res.expected and a.robot not in res.acks:
-                res.acks[a.robot] = a
-                res.latency[a.robot] = max(0.0, (env.stamp - sent_at) / self.clock.time_scale)
-
     def send(self, build: Any, targets: list[int] | None = None, retries: int = 3, timeout: float = 0.6,
              roster: list[int] | None = None) -> SendResult:
         """Send ``build(cmd_id)`` (a RobotCommand) to ``targets`` (None: broadcast to every live
         robot — ``roster`` if the caller already asked who that is) and collect the acks,
-        retrying the silent ones."""
+        retrying the silent ones (unicast)."""
         cmd_id = new_cmd_id()
         cmd: RobotCommand = build(cmd_id)
         if targets is not None:
@@ -185,22 +222,27 @@ class Console:
         else:
             expected = sorted(roster) if roster is not None else self.wait_for_robots(None, timeout=3.0)
         res = SendResult(cmd_id, expected)
-        t0 = time.monotonic()
         sent = self.clock.now()
-        if targets is None:
-            self.publisher_for("all").put(cmd)
-        else:
-            for r in expected:
-                self.publisher_for(r).put(cmd)
-        self._collect(res, sent, t0 + timeout)
-        for _ in range(retries):
-            if not res.missing:
-                break
-            res.attempts += 1
-            for r in res.missing:
-                self.publisher_for(r).put(cmd)
-            self._collect(res, sent, time.monotonic() + timeout)
+        broadcast = [targets is None]  # the first send only
+
+        def put(robots: list[int]) -> None:
+            if broadcast[0]:
+                self.publisher_for("all").put(cmd)
+                broadcast[0] = False
+            else:
+                for r in robots:
+                    self.publisher_for(r).put(cmd)
+
+        acks = AckCollector(self.acks, cmd_id, expected, lambda a: a.robot,
+                            on_ack=lambda r, env: self._latency(res, r, env.stamp, sent))
+        res.attempts = send_until_acked(put, acks, timeout, retries)
+        res.acks = acks.got
         return res
+
+    def _latency(self, res: SendResult, robot: int, stamp: float, sent_at: float) -> None:
+        """Latency is the ack's own stamp less ``sent_at`` (both lab time): when the robot acked,
+        not when this console got round to reading it (it may have been asking who is live)."""
+        res.latency[robot] = max(0.0, (stamp - sent_at) / self.clock.time_scale)
 
     def estop(self, timeout: float = 2.0, interval: float = 0.03, release: bool = False) -> SendResult:
         """Broadcast e-stop (or its release) every ``interval`` until every live robot acked."""
@@ -210,12 +252,15 @@ class Console:
         sent = self.clock.now()
         self.publisher_for("all").put(cmd)  # first, before anything that can wait
         res = SendResult(cmd_id, self.wait_for_robots(None, timeout=min(timeout, 1.5)))
+        acks = AckCollector(self.acks, cmd_id, res.expected, lambda a: a.robot,
+                            on_ack=lambda r, env: self._latency(res, r, env.stamp, sent))
         while time.monotonic() - t0 < timeout:
-            self._collect(res, sent, time.monotonic() + interval)
-            if not res.missing:
+            acks.collect(time.monotonic() + interval)
+            if not acks.missing:
                 break
             res.attempts += 1
             self.publisher_for("all").put(cmd)
+        res.acks = acks.got
         return res
 
     # --- what to send -------------------------------------------------------------------------------
