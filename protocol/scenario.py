@@ -27,7 +27,9 @@ use).  Unknown keys and bad values raise :class:`ScenarioError` naming the key.
 
 from __future__ import annotations
 
+import importlib
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
@@ -39,7 +41,8 @@ from protocol.faults import FaultSpec
 from protocol.gains import validate_gains, validate_limits
 from protocol.references import validate_reference_params
 
-__all__ = ["ROBOT_RADIUS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "load_scenario"]
+__all__ = ["ROBOT_RADIUS", "SCENARIO_KINDS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "ScenarioKind",
+           "load_scenario", "scenario_kind"]
 
 ROBOT_RADIUS = 0.085  # [m] MTV3 body, Ø170 mm
 TORQUE_CONTROLLERS = ("vfo_dyn", "do")  # command wheel torques
@@ -217,3 +220,48 @@ def scenario_with(path: Path, out: Path, **keys: Any) -> Path:
     out.write_text(yaml.safe_dump(data, sort_keys=False))
     return out
 
+
+# --- the kinds of scenario -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ScenarioKind:
+    """What a kind of scenario file is to the commands and services, looked up once per file
+    (``scenario_kind``): its loader, whether the overhead camera sees it (the localizer renders its
+    robots), and which entry point the robots service runs for it.  Entry points are
+    ``"module:function"`` strings, imported when used — a kind's code (the swarm's numba kernels)
+    is not loaded by a command that only reads a fleet file, and this module stays below the
+    services it names."""
+
+    name: str
+    loader: str  # "module:function", path -> the validated scenario model
+    camera: bool  # the localizer renders and localizes its robots
+    host: str | None = None  # "module:function(path) -> exit code": its own robots service; None: the robot agent
+
+    def load(self, path: str | Path) -> Any:
+        return _entry(self.loader)(path)
+
+    def run_host(self, path: str) -> int:
+        assert self.host is not None, self.name
+        return int(_entry(self.host)(path))
+
+
+def _entry(ref: str) -> Any:
+    module, _, attr = ref.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+SCENARIO_KINDS: dict[str, ScenarioKind] = {
+    "mobile": ScenarioKind("mobile", "protocol.scenario:load_scenario", camera=True),
+    "manipulator": ScenarioKind("manipulator", "services.manipulator.scenario:load_manipulator_scenario", camera=False,
+                                host="services.manipulator.node:host_main"),
+}
+
+
+def scenario_kind(path: str | Path) -> ScenarioKind:
+    """The kind of a scenario file, from its top-level ``kind:`` (absent: ``mobile``, the fleet).
+    An unreadable file or an unknown kind is the mobile loader's to report (it names the key)."""
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError):
+        return SCENARIO_KINDS["mobile"]
+    name = str(data.get("kind", "mobile")) if isinstance(data, dict) else "mobile"
+    return SCENARIO_KINDS.get(name, SCENARIO_KINDS["mobile"])

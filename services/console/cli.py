@@ -161,25 +161,23 @@ def up(
 def scenario_robot_ids(path: Path) -> list[int]:
     """A scenario file of either kind validated (a fleet's also checked) — exit 2 naming the
     problem — and its robot ids."""
-    from protocol.scenario import load_scenario
-    from services.manipulator.scenario import load_manipulator_scenario, scenario_kind
+    from protocol.scenario import scenario_kind
 
+    kind = scenario_kind(path)
     try:
-        if scenario_kind(path) == "manipulator":
-            return [r.id for r in load_manipulator_scenario(path).robots]
-        sc = load_scenario(path)
-        check_or_fail(sc, str(path))
-        return [r.id for r in sc.robots]
+        sc = kind.load(path)
+        if kind.name == "mobile":
+            check_or_fail(sc, str(path))
     except ScenarioError as exc:
         raise fail(str(exc)) from None
+    return [r.id for r in sc.robots]
 
 
 def fleet_scenario(path: Path, command: str) -> Any:
     """A fleet scenario, validated and checked, for ``command`` (exit 2 otherwise)."""
-    from protocol.scenario import load_scenario
-    from services.manipulator.scenario import scenario_kind
+    from protocol.scenario import load_scenario, scenario_kind
 
-    if scenario_kind(path) == "manipulator":
+    if scenario_kind(path).name != "mobile":
         raise fail(f"{path}: lab {command} runs fleet scenarios; a manipulator swarm runs with "
                    f"lab up --scenario {path} or lab sim {path}")
     try:
@@ -976,15 +974,14 @@ def sim(
     """Run a scenario offline on a virtual clock: same plant, firmware and controllers as live."""
     from rich.progress import Progress
 
-    from protocol.scenario import load_scenario
+    from protocol.scenario import load_scenario, scenario_kind
     from services.console.sim import run_scenario, write_json, write_rrd
-    from services.manipulator.scenario import scenario_kind
 
     if duration is not None and not 0 < duration <= 3600:
         raise fail(f"--duration {duration}: must be in (0, 3600] s")
     if seed is not None and seed < 0:
         raise fail(f"--seed {seed}: must be >= 0")
-    if scenario_kind(scenario) == "manipulator":
+    if scenario_kind(scenario).name == "manipulator":
         not_for_swarm = {"--seed": (seed, "the swarm's run has no random input: it is the same for every seed"),
                          "--camera": (camera, "a manipulator swarm has no camera: its members exchange states")}
         for opt, (value, why) in not_for_swarm.items():

@@ -318,11 +318,12 @@ class Fleet:
         """The swarm's ids when the scenario is ``kind: manipulator`` (None otherwise)."""
         if self.opts.scenario is None:
             return None
-        from services.manipulator.scenario import load_manipulator_scenario, scenario_kind
+        from protocol.scenario import scenario_kind
 
-        if scenario_kind(self.opts.scenario) != "manipulator":
+        kind = scenario_kind(self.opts.scenario)
+        if kind.name != "manipulator":
             return None
-        return [r.id for r in load_manipulator_scenario(self.opts.scenario).robots]
+        return [r.id for r in kind.load(self.opts.scenario).robots]
 
     def _on_presence(self, key: str, up: bool) -> None:
         if not up and not self._stopping:

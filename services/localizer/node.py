@@ -190,9 +190,9 @@ def _scenario_seed(path: str | None) -> int:
     errors, so offline and live runs of a scenario see the same camera biases), else 0."""
     if not path:
         return 0
-    from services.manipulator.scenario import scenario_kind
+    from protocol.scenario import scenario_kind
 
-    if scenario_kind(path) != "mobile":
+    if not scenario_kind(path).camera:
         return 0
     try:
         from protocol.scenario import load_scenario

@@ -34,7 +34,6 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from protocol.scenario import read_yaml, validate_mapping
@@ -186,15 +185,6 @@ class ManipulatorScenario(_Strict):
 
 def parse_manipulator_scenario(data: Any, where: str = "scenario") -> ManipulatorScenario:
     return validate_mapping(ManipulatorScenario, data, where)
-
-
-def scenario_kind(path: str | Path) -> str:
-    """``manipulator`` or ``mobile`` (the default) — which loader a file needs."""
-    try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError):
-        return "mobile"  # the mobile loader reports the error
-    return str(data.get("kind", "mobile")) if isinstance(data, dict) else "mobile"
 
 
 def load_manipulator_scenario(path: str | Path) -> ManipulatorScenario:

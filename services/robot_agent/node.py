@@ -479,12 +479,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="robots one process hosts; more start sibling processes (one GIL each)")
     args = parser.parse_args(argv)
     setup_logging("robots")
-    from services.manipulator.scenario import scenario_kind
+    from protocol.scenario import scenario_kind
 
-    if args.scenario and scenario_kind(args.scenario) == "manipulator":  # the robot agent's manipulator variant
-        from services.manipulator.node import host_main
-
-        return host_main(args.scenario)
+    kind = scenario_kind(args.scenario) if args.scenario else None
+    if kind is not None and kind.host is not None:  # a kind with robots of its own (the manipulator swarm)
+        return kind.run_host(args.scenario)
     stop = stop_on_signals(threading.Event(), "robots")
     sys.setswitchinterval(0.001)  # [s] the loop threads get the GIL back within a millisecond
     host: RobotHost | None = None
