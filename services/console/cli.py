@@ -914,7 +914,8 @@ def report(
     except ConfigError as exc:
         raise fail(str(exc)) from None
     if (data.scenario or {}).get("kind") == "manipulator":  # a live swarm: the seed 001 panels
-        from services.manipulator.figures import recorded_swarm, write_figures
+        from services.console.swarm_figures import write_figures
+        from services.console.swarm_run import recorded_swarm
 
         try:
             t, X, U, L, dist, p = recorded_swarm(engine, data.run, data.scenario or {})
@@ -1036,7 +1037,7 @@ def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: P
                quiet: bool, law: str | None = None) -> None:
     from rich.progress import Progress
 
-    from services.manipulator.figures import write_figures
+    from services.console.swarm_figures import write_figures
     from services.manipulator.scenario import load_manipulator_scenario
     from services.manipulator.sim import run_swarm, write_json, write_rrd
 
