@@ -316,7 +316,7 @@ class PkmState(Message):
     hits: Count = 0
     misses: Count = 0  # planned contacts that did not happen, and balls no contact could be planned for
     guard: Count = 0  # visual periods the workspace/singularity guard braked
-    joint_hz: Real = 0.0  # achieved loop rates, in rig time
+    joint_hz: Real = 0.0  # achieved loop rates, in rig time while the loops ran (not braked)
     visual_hz: Real = 0.0
 
 

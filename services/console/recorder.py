@@ -265,12 +265,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, OSError) as exc:
         log.error("%s", exc)
         return 2
-    rec = Recorder(node, engine, run, text)
-    node.announce()  # live = subscribed: what is published from now on is recorded
-    node.info.update({"db": url, "run": run})
-    log.info("recording run %s into %s", run, url)
-    rec.run_forever()
-    node.close()
+    with node:  # closed on every path out, an exception's too
+        rec = Recorder(node, engine, run, text)
+        node.announce()  # live = subscribed: what is published from now on is recorded
+        node.info.update({"db": url, "run": run})
+        log.info("recording run %s into %s", run, url)
+        rec.run_forever()
     log.info("recorded %s", dict(rec.rows))
     return 0
 

@@ -133,10 +133,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    svc = HeliService(node)
-    # the line first, then live: a supervisor that sees it live and kills it finds the line in its log
-    log.info("heli up: 1 kHz rig loop in %d-period ticks at %.0f Hz", round(1 / (TICK_HZ * DT)), TICK_HZ)
-    node.announce()
-    svc.run()
-    node.close()
+    with node:  # closed on every path out, an exception's too
+        svc = HeliService(node)
+        # the line first, then live: a supervisor that sees it live and kills it finds the line in its log
+        log.info("heli up: 1 kHz rig loop in %d-period ticks at %.0f Hz", round(1 / (TICK_HZ * DT)), TICK_HZ)
+        node.announce()
+        svc.run()
     return 0

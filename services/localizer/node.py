@@ -233,11 +233,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    loc: Any = Localizer(node, cal, failures, occ, seed=_scenario_seed(os.environ.get("LAB_SCENARIO") or None))
-    node.announce()  # live = built (renderer, detector kernels, recording): frames flow from now on
-    log.info("localizer up (%s camera)", args.camera)
-    loc.run()
-    node.close()
+    with node:  # closed on every path out, an exception's too
+        loc: Any = Localizer(node, cal, failures, occ, seed=_scenario_seed(os.environ.get("LAB_SCENARIO") or None))
+        node.announce()  # live = built (renderer, detector kernels, recording): frames flow from now on
+        log.info("localizer up (%s camera)", args.camera)
+        loc.run()
     if loc.rec is not None:
         loc.rec.flush(timeout_sec=2.0)
     log.info("published %d pose frames (0..%d)", loc.frame, loc.frame - 1)

@@ -311,9 +311,9 @@ def agent_main(argv: list[str] | None = None) -> int:
     except (ConfigError, ScenarioError) as exc:
         log.error("%s", exc)
         return 2
-    node.announce()
-    agent.run()
-    node.close()
+    with node:  # closed on every path out, an exception's too
+        node.announce()
+        agent.run()
     return 0
 
 
@@ -325,26 +325,33 @@ def host_main(scenario: str) -> int:
     except ScenarioError as exc:
         log.error("%s", exc)
         return 2
-    node = ServiceNode("robots", "manip", stop_event=stop)
-    env = dict(os.environ)
-    kids = [subprocess.Popen([sys.executable, "-m", "services.manipulator", "--scenario", scenario, "--robot",
-                              str(r.id)], env=env) for r in sc.robots]
-    log.info("manipulator swarm %s: %d agent processes", sc.name, len(kids))
+    try:
+        node = ServiceNode("robots", "manip", stop_event=stop)
+    except ConfigError as exc:
+        log.error("%s", exc)
+        return 2
     died = False
-    while not stop.wait(0.5):
-        if any(k.poll() is not None for k in kids):
-            died = True
-            log.error("an agent process exited: %s", [k.poll() for k in kids])
-            break
-    for k in kids:
-        if k.poll() is None:
-            k.send_signal(signal.SIGTERM)
-    deadline = time.monotonic() + 5.0
-    for k in kids:
+    kids: list[subprocess.Popen[bytes]] = []
+    with node:  # the session closed and every agent process stopped on every path out
         try:
-            k.wait(max(0.1, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            k.kill()
-            k.wait()
-    node.close()
+            env = dict(os.environ)
+            kids = [subprocess.Popen([sys.executable, "-m", "services.manipulator", "--scenario", scenario,
+                                      "--robot", str(r.id)], env=env) for r in sc.robots]
+            log.info("manipulator swarm %s: %d agent processes", sc.name, len(kids))
+            while not stop.wait(0.5):
+                if any(k.poll() is not None for k in kids):
+                    died = True
+                    log.error("an agent process exited: %s", [k.poll() for k in kids])
+                    break
+        finally:
+            for k in kids:
+                if k.poll() is None:
+                    k.send_signal(signal.SIGTERM)
+            deadline = time.monotonic() + 5.0
+            for k in kids:
+                try:
+                    k.wait(max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    k.kill()
+                    k.wait()
     return 1 if died else 0

@@ -79,7 +79,7 @@ def command(rig: PkmRig, c: PkmCommand) -> tuple[bool, str]:
 def state_of(rig: PkmRig) -> PkmState:
     p, v = rig.ee()
     ball = rig.ball_camera()
-    t = max(rig.t, 1e-9)
+    t = max(rig.t - rig.braked_s, 1e-9)  # the loops' rates while they ran (braked: loops off)
     misses = sum(1 for r in rig.records if r.outcome != "hit")
     mode = "limit" if rig.guarded else "braked" if rig.braked else rig.mode
     return PkmState(t=rig.t, mode=mode, q=[float(x) for x in rig.plant.q],
@@ -199,11 +199,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    svc = PkmService(node)
-    svc.rig.step(1)  # compile (or load from numba's cache) the joint loop before the first tick
-    log.info("pkm up: 2 kHz joint loop and 120 Hz camera in %d-period ticks at %.0f Hz",
-             round(1 / (TICK_HZ * JOINT_DT)), TICK_HZ)
-    node.announce()  # after the line: a supervisor that sees it live finds the line in its log
-    svc.run()
-    node.close()
+    with node:  # closed on every path out, an exception's too
+        svc = PkmService(node)
+        svc.rig.step(1)  # compile (or load from numba's cache) the joint loop before the first tick
+        log.info("pkm up: 2 kHz joint loop and 120 Hz camera in %d-period ticks at %.0f Hz",
+                 round(1 / (TICK_HZ * JOINT_DT)), TICK_HZ)
+        node.announce()  # after the line: a supervisor that sees it live finds the line in its log
+        svc.run()
     return 0

@@ -178,6 +178,7 @@ class PkmRig:
         self.hit_plan: HitPlan | None = None
         self.t = 0.0
         self.ticks = 0  # joint periods
+        self.braked_s = 0.0  # [s] of rig time braked, loops off (the rates count the time they ran)
         self.frames = 0  # camera frames
         self.visual_ticks = 0
         self.next_frame = 0.0
@@ -293,12 +294,14 @@ class PkmRig:
         if self.braked:
             if self._may_brake():
                 self.t += n * JOINT_DT
+                self.braked_s += n * JOINT_DT
                 return
             self._release()
         elif (self._may_brake() and self.t - self.idle_since >= BRAKE_AFTER
               and float(np.abs(self.plant.dq).max()) < BRAKE_BELOW):
             self._brake()
             self.t += n * JOINT_DT
+            self.braked_s += n * JOINT_DT
             return
         for _ in range(n):
             if self.t >= self.next_frame - 1e-9:
