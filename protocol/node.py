@@ -8,6 +8,7 @@ of its loops, its counters) and stops on SIGTERM/SIGINT with a bounded close.
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import signal
@@ -148,6 +149,7 @@ class ServiceNode:
         sends commands to a robot once it is live) creates its subscribers first and announces
         after (``announce=False``), so being live means being subscribed."""
         if self._token is None:
+            freeze_heap()
             self._token = declare_token(self.session, keys.alive(self.fleet, self.service, self.instance))
 
     # --- bus helpers -------------------------------------------------------------------------
@@ -249,6 +251,17 @@ class ServiceNode:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def freeze_heap() -> None:
+    """Move every object alive now (imports, numba's compiled kernels, the service as built) into
+    the collector's permanent generation, once the service is built and before its loops keep time.
+    A full collection of a robot agent's heap after warm-up walks ~125 000 objects: 80 ms with the
+    GIL held on a loaded 2-core VM, every board (10 ms) and control (20 ms) tick of the process
+    stalled behind it; after the freeze it walks what the loops allocate since (0.0 ms measured).
+    The frozen objects are never freed — they are the service's for its lifetime anyway."""
+    gc.collect()
+    gc.freeze()
 
 
 def sync_clock(session: Any, fleet: str, clock: LabClock, timeout: float = 1.5) -> bool:
