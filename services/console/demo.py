@@ -48,6 +48,7 @@ DEMO_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "formation_4
 # what it measures, and on two cores their ~25 % of a core delayed the robots' loops (a restarted
 # robot's neighbours lagged 34-44 mm instead of 2-11 mm)
 ROBOT_FLEET = ("localizer", "robots", "recorder")
+TASK_RETRIES = 10
 
 
 @dataclass
@@ -160,7 +161,10 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
         con.wait_for_robots(ids, timeout=5.0)
         result.t_task = con.clock.now()
         t0 = result.t_task + opts.start_in  # the formation's reference starts here (s = 0), for everyone
-        result.task = con.send(lambda cid: scenario_task(cid, sc, t0), None)
+        # the task must get through: under the fault runs' 30 % command + 30 % ack loss one attempt
+        # fails 51 % of the time, so 4 attempts (the console's default) leave a robot unacked in
+        # 0.51^4 = 7 % of runs per robot; 11 attempts (6.6 s at most) in 0.06 %
+        result.task = con.send(lambda cid: scenario_task(cid, sc, t0), None, retries=TASK_RETRIES)
         out.print(ack_table(result.task, f"formation ({sc.reference.kind})"))
         if not result.task.ok:
             raise LaunchError(f"task not acked by every robot: missing {result.task.missing}, "

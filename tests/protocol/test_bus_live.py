@@ -68,7 +68,7 @@ def test_liveliness_appears_and_disappears_when_killed(procs: Procs, router: Rou
         close_session(session)
 
 
-def _heartbeat(router: Router, service: str, timeout: float = 20.0) -> ServiceStats:
+def _heartbeat(router: Router, service: str, timeout: float = 20.0, loops: bool = False) -> ServiceStats:
     session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     try:
         sub: Subscriber[ServiceStats] = Subscriber(session, keys.stats(router.fleet, service), ServiceStats,
@@ -79,8 +79,10 @@ def _heartbeat(router: Router, service: str, timeout: float = 20.0) -> ServiceSt
             v = sub.wait_newer(v, 1.0)
             env = sub.latest()
             # settled: every loop has run at least twice (a rate needs two ticks; uptime alone was
-            # not enough on a slow VM, where building the localizer outlasted 2 s of it)
-            if env is not None and env.body.uptime_s > 2.0 and all(lp.ticks >= 2 for lp in env.body.loops):
+            # not enough on a slow VM, where building the localizer outlasted 2 s of it); with
+            # ``loops``, a loop must exist (a heartbeat can come between going live and the first tick)
+            if (env is not None and env.body.uptime_s > 2.0 and (env.body.loops or not loops)
+                    and all(lp.ticks >= 2 for lp in env.body.loops)):
                 return env.body
         raise AssertionError(f"no heartbeat from {service}")
     finally:
@@ -89,7 +91,7 @@ def _heartbeat(router: Router, service: str, timeout: float = 20.0) -> ServiceSt
 
 def test_heartbeat_reports_memory_and_loops(procs: Procs, router: Router) -> None:
     procs.python("-m", "services.localizer", env=router.env())
-    stats = _heartbeat(router, "localizer")
+    stats = _heartbeat(router, "localizer", timeout=60.0, loops=True)  # building it calibrates the camera
     assert stats.service == "localizer" and stats.pid > 0 and stats.rss_mb > 10
     assert stats.loops and stats.loops[0].achieved_hz > 0
 
