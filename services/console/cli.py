@@ -15,7 +15,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import typer
 from rich.console import Console as RichConsole
@@ -1152,11 +1152,11 @@ def compare(
 
     sc = fleet_scenario(scenario, "compare")
     cam = camera or sc.camera
-    if cam not in ("ideal", "rendered"):
+    if cam not in get_args(LiveCamera):
         raise fail(f"--camera {cam!r}: must be ideal or rendered (the live localizer has no 'noisy' camera)"
                    + ("" if camera else f"; the scenario says {sc.camera!r}, give --camera"))
     lk = link or sc.link
-    if lk not in ("rs232", "cc2500"):
+    if lk not in get_args(Link):
         raise fail(f"--link {lk!r}: must be rs232 or cc2500" + ("" if link else f" (the scenario says {sc.link!r})"))
     duration = sc.duration if for_ is None else for_
     if not 2.0 <= duration <= 3600:
