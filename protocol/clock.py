@@ -113,6 +113,7 @@ class LoopReport:
     jitter_ms: float  # std of tick start lateness, lab ms
     missed: int  # deadlines missed since start
     ticks: int
+    late_max_ms: float = 0.0  # the latest a tick started after its first due time, over the window
 
 
 class RateMeter:
@@ -128,19 +129,24 @@ class RateMeter:
         self.ticks = 0
         self._starts: deque[float] = deque(maxlen=window)  # lab time of tick starts
         self._late: deque[float] = deque(maxlen=window)  # lab s late at each tick
+        self._lag: deque[float] = deque(maxlen=window)  # lab s late at each tick, slots it skipped included
         self._lock = threading.Lock()
 
-    def tick(self, now: float, late: float = 0.0, missed: int = 0) -> None:
+    def tick(self, now: float, late: float = 0.0, missed: int = 0, lag: float | None = None) -> None:
+        """``late``: after the slot the tick runs in; ``lag``: after the first slot it was due in
+        (``late`` plus the ``missed`` slots skipped): how long the loop did not run."""
         with self._lock:
             self.ticks += 1
             self.missed += missed
             self._starts.append(now)
             self._late.append(late)
+            self._lag.append(late if lag is None else lag)
 
     def report(self) -> LoopReport:
         with self._lock:
             starts = list(self._starts)
             late = list(self._late)
+            lag = max(self._lag, default=0.0)
             missed, ticks = self.missed, self.ticks
         achieved = 0.0
         if len(starts) >= 2 and starts[-1] > starts[0]:
@@ -151,7 +157,7 @@ class RateMeter:
             jitter = _std([b - a for a, b in itertools.pairwise(starts)])
         else:
             jitter = 0.0
-        return LoopReport(self.name, self.nominal_hz, achieved, jitter * 1e3, missed, ticks)
+        return LoopReport(self.name, self.nominal_hz, achieved, jitter * 1e3, missed, ticks, max(lag, 0.0) * 1e3)
 
 
 def _std(xs: list[float]) -> float:
@@ -185,14 +191,14 @@ class RateLoop:
             if not self.clock.sleep_until(due, self.stop):
                 return
             now = self.clock.now()
-            late = now - due
+            late = lag = now - due
             skipped = 0
             if late > self.period:
                 skipped = int(late // self.period)
                 k += skipped
                 due = t0 + k * self.period
                 late = now - due
-            self.meter.tick(now, late, skipped)
+            self.meter.tick(now, late, skipped, lag)
             yield k, due
             k += 1
 

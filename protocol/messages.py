@@ -344,6 +344,8 @@ class LoopStats(_Model):
     jitter_ms: Annotated[float, Field(ge=0.0, le=1.0e6)]
     missed: Count
     ticks: Count = 0  # ticks run since start (missed / (ticks + missed): the fraction of slots lost)
+    late_max_ms: Annotated[float, Field(ge=0.0, le=1.0e7)] = 0.0  # the longest the loop did not run past a
+    # due time, over its recent window (200 ticks): a stalled process shows here, not in the rate
 
 
 class ServiceStats(Message):

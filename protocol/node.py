@@ -192,7 +192,8 @@ class ServiceNode:
         for lp in self._loops:
             r = lp.report()
             loops.append(LoopStats(name=r.name, nominal_hz=r.nominal_hz, achieved_hz=r.achieved_hz,
-                                   jitter_ms=r.jitter_ms, missed=r.missed, ticks=r.ticks))
+                                   jitter_ms=r.jitter_ms, missed=r.missed, ticks=r.ticks,
+                                   late_max_ms=min(r.late_max_ms, 1.0e7)))
         # measured once per heartbeat (cpu_percent is "since the previous call"): hooks read these
         self.last_cpu_percent = min(cpu_percent(), 1.0e4)
         self.last_rss_mb = rss_mb()

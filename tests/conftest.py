@@ -134,3 +134,39 @@ def start_router(procs: Procs, port: int | None = None, fleet: str | None = None
 @pytest.fixture
 def router(procs: Procs) -> Router:
     return start_router(procs)
+
+
+# --- no orphans: a process a test started outlives it only as a child of its fixture ------------
+SESSION_MARK = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
+os.environ["LAB_TEST_SESSION"] = SESSION_MARK  # inherited by every process this session starts
+
+
+def _orphans() -> list[str]:
+    """Processes of this test session that are no longer this pytest's descendants: started by a
+    test and left behind when their parent went (reparented to init)."""
+    import psutil
+
+    me = psutil.Process()
+    mine = {p.pid for p in me.children(recursive=True)} | {me.pid}
+    out = []
+    for p in psutil.process_iter(["pid", "cmdline"]):
+        if p.pid in mine:
+            continue
+        try:
+            if p.environ().get("LAB_TEST_SESSION") == SESSION_MARK:
+                out.append(f"{p.pid}: {' '.join(p.info['cmdline'] or [])[:160]}")
+        except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
+            continue
+    return out
+
+
+@pytest.fixture(autouse=True)
+def no_orphans(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Live tests start processes; any of them still running after its test's fixtures stopped it
+    is a defect (it takes CPU from every later test's fleet): the next live test fails naming it."""
+    if request.node.get_closest_marker("live") is None:
+        yield
+        return
+    left = _orphans()
+    assert not left, f"processes left running by an earlier test: {left}"
+    yield

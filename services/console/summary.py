@@ -41,6 +41,7 @@ def summarize(engine: Engine, run: Run, settle_s: float = 10.0) -> dict[str, Any
             if moving.any() and s.truth_t.size:
                 t_start = s.t[np.argmax(moving)]
                 window = running & (s.t >= t_start + settle_s)
+                m["judged_from"] = float(t_start + settle_s)  # [s lab] the errors below are over t >= this
                 e_pos, e_head = s.errors()
                 if window.any():
                     m["rms_position_error_m"] = float(np.sqrt(np.mean(e_pos[window] ** 2)))
@@ -60,9 +61,13 @@ def summarize(engine: Engine, run: Run, settle_s: float = 10.0) -> dict[str, Any
             select(ev.c.fields).where(ev.c.run == run.run, ev.c.text.like("robot %: % -> %")).order_by(ev.c.stamp))]
         st = db.service_stats
         last: dict[tuple[str, str], dict[str, int]] = {}
-        for r in conn.execute(select(st.c.service, st.c.instance, st.c.counters).where(st.c.run == run.run)
-                              .order_by(st.c.stamp)):
+        loops: dict[str, dict[str, dict[str, float]]] = {}
+        for r in conn.execute(select(st.c.service, st.c.instance, st.c.counters, st.c.loops)
+                              .where(st.c.run == run.run).order_by(st.c.stamp)):
             last[(r.service, r.instance)] = r.counters or {}
+            loops[f"{r.service}/{r.instance}"] = {
+                lp["name"]: {k: lp.get(k, 0) for k in ("achieved_hz", "missed", "ticks", "late_max_ms")}
+                for lp in r.loops or []}
     entered: dict[str, dict[str, int]] = {}
     for f in transitions:
         rid, new = str(f.get("robot")), str(f.get("new"))
@@ -87,6 +92,7 @@ def summarize(engine: Engine, run: Run, settle_s: float = 10.0) -> dict[str, Any
         "rows": {k: v for k, v in run.counts.items()},
         "gaps": run.gaps,
         "counters": aggregate_counters(last),
+        "loops": loops,  # per service instance, its last heartbeat's loops: rate, slots missed, worst lag
     }
 
 

@@ -26,7 +26,7 @@ def services_table(rows: list[ServiceRow]) -> Table:
     table = Table(title="services", title_justify="left")
     for col in ("service", "instance", "pid", "RSS MB", "CPU %", "up s"):
         table.add_column(escape(col), justify="left" if col in ("service", "instance") else "right")
-    table.add_column("loops: achieved/nominal Hz (missed)")
+    table.add_column("loops: achieved/nominal Hz (missed, worst lag ms)")
     agents = [r for r in rows if r.service == "robot_agent"]
     hosted = {r.instance for r in agents}
     for r in rows:
@@ -36,7 +36,8 @@ def services_table(rows: list[ServiceRow]) -> Table:
         if s is None:
             table.add_row(r.service, r.instance, "-", "-", "-", "-", "[yellow]no heartbeat[/]")
             continue
-        loops = ", ".join(f"{lp.name} {lp.achieved_hz:.1f}/{lp.nominal_hz:.0f} ({lp.missed})" for lp in s.loops)
+        loops = ", ".join(f"{lp.name} {lp.achieved_hz:.1f}/{lp.nominal_hz:.0f} ({lp.missed}, {lp.late_max_ms:.0f})"
+                          for lp in s.loops)
         name = r.service if r.service != "robots" else f"robots ({len(hosted)} agents live)"
         table.add_row(name, r.instance, str(s.pid), f"{s.rss_mb:.0f}", f"{s.cpu_percent:.0f}",
                       f"{s.uptime_s:.0f}", loops or "-")

@@ -33,7 +33,7 @@ from protocol.errors import ConfigError, ScenarioError
 from protocol.messages import ManipulatorState
 from protocol.node import ServiceNode, setup_logging, stop_on_signals
 from protocol.recording import start_recording
-from services.manipulator.free import FreeMember
+from services.manipulator.free import FreeMember, row_step
 from services.manipulator.kernel import controls_and_lyapunov
 from services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
 from services.manipulator.stall import Stall, StallDetector
@@ -298,6 +298,17 @@ def _log_member(rec, X: np.ndarray, p, i: int, t: float, L: float) -> None:  # n
     rec.log(f"plots/lyapunov/A{i}", rr.Scalars(L))
 
 
+def warm_kernels(sc: ManipulatorScenario) -> None:
+    """Call every compiled kernel of a step once, on a scratch state, before the agent keeps time:
+    a numba kernel loads from its cache at its first call, and the first step of a free swarm
+    took 200-280 ms for it (measured in its loop), a stall its peers saw as silence."""
+    p, X = sc.params_(), sc.initial_state()
+    controls_and_lyapunov(X, p)
+    Integrator(p, sc.dt).advance(X.copy())
+    terms(X, p)
+    row_step(X[0].copy(), np.zeros(4), p, sc.dt)
+
+
 def agent_main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m services.manipulator")
     ap.add_argument("--scenario", required=True)
@@ -312,7 +323,8 @@ def agent_main(argv: list[str] | None = None) -> int:
         log.error("%s", exc)
         return 2
     with node:  # closed on every path out, an exception's too
-        node.announce()
+        warm_kernels(sc)
+        node.announce()  # live = every kernel loaded: the steps keep time from now on
         agent.run()
     return 0
 

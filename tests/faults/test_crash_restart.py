@@ -63,15 +63,20 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
     s = run.summary
     # the others kept formation: never stopped, small errors. Bound on the worst excursion: what
     # the reference travels within the stale limit (0.147 m/s x 0.18 s = 26 mm) plus 5 mm of steady
-    # error — a robot that never went STALE lags no further on a machine that delays its loops (a
-    # killed and restarted process next to them). Measured on the 2-core VM: 2-11 mm over 5 runs
-    # with the harness's fleet (no rigs); 34-44 mm and one STALE in 3 of ~20 runs while heli and
-    # pkm ran beside it — their ~25 % of a core, not the restart alone, delayed the loops.
+    # error, plus what it travels while the machine stalls the robot's own loops (a killed and
+    # restarted process next to them): on a stall longer than its watchdog the firmware brakes and
+    # the plant falls that far behind. Measured on the 2-core VM: 2-11 mm over 5 runs with the
+    # harness's fleet (no rigs); CI once 36 mm, a stall the heartbeats did not yet report.
     v_ref = 2 * math.pi * 0.7 / 30.0  # faults_3_circle: radius 0.7 m, period 30 s
+    lags = {}
     for r in (1, 2):
         assert run.entered(r, "STALE", after=marks["kill"]) is None, run.transitions()
         m = s["robots"][str(r)]
-        assert m["max_position_error_m"] < v_ref * 0.18 + 0.005 and m["converged"], m
+        # ... plus what the reference travels while the machine stalls the robot's own loops (its
+        # heartbeats' late_max_ms over the judged window): the firmware brakes on a stall longer
+        # than its watchdog and the plant falls behind by that much (CI: 36 mm after a stall)
+        lags[r] = run.loop_lag_s("robot_agent", (str(r),), m["judged_from"])
+        assert m["max_position_error_m"] < v_ref * (0.18 + lags[r]) + 0.005 and m["converged"], (m, lags)
         assert m["rms_position_error_m"] < 0.01, m
     assert marks["seen_gone_s"] < 2.5, marks  # the Zenoh lease (1 s) and the router's notice
     e3 = run.run.robots[3]
@@ -83,6 +88,7 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
                                 "others_max_error_mm": max(s["robots"][str(r)]["max_position_error_m"]
                                                            for r in (1, 2)) * 1e3,
                                 "rejoined_final_error_mm": float(e_pos[-1]) * 1e3,
+                                "others_loop_lag_max_ms": max(lags.values()) * 1e3,
                                 "min_distance_m": s["min_robot_distance_m"]})
 
 

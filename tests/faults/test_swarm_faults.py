@@ -32,6 +32,7 @@ pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios/manip_arrowhead_4.yaml"
 SWARM_T = 2.0  # [s] of swarm time
+STALE_AFTER = 1.0  # [s] sync free: a peer silent this long stops an agent (the scenario's: 0.5)
 FAULTS = {"seed": 11, "rules": [{"key": "lab/*/robot/*/manip", "receiver": "manipulator.*", "loss": "20%",
                                  "delay_ms": 30, "jitter_ms": 20, "reorder": "10%", "duplicate": "5%",
                                  "corrupt": "3%"}]}
@@ -40,7 +41,10 @@ FAULTS = {"seed": 11, "rules": [{"key": "lab/*/robot/*/manip", "receiver": "mani
 @pytest.mark.parametrize("sync", ["lockstep", "free"])
 def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, sync: str) -> None:
-    scenario = scenario_with(SCENARIO, tmp_path / "swarm.yaml", sync=sync)
+    # the network's worst silence here is ~0.1 s (20 % loss at 100 Hz, 30 + 3 x 20 ms of delay): the
+    # stale limit doubled to 1 s judges that, not the machine — a 2-core VM once stalled an agent's
+    # process past the scenario's 0.5 s, which stopped it, rightly, and so moved the trajectory
+    scenario = scenario_with(SCENARIO, tmp_path / "swarm.yaml", sync=sync, stale_after=STALE_AFTER)
     sc = load_manipulator_scenario(scenario)
     monkeypatch.setenv("LAB_FAULTS", yaml.safe_dump(FAULTS))  # every service the launcher starts reads it
     fleet = Fleet(LaunchOptions(port=0, rerun="off", recordings=tmp_path, echo_logs=False, fleet=f"f{os.getpid()}",
@@ -58,6 +62,8 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
                          clock=clock, mode="queue", order="all", maxlen=100_000)
         stats = Subscriber(session, keys.stats(fleet.opts.fleet, "manipulator"), ServiceStats, receiver="t",
                            clock=clock, mode="latest_per_key")
+        lags = Subscriber(session, keys.stats(fleet.opts.fleet, "manipulator"), ServiceStats, receiver="t",
+                          clock=clock, mode="queue", order="all", maxlen=10_000)
         seen, k_end, wall = states_until(sub, [r.id for r in sc.robots], sc.dt, SWARM_T, timeout=120.0)
         # each agent's counters from a heartbeat sent after it had passed k_end
         counters: dict[str, dict[str, int]] = {}
@@ -68,6 +74,9 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
                 if env.body.instance in agents and env.body.counters.get("manip.step", 0) >= k_end:
                     counters[env.body.instance] = dict(env.body.counters)
             version = stats.wait_newer(version, 0.5)
+        # the longest any agent's swarm loop went without running, over every heartbeat of the run
+        lag_s = max((lp.late_max_ms for env in lags.drain() for lp in env.body.loops if lp.name == "swarm"),
+                    default=0.0) / 1e3
     finally:
         if session is not None:
             close_session(session)
@@ -75,13 +84,14 @@ def test_swarm_under_loss_delay_duplication_and_corruption_is_still_lab_sims(
     assert k_end * sc.dt >= SWARM_T, {r: max(s, default=0) for r, s in seen.items()}
     assert set(counters) == set(agents), counters
     # the faults happened, to every agent ...
-    figures: dict[str, object] = {"sync": sync, "swarm_s": k_end * sc.dt, "wall_s": round(wall, 1)}
+    figures: dict[str, object] = {"sync": sync, "swarm_s": k_end * sc.dt, "wall_s": round(wall, 1),
+                                  "loop_lag_max_ms": round(lag_s * 1e3, 1)}
     for a, c in counters.items():
         got = {k.removeprefix("rx.swarm."): v for k, v in c.items() if k.startswith("rx.swarm.")}
         assert got["fault.loss.dropped"] > 0 and got["fault.corrupt.packets"] > 0, got
         assert got["fault.duplicate.extra"] > 0 and got["fault.delay.reordered"] > 0, got
         assert got["rejected"] > 0, got  # the corrupted copies, caught by the checksum
-        assert c.get("manip.stops", 0) == 0, c  # never silent for stale_after: no agent stopped
+        assert c.get("manip.stops", 0) == 0, (c, lag_s)  # never silent for stale_after: no agent stopped
         figures[a] = {k: got.get(k, 0) for k in ("received", "rejected", "fault.loss.dropped",
                                                  "fault.corrupt.packets", "fault.duplicate.extra",
                                                  "fault.delay.reordered")}

@@ -71,6 +71,8 @@ def test_rate_loop_counts_missed_deadlines_and_realigns() -> None:
             stop.set()
     ks = [k for k, _ in seen]
     assert loop.report().missed >= 4
+    # the stall is in the report: tick 6 was due 10 ms after tick 5 and began >= 55 ms after it
+    assert loop.report().late_max_ms >= 45.0
     assert ks[6] - ks[5] >= 5  # skipped ticks, no burst of catch-up ticks
     gaps = [b - a for (_, a), (_, b) in itertools.pairwise(seen[6:])]
     assert all(g == pytest.approx(0.01, abs=1e-6) for g in gaps)
