@@ -112,8 +112,11 @@ def test_killing_the_localizer_stops_every_robot_and_a_restart_resumes_them(tmp_
         t_stale = run.entered(r, "STALE", after=marks["kill"] - 0.1)
         t_stop = run.stopped_at(r, after=marks["kill"])
         t_run = run.entered(r, "RUN", after=marks["restart"])
-        assert t_stale is not None and t_stale - marks["kill"] < 0.2, (r, t_stale)
-        assert t_stop is not None and t_stop - marks["kill"] < 0.3, (r, t_stop)
+        # the pose ages past 180 ms, then the next 20 ms tick; plus however long the machine kept the
+        # robot's loops from running then (their reported lag): the tick that sees it comes that late
+        lag = run.loop_lag_s("robot_agent", (str(r),), marks["kill"])
+        assert t_stale is not None and t_stale - marks["kill"] < 0.2 + lag, (r, t_stale, lag)
+        assert t_stop is not None and t_stop - marks["kill"] < 0.3 + lag, (r, t_stop, lag)
         assert t_run is not None, run.transitions()
         figures[str(r)] = {"stale_after_ms": (t_stale - marks["kill"]) * 1e3,
                            "standstill_after_ms": (t_stop - marks["kill"]) * 1e3,

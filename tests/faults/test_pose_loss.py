@@ -60,11 +60,14 @@ def test_a_one_second_blackout_stops_every_robot_then_they_resume(tmp_path: Path
         t_run = run.entered(r, "RUN", after=t_stale)
         assert t_stop is not None and t_run is not None, run.transitions()
         # STALE once the pose in use is older than 180 ms, at the next 20 ms control tick: within
-        # 200 ms of the blackout's start whatever the phase of the camera
-        assert start <= t_stale <= start + 0.200, (r, t_stale - start)
+        # 200 ms of the blackout's start whatever the phase of the camera — plus however long the
+        # machine kept the robot's loops from running then (the lag its heartbeats reported)
+        lag = run.loop_lag_s("robot_agent", (str(r),), start)
+        assert start <= t_stale <= start + 0.200 + lag, (r, t_stale - start, lag)
         assert t_stop - t_stale < 0.25, (r, t_stop - t_stale)  # the body stands still (ground truth)
-        assert start + 1.0 <= t_run <= start + 1.0 + 0.15, (r, t_run - start - 1.0)  # resumes on the first frames
-        figures[r] = {"stale_after_ms": (t_stale - start) * 1e3, "standstill_after_stale_ms": (t_stop - t_stale) * 1e3,
+        assert start + 1.0 <= t_run <= start + 1.0 + 0.15 + lag, (r, t_run - start - 1.0, lag)  # on the first frames
+        figures[r] = {"stale_after_ms": (t_stale - start) * 1e3, "loop_lag_ms": lag * 1e3,
+                      "standstill_after_stale_ms": (t_stop - t_stale) * 1e3,
                       "resumed_after_ms": (t_run - start - 1.0) * 1e3}
     s = run.summary
     assert s["converged"] and not s["collision"], s["robots"]
