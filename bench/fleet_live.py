@@ -70,6 +70,7 @@ def main() -> None:
             load = CommandLoad(endpoint, name, a.every).start()
             t0 = time.monotonic()
             version = 0
+            lag_ms: dict[str, float] = {}
             while time.monotonic() - t0 < a.span:
                 for env in poses.drain():
                     b = env.body
@@ -77,6 +78,10 @@ def main() -> None:
                 for env in events.drain():
                     if "-> STALE" in env.body.text:
                         stale.append(env.body.text)
+                for env in stats.latest_per_key().values():  # each loop's worst lag over the run
+                    for lp in env.body.loops:
+                        k = f"{env.body.service}/{env.body.instance}:{lp.name}"
+                        lag_ms[k] = max(lag_ms.get(k, 0.0), lp.late_max_ms)
                 version = poses.wait_newer(version, 0.5)
             load.stop()
             res = con.estop()
@@ -101,7 +106,8 @@ def main() -> None:
             if lp.name in ("board", "control", "frame", "tick", "swarm"):
                 total = lp.ticks + lp.missed
                 loops[f"{key}:{lp.name}"] = {"missed": lp.missed, "slots": total,
-                                             "fraction": lp.missed / total if total else 0.0}
+                                             "fraction": lp.missed / total if total else 0.0,
+                                             "lag_max_ms": round(lag_ms.get(f"{key}:{lp.name}", 0.0), 1)}
     robot_loops = [v for k, v in loops.items() if k.split(":")[1] in ("board", "control")]
     loop_missed = max((v["fraction"] for v in robot_loops), default=float("nan"))
     span = a.span
@@ -118,7 +124,8 @@ def main() -> None:
           f"{100 * late_fraction:.3f} % late; STALE entered {len(stale)}; robot loops missed at most "
           f"{100 * loop_missed:.3f} %; e-stop {estop_ms:.1f} ms")
     for k, v in sorted(loops.items()):
-        print(f"  loop {k:36s} missed {v['missed']:6d} of {v['slots']:7d} ({100 * v['fraction']:.3f} %)")
+        print(f"  loop {k:36s} missed {v['missed']:6d} of {v['slots']:7d} ({100 * v['fraction']:.3f} %), "
+              f"worst lag {v['lag_max_ms']:.0f} ms")
     for k in sorted(final):
         print(f"  {k:28s} RSS {out['rss_mb'][k]:4d} MB  CPU {out['cpu_percent'][k]:4d} %")
     for k, v in sorted(out["rrd_bytes_per_s"].items()):
