@@ -141,23 +141,25 @@ SESSION_MARK = f"{os.getpid()}-{uuid.uuid4().hex[:8]}"
 os.environ["LAB_TEST_SESSION"] = SESSION_MARK  # inherited by every process this session starts
 
 
-def _orphans() -> list[str]:
+def _orphans(grace: float = 5.0) -> list[str]:
     """Processes of this test session that are no longer this pytest's descendants: started by a
-    test and left behind when their parent went (reparented to init)."""
+    test and left behind when their parent went (reparented to init). One still exiting gets
+    ``grace`` seconds (the launcher's stop timeout) to go."""
     import psutil
 
     me = psutil.Process()
     mine = {p.pid for p in me.children(recursive=True)} | {me.pid}
-    out = []
+    found = []
     for p in psutil.process_iter(["pid", "cmdline"]):
         if p.pid in mine:
             continue
         try:
             if p.environ().get("LAB_TEST_SESSION") == SESSION_MARK:
-                out.append(f"{p.pid}: {' '.join(p.info['cmdline'] or [])[:160]}")
+                found.append(p)
         except (psutil.NoSuchProcess, psutil.AccessDenied, psutil.ZombieProcess):
             continue
-    return out
+    _gone, alive = psutil.wait_procs(found, timeout=grace) if found else ([], [])
+    return [f"{p.pid}: {' '.join(p.info['cmdline'] or [])[:160]}" for p in alive]
 
 
 @pytest.fixture(autouse=True)
