@@ -202,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     with node:  # closed on every path out, an exception's too
         svc = PkmService(node)
         svc.rig.step(1)  # compile (or load from numba's cache) the joint loop before the first tick
+        svc.rig.aim_launcher()  # and the launcher's flight model, solved once, before the first serve
         log.info("pkm up: 2 kHz joint loop and 120 Hz camera in %d-period ticks at %.0f Hz",
                  round(1 / (TICK_HZ * JOINT_DT)), TICK_HZ)
         node.announce()  # after the line: a supervisor that sees it live finds the line in its log

@@ -248,11 +248,17 @@ class PkmRig:
         self.filter = make_estimator(self.estimator, False, SIGMA_CARRIED)
         self.serve_queue = 0
 
+    def aim_launcher(self) -> None:
+        """Aim the launcher now (a least-squares solve over simulated flights, ~0.1-0.4 s), not at
+        the first serve: a service does it before going live — at the first serve it held the
+        50 Hz tick 391 ms (measured by the tick loop's worst lag)."""
+        if self.launcher is None:
+            self.launcher = Launcher()
+
     def _launch(self) -> None:
         if self.mode == "hit" and self.attempted < self.served:  # the previous ball never got a plan
             self._close_attempt("unreachable", np.zeros(3))
-        if self.launcher is None:
-            self.launcher = Launcher()
+        self.aim_launcher()
         sp = self.serve_spread
         d = np.array([self.rng.uniform(-sp, sp), self.rng.uniform(-sp, sp), self.rng.uniform(-sp / 2, sp / 2)])
         v0 = self.launcher.velocity(d) * (1.0 + self.rng.normal(0.0, 0.005, 3))  # scatter the robot must see
