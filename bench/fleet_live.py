@@ -71,6 +71,7 @@ def main() -> None:
             t0 = time.monotonic()
             version = 0
             lag_ms: dict[str, float] = {}
+            stats_seen = -1
             while time.monotonic() - t0 < a.span:
                 for env in poses.drain():
                     b = env.body
@@ -78,10 +79,12 @@ def main() -> None:
                 for env in events.drain():
                     if "-> STALE" in env.body.text:
                         stale.append(env.body.text)
-                for env in stats.latest_per_key().values():  # each loop's worst lag over the run
-                    for lp in env.body.loops:
-                        k = f"{env.body.service}/{env.body.instance}:{lp.name}"
-                        lag_ms[k] = max(lag_ms.get(k, 0.0), lp.late_max_ms)
+                if stats.version != stats_seen:  # a new heartbeat: each loop's worst lag over the run
+                    stats_seen = stats.version
+                    for env in stats.latest_per_key().values():
+                        for lp in env.body.loops:
+                            k = f"{env.body.service}/{env.body.instance}:{lp.name}"
+                            lag_ms[k] = max(lag_ms.get(k, 0.0), lp.late_max_ms)
                 version = poses.wait_newer(version, 0.5)
             load.stop()
             res = con.estop()

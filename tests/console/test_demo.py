@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from services.console import db
 from services.console.cli import app
 from services.console.fleet_figures import FIGURES
+from services.localizer.node import FRAME_HZ
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
 
@@ -37,11 +38,12 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     with engine.connect() as conn:
         cap = np.array(conn.execute(select(db.pose_frames.c.capture_time).order_by(db.pose_frames.c.frame)).scalars()
                        .all())
-    slots = (cap - cap[0]) / 0.04
+    slots = (cap - cap[0]) * FRAME_HZ
+    # on the grid to a twentieth of a slot (lab times are t0 + k / FRAME_HZ: rounding, not timing)
     assert np.abs(slots - np.round(slots)).max() < 0.05 and (np.diff(np.round(slots)) >= 1).all(), slots
     missed = int(np.round(slots[-1])) + 1 - len(cap)
     assert missed / (len(cap) + missed) < 0.25, missed  # the camera ran
-    assert summary["pose_rate_hz"] == pytest.approx(25.0 * len(cap) / (len(cap) + missed), abs=0.3)
+    assert summary["pose_rate_hz"] == pytest.approx(FRAME_HZ * len(cap) / (len(cap) + missed), abs=0.3)
     # every robot acked the e-stop (the figure is set only then); its latency is judged over many
     # e-stops (test_console_live, bench/estop.py), not from one on a machine that may stall a process
     assert summary.get("estop_ms") is not None and summary["estop_ms"] < 2000.0  # the console's e-stop timeout
@@ -56,7 +58,7 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     assert {p.name for p in (run_dir / "report").glob("*.png")} >= {f"{name}.png" for name in FIGURES}
     rrds = sorted(run_dir.glob("*.rrd"))
     assert [p.name for p in rrds] == ["heli.rrd", "localizer.rrd", "pkm.rrd", "robots-1-4.rrd"]
-    seconds = summary["frames_published"] / 25.0  # of camera; every service ran at least that long
+    seconds = summary["frames_published"] / FRAME_HZ  # of camera; every service ran at least that long
     for rrd in rrds:  # recordings a person can keep: ≤ 200 kB per second (camera frames as JPEG)
         assert rrd.stat().st_size <= 200e3 * seconds, (rrd.name, rrd.stat().st_size / seconds)
         reader = RrdReader(rrd)

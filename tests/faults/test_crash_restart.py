@@ -72,9 +72,7 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
     for r in (1, 2):
         assert run.entered(r, "STALE", after=marks["kill"]) is None, run.transitions()
         m = s["robots"][str(r)]
-        # ... plus what the reference travels while the machine stalls the robot's own loops (its
-        # heartbeats' late_max_ms over the judged window): the firmware brakes on a stall longer
-        # than its watchdog and the plant falls behind by that much (CI: 36 mm after a stall)
+        # the stall: the robot's heartbeats' late_max_ms over the judged window
         lags[r] = run.loop_lag_s("robot_agent", (str(r),), m["judged_from"])
         assert m["max_position_error_m"] < v_ref * (0.18 + lags[r]) + 0.005 and m["converged"], (m, lags)
         assert m["rms_position_error_m"] < 0.01, m
