@@ -166,7 +166,9 @@ def _std(xs: list[float]) -> float:
 
 
 class RateLoop:
-    """A drift-free fixed-rate loop on a :class:`LabClock`.
+    """A drift-free fixed-rate loop on a :class:`LabClock`.  A tick that comes more than a period
+    late skips the slots it missed (the schedule never bunches up); ``slots`` says how many slots
+    the tick stands for, so that a loop that advances a clock or a plant keeps lab time.
 
     >>> loop = RateLoop("ctl", 100.0, LabClock(), stop)          # doctest: +SKIP
     >>> for k, t in loop: step(t)                                 # doctest: +SKIP
@@ -181,6 +183,7 @@ class RateLoop:
         self.clock = clock
         self.stop = stop
         self.meter = RateMeter(name, rate_hz)
+        self.slots = 1  # the slots the tick just yielded stands for: 1, plus those skipped before it
 
     def __iter__(self) -> Iterator[tuple[int, float]]:
         """Yield ``(k, t_k)``: tick index and its scheduled lab time, until ``stop`` is set."""
@@ -199,6 +202,7 @@ class RateLoop:
                 due = t0 + k * self.period
                 late = now - due
             self.meter.tick(now, late, skipped, lag)
+            self.slots = skipped + 1
             yield k, due
             k += 1
 

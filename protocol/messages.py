@@ -227,6 +227,9 @@ class Telemetry(Message):
     ir_min: Annotated[float, Field(ge=0.0, le=10.0)]  # [m] closest IR proximity reading
     link: LinkStats
     cmd_id: Count = 0  # last command executed
+    # [s lab] the control tick the sample describes (pose, reference, controls); the envelope's
+    # stamp is when it was sent, later by the tick's work. None: an older sender (use the stamp)
+    t: Stamp | None = None
 
 
 class ManipulatorState(Message):

@@ -102,6 +102,8 @@ def telemetry_row(row: dict[str, Any], b: Telemetry) -> dict[str, Any]:
                 "link_rx": lk.rx_frames, "link_rejected": lk.rx_rejected, "link_crc_errors": lk.crc_errors,
                 "link_seq_gaps": lk.seq_gaps, "link_lost": lk.lost, "link_kind": lk.kind,
                 "cmd_id": b.cmd_id})
+    if b.t is not None:  # the sample's own instant: compared with the ground truth and the reference by it
+        row["stamp"] = b.t
     return row
 
 

@@ -24,6 +24,7 @@ from services.heli.model import DT, HeliPlant
 from services.heli.rig import HeliRig
 
 log = logging.getLogger("mechalab.heli")
+MAX_CATCH_UP = 10  # ticks a late tick simulates at most (0.2 s): a stall is caught up, a spiral bounded
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·DT) = 20 control periods
 RATE_HZ = 1.0 / DT
 
@@ -83,13 +84,15 @@ class HeliService:
             self.rig.running = False
         return True, ""
 
-    def tick(self) -> HeliState:
+    def tick(self, periods: int = 1) -> HeliState:
+        """Commands, then ``periods`` ticks of the rig (more than one when the loop skipped slots:
+        the rig keeps lab time, as a real one does), then its state."""
         for env in self.cmds.drain():
             ok, why = self.command(env.body)
             self.executed += 1
             self.ack.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=self._mode(), reason=why))
         rig = self.rig
-        rig.step(round(1.0 / (TICK_HZ * rig.dt)))
+        rig.step(periods * round(1.0 / (TICK_HZ * rig.dt)))
         enc = rig.plant.encoders()
         st = HeliState(t=rig.plant.t, mode=self._mode(), adapt=rig.adapt, angles=[float(a) for a in enc],
                        rates=[float(r) for r in rig.rates.dq], voltages=[float(v) for v in rig.volts],
@@ -122,8 +125,9 @@ class HeliService:
         rec.log("heli/params", rr.Scalars(np.asarray(st.params)))
 
     def run(self) -> None:
-        for _k, _t in self.node.rate_loop("tick", TICK_HZ):
-            self.tick()
+        loop = self.node.rate_loop("tick", TICK_HZ)
+        for _k, _t in loop:
+            self.tick(min(loop.slots, MAX_CATCH_UP))
 
 
 def main(argv: list[str] | None = None) -> int:

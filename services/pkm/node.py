@@ -29,6 +29,7 @@ from services.pkm.limits import check_command
 from services.pkm.rig import JOINT_DT, PkmRig
 
 log = logging.getLogger("mechalab.pkm")
+MAX_CATCH_UP = 10  # ticks a late tick simulates at most (0.2 s): a stall is caught up, a spiral bounded
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·JOINT_DT) = 40 joint periods
 RERUN_EVERY = 5  # ticks per Rerun sample of the rig state (10 Hz, as the robots')
 CAMERA_LOG_EVERY = 5  # log every 5th tick's camera frame to Rerun (10 Hz), JPEG, only with a ball in play
@@ -107,7 +108,9 @@ class PkmService:
         if self.rec is not None:
             self._log_static()
 
-    def tick(self) -> PkmState:
+    def tick(self, periods: int = 1) -> PkmState:
+        """Commands, then ``periods`` ticks of the rig (more than one when the loop skipped slots:
+        the rig keeps lab time, as a real one does), then its state."""
         for env in self.cmds.drain():
             try:
                 ok, why = command(self.rig, env.body)
@@ -115,7 +118,7 @@ class PkmService:
                 ok, why = False, str(exc)[:200]
             self.executed += 1
             self.ack.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=self.rig.mode, reason=why))
-        self.rig.step(round(1.0 / (TICK_HZ * JOINT_DT)))
+        self.rig.step(periods * round(1.0 / (TICK_HZ * JOINT_DT)))
         self._report_hits()
         st = state_of(self.rig)
         self.state.put(st)
@@ -188,8 +191,9 @@ class PkmService:
                 rec.log("pkm/camera/ball", rr.Clear(recursive=False))
 
     def run(self) -> None:
-        for _k, _t in self.node.rate_loop("tick", TICK_HZ):
-            self.tick()
+        loop = self.node.rate_loop("tick", TICK_HZ)
+        for _k, _t in loop:
+            self.tick(min(loop.slots, MAX_CATCH_UP))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -65,6 +65,7 @@ log = logging.getLogger("mechalab.robot_agent")
 
 BOARD_HZ = 100.0  # [Hz] low-level tick (10 x 1 ms substeps)
 CONTROL_HZ = 50.0  # [Hz] high-level loop
+MAX_LAW_STEP = 0.2  # [s] a law's clock advances at most this in one tick (past the stale limit: stopped)
 URGENT = ("estop", "release")  # commands run on arrival, not at the next control tick
 TELEMETRY_EVERY = 5  # control ticks per telemetry message (10 Hz)
 TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
@@ -273,21 +274,30 @@ class RobotHost:
 
     # --- the high-level side ----------------------------------------------------------------------
     def _control(self) -> None:
-        dt = 1.0 / CONTROL_HZ
-        for k, _t in self.control_loop:
+        loop = self.control_loop
+        t_last: float | None = None
+        for k, _t in loop:
             with self._hl_lock:  # e-stop runs on arrival, between ticks (_urgent)
-                t, out = self._control_tick(dt)
-            if k % TELEMETRY_EVERY == 0:  # outside the lock: an e-stop need not wait for these
+                t, out = self._control_tick(t_last)
+            t_last = t
+            # a telemetry slot among those this tick stands for (outside the lock: an e-stop
+            # need not wait for these)
+            if k % TELEMETRY_EVERY < loop.slots:
                 for a in self.agents:
                     self._publish_telemetry(a, t, out.state[a.index])
                 if self.rec is not None:
                     self._log_rerun(t)
 
-    def _control_tick(self, dt: float) -> tuple[float, Any]:
+    def _control_tick(self, t_last: float | None) -> tuple[float, Any]:
         """One high-level tick (with the high level's lock held): reports, poses, commands, the
-        controllers, the command frames down the links; (its lab time, the controllers' output)."""
+        controllers, the command frames down the links; (its lab time, the controllers' output).
+        The laws advance their clocks (VFO's reference time, Do's adaptation) by the lab time since
+        the last tick (``t_last``), not by one period: a loop that came late or skipped slots on a
+        stalled machine otherwise let its reference fall behind lab time (25 mm in a formation
+        whose loops missed a tenth of their slots)."""
         hl = self.hl
         t = self.clock.now()
+        dt = 1.0 / CONTROL_HZ if t_last is None else min(max(t - t_last, 0.0), MAX_LAW_STEP)
         reports: list[list[tuple[int, float, TelemetryFrame]]] = []  # [rank] -> (robot index, sent, report)
         frames: dict[tuple[str, int, int], tuple[list[int], PoseFrame]] = {}
         for a in self.agents:
@@ -413,7 +423,7 @@ class RobotHost:
                 link=LinkStats(kind=self.link_kind, tx_frames=c["tx_frames"], rx_frames=c["rx_frames"],  # type: ignore[arg-type]
                                rx_rejected=c["rx_rejected"], crc_errors=c["crc_errors"],
                                seq_gaps=a.counts["seq_gaps"], lost=c["lost"]),
-                cmd_id=int(hl.cmd_id[i])))
+                cmd_id=int(hl.cmd_id[i]), t=t))
         except Exception as exc:
             log.warning("robot %d: telemetry not sent: %s", a.rid, exc)
 

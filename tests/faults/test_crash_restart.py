@@ -1,6 +1,7 @@
 """kill -9 mid-formation: a robot agent (the others keep formation and see it go; restarted, it
 rejoins its slot), the localizer (every robot stops; restarted, they resume), the router (the
-services reconnect by themselves)."""
+services reconnect by themselves); and a robot agent stalled by the machine (SIGSTOP/SIGCONT),
+whose reference stays on lab time."""
 
 from __future__ import annotations
 
@@ -11,12 +12,16 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from protocol import keys
+from protocol.scenario import load_scenario
 from services.console.commands import scenario_task
 from services.console.demo import Action, LiveContext
-from tests.faults.harness import chaos, report
+from services.robot_agent.references import make_reference
+from tests.faults.harness import SCENARIO, chaos, report
+from tests.helpers.stall import stall
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
 
@@ -38,8 +43,7 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
     marks: dict[str, float] = {}
 
     def kill_robot3(ctx: LiveContext) -> None:
-        host = ctx.fleet.children["robots"].proc.pid
-        (pid,) = [p for p, cmd in _children(host) if "--robots 3 " in cmd + " "]
+        pid = _robot_process(ctx, 3)
         token = keys.alive(ctx.console.fleet, "robot_agent", "3")
         t = time.monotonic()
         os.kill(pid, signal.SIGKILL)
@@ -88,6 +92,49 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
                                 "rejoined_final_error_mm": float(e_pos[-1]) * 1e3,
                                 "others_loop_lag_max_ms": max(lags.values()) * 1e3,
                                 "min_distance_m": s["min_robot_distance_m"]})
+
+
+def _robot_process(ctx: LiveContext, rid: int) -> int:
+    """The pid of the sibling process simulating robot ``rid`` alone (one robot a process; the
+    first, robot 1, is the host process itself)."""
+    host = ctx.fleet.children["robots"].proc.pid
+    (pid,) = [p for p, cmd in _children(host) if f"--robots {rid} " in cmd + " "]
+    return pid
+
+
+STALLS, STALL_S, EVERY_S = 6, 0.1, 0.5  # the machine's stalls: 100 ms, under the 180 ms stale limit
+
+
+def test_a_stalled_robot_agent_keeps_its_reference_on_lab_time(tmp_path: Path) -> None:
+    """A process the machine stops for 100 ms six times (its loops skip those slots): the laws'
+    clocks advance by the lab time that passed, so the reference the robot tracks is the
+    scenario's at the lab time of every tick (before: one period a tick, 80 ms lost a stall)."""
+    marks: dict[str, float] = {}
+
+    def stall_robot2(ctx: LiveContext) -> None:
+        marks["t0"], marks["from"] = ctx.t0, ctx.console.clock.now()
+        stall(_robot_process(ctx, 2), STALLS, STALL_S, EVERY_S)
+        marks["to"] = ctx.console.clock.now()
+
+    run = chaos(tmp_path, None, duration=16.0, per_process=1, actions=[Action(6.0, "stall robot 2", stall_robot2)])
+    assert run.result.task is not None and run.result.task.ok, run.output[-3000:]
+    stalled = run.loop_lag_s("robot_agent", ("2",), marks["from"])
+    assert stalled >= STALL_S * 0.9, stalled  # the stalls happened (its loops say so)
+    ref_spec = load_scenario(SCENARIO).reference
+    reference = make_reference(ref_spec.kind, ref_spec.params)
+    offset = np.array(ref_spec.offsets[2])
+    e2 = run.run.robots[2]
+    judged = np.array([st == "RUN" and m == "formation" for st, m in zip(e2.state, e2.mode, strict=True)])
+    judged &= (e2.t > marks["from"]) & (e2.t < marks["to"] + 2.0)
+    assert judged.sum() >= 0.8 * (marks["to"] + 2.0 - marks["from"]) * 10, judged.sum()  # telemetry at 10 Hz
+    p_d = reference.evaluate(e2.t[judged] - marks["t0"])[0] + offset
+    off_time = np.hypot(*(e2.reference[judged, :2] - p_d).T)
+    assert off_time.max() < 1e-3, off_time.max()  # on lab time: the float rounding of its stamps only
+    s = run.summary
+    assert s["converged"] and not s["collision"], s["robots"]
+    report("stall_robot_agent", {"stalls": STALLS, "stall_ms": STALL_S * 1e3, "loop_lag_max_ms": stalled * 1e3,
+                                 "reference_off_lab_time_max_mm": float(off_time.max()) * 1e3,
+                                 "max_position_error_mm": s["robots"]["2"]["max_position_error_m"] * 1e3})
 
 
 def test_killing_the_localizer_stops_every_robot_and_a_restart_resumes_them(tmp_path: Path) -> None:

@@ -62,9 +62,10 @@ def test_rate_loop_keeps_its_period_without_drift() -> None:
 def test_rate_loop_counts_missed_deadlines_and_realigns() -> None:
     stop = threading.Event()
     loop = RateLoop("t", 100.0, LabClock(), stop)
-    seen = []
+    seen, slots = [], []
     for k, due in loop:
         seen.append((k, due))
+        slots.append(loop.slots)
         if k == 5:
             time.sleep(0.055)  # a body that overruns by ~5 periods
         if len(seen) >= 12:
@@ -74,6 +75,8 @@ def test_rate_loop_counts_missed_deadlines_and_realigns() -> None:
     # the stall is in the report: tick 6 was due 10 ms after tick 5 and began >= 55 ms after it
     assert loop.report().late_max_ms >= 45.0
     assert ks[6] - ks[5] >= 5  # skipped ticks, no burst of catch-up ticks
+    # each tick says how many slots it stands for: what a plant or a law's clock must advance by
+    assert slots[0] == 1 and slots[1:] == [b - a for a, b in itertools.pairwise(ks)]
     gaps = [b - a for (_, a), (_, b) in itertools.pairwise(seen[6:])]
     assert all(g == pytest.approx(0.01, abs=1e-6) for g in gaps)
 
