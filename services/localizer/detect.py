@@ -1,9 +1,9 @@
 """Find the robots in a camera frame: LED blobs -> world points -> marker patterns -> id, x, y, θ.
 
 1. **Blobs**: threshold; connected components on a 4x-downsampled mask (cheap) give regions; in each
-   region at full resolution a compiled flood fill separates the LEDs and gives intensity-weighted
-   sub-pixel centroids (weights: the level above the floor, tails included down to a lower
-   threshold).
+   region at full resolution the connected components of a lower threshold (OpenCV) that hold a
+   pixel above the first separate the LEDs and give intensity-weighted sub-pixel centroids
+   (weights: the level above the floor, tails included down to the lower threshold).
 2. **World points**: centroids undistorted with the *calibrated* intrinsics, then mapped by the
    homography of the marker plane (calibrated extrinsics, LED board height).
 3. **Patterns** (``markers.py``): every heavy blob (twice a small LED's light) is a centre candidate;
@@ -20,13 +20,14 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from numba import njit
 from scipy.spatial import cKDTree
 
 from services.localizer.camera import MARKER_HEIGHT, CameraModel
 from services.localizer.markers import ANCHOR_RADIUS, CODE_RADIUS, SLOT_ANGLES, code_of, id_of
 
 __all__ = ["Detection", "Detector", "DetectorSettings"]
+
+CELL = np.ones((4, 4), np.uint8)  # the coarse grid's cell [px]
 
 
 @dataclass(frozen=True)
@@ -52,53 +53,38 @@ class Detection:
     px: tuple[float, float]  # image position of the centre LED
 
 
-@njit(cache=True)
-def _blobs(img: np.ndarray, boxes: np.ndarray, thr: int, thr_low: int, floor: float, out: np.ndarray) -> int:
-    """Flood-fill LED blobs inside ``boxes`` (x0, y0, x1, y1); writes rows cx, cy, mass, area, peak.
-
-    A blob is seeded by a pixel > ``thr`` and grows over 8-connected pixels > ``thr_low``.
-    Returns the number of blobs.
-    """
-    h, w = img.shape
-    seen = np.zeros((h, w), np.bool_) if boxes.shape[0] > 0 else np.zeros((1, 1), np.bool_)
-    stack = np.empty((4096, 2), np.int64)
-    n = 0
-    for b in range(boxes.shape[0]):
-        x0, y0, x1, y1 = max(boxes[b, 0], 0), max(boxes[b, 1], 0), min(boxes[b, 2], w), min(boxes[b, 3], h)
-        for y in range(y0, y1):
-            for x in range(x0, x1):
-                if img[y, x] <= thr or seen[y, x]:
-                    continue
-                sw = swx = swy = 0.0
-                area = 0
-                peak = 0
-                top = 0
-                stack[0, 0], stack[0, 1] = y, x
-                seen[y, x] = True
-                top = 1
-                while top > 0:
-                    top -= 1
-                    cy, cx = stack[top, 0], stack[top, 1]
-                    v = img[cy, cx]
-                    wgt = v - floor
-                    if wgt > 0:
-                        sw += wgt
-                        swx += wgt * cx
-                        swy += wgt * cy
-                    area += 1
-                    peak = max(peak, v)
-                    for dy in (-1, 0, 1):
-                        for dx in (-1, 0, 1):
-                            ny, nx = cy + dy, cx + dx
-                            inside = 0 <= ny < h and 0 <= nx < w
-                            if inside and not seen[ny, nx] and img[ny, nx] > thr_low and top < stack.shape[0]:
-                                seen[ny, nx] = True
-                                stack[top, 0], stack[top, 1] = ny, nx
-                                top += 1
-                if sw > 0 and n < out.shape[0]:
-                    out[n, 0], out[n, 1], out[n, 2], out[n, 3], out[n, 4] = swx / sw, swy / sw, sw, area, peak
-                    n += 1
-    return n
+def _blobs(img: np.ndarray, regions: np.ndarray, stats: np.ndarray, cell: int, thr: int, thr_low: int,
+           floor: float) -> np.ndarray:
+    """LED blobs in the labelled coarse ``regions`` (label i's box in ``stats[i]``, coarse cells of
+    ``cell`` px): the 8-connected components of the pixels > ``thr_low`` in a region (OpenCV) that
+    hold a pixel > ``thr``; rows cx, cy, mass, area, peak, the centroid weighted by the level above
+    ``floor``.  Regions are disjoint, so no pixel is in two blobs."""
+    rows = []
+    for i in range(1, len(stats)):
+        cx0, cy0, cw, ch = (int(v) for v in stats[i, :4])
+        x0, y0, x1, y1 = cx0 * cell, cy0 * cell, (cx0 + cw) * cell, (cy0 + ch) * cell
+        own = np.repeat(np.repeat(regions[cy0:cy0 + ch, cx0:cx0 + cw] == i, cell, axis=0), cell, axis=1)
+        sub = img[y0:y1, x0:x1]
+        low = (sub > thr_low) & own[:sub.shape[0], :sub.shape[1]]
+        n, labels, cc, _ = cv2.connectedComponentsWithStats(low.view(np.uint8), connectivity=8)
+        if n <= 1:
+            continue
+        lab = labels[low]  # 1..n-1 of every low pixel, row-major
+        v = sub[low].astype(np.float64)
+        yy, xx = np.nonzero(low)
+        peak = np.zeros(n)
+        np.maximum.at(peak, lab, v)
+        wgt = np.maximum(v - floor, 0.0)
+        sw = np.bincount(lab, weights=wgt, minlength=n)
+        keep = np.flatnonzero((peak > thr) & (sw > 0))
+        keep = keep[keep > 0]
+        if not len(keep):
+            continue
+        swx = np.bincount(lab, weights=wgt * (xx + x0), minlength=n)
+        swy = np.bincount(lab, weights=wgt * (yy + y0), minlength=n)
+        rows.append(np.column_stack([swx[keep] / sw[keep], swy[keep] / sw[keep], sw[keep],
+                                     cc[keep, cv2.CC_STAT_AREA], peak[keep]]))
+    return np.concatenate(rows) if rows else np.zeros((0, 5))
 
 
 class Detector:
@@ -108,7 +94,6 @@ class Detector:
         self.camera = camera
         self.s = settings or DetectorSettings()
         self.H = camera.plane_homography(MARKER_HEIGHT)
-        self._blob_buf = np.empty((4096, 5))
         self.last_blobs = np.zeros((0, 5))
         self.last_world = np.zeros((0, 2))
 
@@ -118,15 +103,15 @@ class Detector:
         s = self.s
         _, mask = cv2.threshold(img, s.threshold, 255, cv2.THRESH_BINARY)
         h, w = img.shape
-        coarse = cv2.resize(mask, (w // 4, h // 4), interpolation=cv2.INTER_AREA)
-        n, _, stats, _ = cv2.connectedComponentsWithStats((coarse > 0).view(np.uint8), connectivity=8)
+        # a coarse cell (4 x 4 px) is set if any of its pixels is: the max over each cell
+        coarse = cv2.dilate(mask, CELL, anchor=(0, 0))[: h - h % 4 : 4, : w - w % 4 : 4]
+        # grown by a coarse cell (4 px: an LED's tail above the lower threshold fits in it), the
+        # regions hold whole markers, apart from each other: few of them, no LED cut by an edge
+        grown = cv2.dilate((coarse > 0).view(np.uint8), np.ones((3, 3), np.uint8))
+        n, regions, stats, _ = cv2.connectedComponentsWithStats(grown, connectivity=8)
         if n <= 1:
             return np.zeros((0, 5))
-        st = stats[1:]
-        boxes = np.column_stack([st[:, 0] * 4 - 4, st[:, 1] * 4 - 4, (st[:, 0] + st[:, 2]) * 4 + 4,
-                                 (st[:, 1] + st[:, 3]) * 4 + 4]).astype(np.int64)
-        k = _blobs(img, boxes, s.threshold, s.threshold_low, s.floor, self._blob_buf)
-        return self._blob_buf[:k].copy()
+        return _blobs(img, regions, stats, 4, s.threshold, s.threshold_low, s.floor)
 
     # --- 2. world points -------------------------------------------------------------------------
     def to_world(self, px: np.ndarray) -> np.ndarray:

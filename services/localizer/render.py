@@ -13,7 +13,7 @@ Gaussian spot (the LED's size and the optics' blur).  Effects, each with its par
 * each robot's LEDs sit a little off their nominal places on its board (0.4 mm σ, fixed per robot):
   the detector fits the nominal pattern, as a real one would.
 
-Drawing and composing are compiled (~3 ms for a 1280 x 1024 frame with 16 robots).
+Composing is OpenCV and vectorized numpy (no compiled kernels: the service stays lean).
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
-from numba import njit
 
 from services.localizer.camera import MARKER_HEIGHT, TRUE_CAMERA, CameraModel
 from services.localizer.markers import MAX_ID, leds_world
@@ -79,13 +79,14 @@ class Renderer:
         bg = (self.settings.floor_level + self.settings.floor_texture * tex) * self.gain
         self.background = np.clip(bg, 0, 255).astype(np.float32)
         self.pad = 32
+        self._background_r = np.floor(self.background + 0.5).astype(np.int16)  # rounded half up
         self.noise = [np.round(rng.normal(0.0, self.settings.read_noise, (h + self.pad, w + self.pad)))
                       .clip(-127, 127).astype(np.int8) for _ in range(3)]
+        self._noise16 = [n.astype(np.int16) for n in self.noise]
         self.rng = rng
         self.frames = 0
-        self._signal = np.zeros((h, w), np.float32)  # scratch for the LED light, kept zeroed
         self._placements: dict[tuple[int, int], np.ndarray] = {}
-        _seed_numba(int(rng.integers(2**31)))
+        self._light = np.zeros(h * w)  # scratch for the LED light, kept zeroed
 
     # --- geometry -------------------------------------------------------------------------------
     def spots(self, bodies: Iterable[Body], occluders: np.ndarray | None = None
@@ -139,58 +140,41 @@ class Renderer:
     def render(self, bodies: Iterable[Body], occluders: np.ndarray | None = None) -> np.ndarray:
         """A 1280 x 1024 uint8 frame."""
         px, sig, amp = self.spots(bodies, occluders)
-        noise = self.noise[self.frames % len(self.noise)]
+        k = self.frames % len(self.noise)
         oy, ox = (int(v) for v in self.rng.integers(0, self.pad, 2))
         self.frames += 1
-        out = np.empty((self.camera.height, self.camera.width), np.uint8)
-        _floor(self.background, noise, oy, ox, out)
-        _draw_spots(self.background, self.gain, noise, oy, ox, px.astype(np.float64), sig.astype(np.float64),
-                    amp.astype(np.float64), self.settings.shot_gain, self._signal, out)
+        h, w = self.camera.height, self.camera.width
+        # the floor: round(bg + n) = round(bg) + n for an integer noise n, so the floor is the
+        # rounded background plus the shifted noise, saturated (OpenCV, ~1 ms)
+        floor = cv2.add(self._background_r, self._noise16[k][oy:oy + h, ox:ox + w])
+        out = np.clip(floor, 0, 255).astype(np.uint8)
+        if len(px):
+            self._draw_spots(out, self.noise[k], oy, ox, px, sig, amp)
         return out
 
-
-@njit(cache=True)
-def _seed_numba(seed: int) -> None:
-    np.random.seed(seed)
-
-
-@njit(cache=True)
-def _floor(background: np.ndarray, noise: np.ndarray, oy: int, ox: int, out: np.ndarray) -> None:
-    """The dark floor with read noise, saturated to uint8."""
-    h, w = out.shape
-    for y in range(h):
-        for x in range(w):
-            v = background[y, x] + noise[y + oy, x + ox]
-            out[y, x] = np.uint8(min(max(v, 0.0), 255.0) + 0.5)
-
-
-@njit(cache=True)
-def _draw_spots(background: np.ndarray, gain: np.ndarray, noise: np.ndarray, oy: int, ox: int, px: np.ndarray,
-                sig: np.ndarray, amp: np.ndarray, shot_gain: float, signal: np.ndarray, out: np.ndarray) -> None:
-    """Add the LED spots (vignetted, with shot noise) where they fall; ``signal`` is a zeroed scratch
-    image, left zeroed."""
-    h, w = out.shape
-    n = px.shape[0]
-    boxes = np.empty((n, 4), np.int64)
-    for k in range(n):  # accumulate every sub-spot's light (they overlap under motion blur)
-        cx, cy, s, a = px[k, 0], px[k, 1], sig[k], amp[k]
-        rad = int(np.ceil(3.5 * s))
-        x0, x1 = max(int(cx) - rad, 0), min(int(cx) + rad + 1, w)
-        y0, y1 = max(int(cy) - rad, 0), min(int(cy) + rad + 1, h)
-        boxes[k, 0], boxes[k, 1], boxes[k, 2], boxes[k, 3] = x0, x1, y0, y1
-        inv = 1.0 / (2.0 * s * s)
-        for y in range(y0, y1):
-            dy = y - cy
-            for x in range(x0, x1):
-                dx = x - cx
-                signal[y, x] += a * gain[y, x] * np.exp(-(dx * dx + dy * dy) * inv)
-    for k in range(n):  # then light -> pixel once (shot noise, saturation) and clear the scratch
-        for y in range(boxes[k, 2], boxes[k, 3]):
-            for x in range(boxes[k, 0], boxes[k, 1]):
-                sgl = signal[y, x]
-                if sgl <= 0.0:
-                    continue
-                shot = np.sqrt(shot_gain * sgl) * np.random.standard_normal()
-                v = background[y, x] + sgl + noise[y + oy, x + ox] + shot
-                out[y, x] = np.uint8(min(max(v, 0.0), 255.0) + 0.5)
-                signal[y, x] = 0.0
+    def _draw_spots(self, out: np.ndarray, noise: np.ndarray, oy: int, ox: int, px: np.ndarray, sig: np.ndarray,
+                    amp: np.ndarray) -> None:
+        """Add the LED spots (vignetted, with shot noise) where they fall: every sub-spot's light
+        summed on the pixels within 3.5 σ of it (they overlap under motion blur), then light ->
+        pixel once per pixel (shot noise, saturation).  Vectorized over spots and pixels."""
+        h, w = out.shape
+        rad = np.ceil(3.5 * sig).astype(np.int64)
+        r = int(rad.max())
+        off = np.arange(-r, r + 1)
+        ix, iy = np.trunc(px[:, 0]).astype(np.int64), np.trunc(px[:, 1]).astype(np.int64)
+        xs = ix[:, None] + off[None, :]  # (n, 2r+1)
+        ys = iy[:, None] + off[None, :]
+        okx = (np.abs(off)[None, :] <= rad[:, None]) & (xs >= 0) & (xs < w)
+        oky = (np.abs(off)[None, :] <= rad[:, None]) & (ys >= 0) & (ys < h)
+        ok = oky[:, :, None] & okx[:, None, :]  # (n, 2r+1, 2r+1)
+        kk, jy, jx = np.nonzero(ok)
+        yy, xx = ys[kk, jy], xs[kk, jx]
+        d2 = (xx - px[kk, 0]) ** 2 + (yy - px[kk, 1]) ** 2
+        flat = yy * w + xx
+        light = amp[kk] * self.gain.ravel()[flat] * np.exp(-d2 / (2.0 * sig[kk] ** 2))
+        np.add.at(self._light, flat, light)  # a pixel under several sub-spots sums their light
+        sgl = self._light[flat]  # per entry: a pixel's entries all read its sum (and all write it)
+        self._light[flat] = 0.0  # the scratch stays zeroed
+        shot = np.sqrt(self.settings.shot_gain * sgl) * self.rng.standard_normal(len(flat))
+        v = self.background.ravel()[flat] + sgl + noise[yy + oy, xx + ox] + shot
+        out.ravel()[flat] = (np.clip(v, 0.0, 255.0) + 0.5).astype(np.uint8)
