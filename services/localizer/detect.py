@@ -40,6 +40,7 @@ class DetectorSettings:
     angle_tol: float = np.deg2rad(10.0)  # [rad] slot half-width (slots are 36° apart)
     centre_mass_ratio: float = 1.4  # the centre LED has 2x a small LED's light
     max_residual: float = 0.003  # [m] RMS misfit of an accepted pattern
+    one_pass_from: int = 20  # regions: from this many on (~16 robots) one pass over the frame is faster
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,38 @@ def _blobs(img: np.ndarray, regions: np.ndarray, stats: np.ndarray, cell: int, t
     return np.concatenate(rows) if rows else np.zeros((0, 5))
 
 
+def _blobs_global(img: np.ndarray, regions: np.ndarray, cell: int, thr: int, thr_low: int, floor: float
+                  ) -> np.ndarray:
+    """The same blobs as :func:`_blobs`, in one pass over the frame: the lower threshold inside
+    every region, labelled once (OpenCV), per-label sums over its pixels.  A fixed cost (~10 ms a
+    1280 x 1024 frame here) that beats the per-region loop from ~20 regions (16 robots) on."""
+    h, w = img.shape
+    inside = cv2.resize((regions > 0).astype(np.uint8), (regions.shape[1] * cell, regions.shape[0] * cell),
+                        interpolation=cv2.INTER_NEAREST)
+    full = np.zeros((h, w), np.uint8)
+    full[: inside.shape[0], : inside.shape[1]] = inside[:h, :w]
+    _, low = cv2.threshold(img, thr_low, 1, cv2.THRESH_BINARY)
+    low = cv2.bitwise_and(low, full)
+    n, labels = cv2.connectedComponents(low, connectivity=8)
+    pts = cv2.findNonZero(low)
+    if n <= 1 or pts is None:
+        return np.zeros((0, 5))
+    pts = pts.reshape(-1, 2)
+    xx, yy = pts[:, 0], pts[:, 1]
+    lab = labels[yy, xx]
+    v = img[yy, xx].astype(np.float64)
+    peak = np.zeros(n)
+    np.maximum.at(peak, lab, v)
+    wgt = np.maximum(v - floor, 0.0)
+    sw = np.bincount(lab, weights=wgt, minlength=n)
+    keep = np.flatnonzero((peak > thr) & (sw > 0))
+    keep = keep[keep > 0]
+    swx = np.bincount(lab, weights=wgt * xx, minlength=n)
+    swy = np.bincount(lab, weights=wgt * yy, minlength=n)
+    area = np.bincount(lab, minlength=n)
+    return np.column_stack([swx[keep] / sw[keep], swy[keep] / sw[keep], sw[keep], area[keep], peak[keep]])
+
+
 class Detector:
     """Robots in a frame, with the camera as calibrated (never the true one)."""
 
@@ -111,6 +144,8 @@ class Detector:
         n, regions, stats, _ = cv2.connectedComponentsWithStats(grown, connectivity=8)
         if n <= 1:
             return np.zeros((0, 5))
+        if n - 1 >= s.one_pass_from:
+            return _blobs_global(img, regions, 4, s.threshold, s.threshold_low, s.floor)
         return _blobs(img, regions, stats, 4, s.threshold, s.threshold_low, s.floor)
 
     # --- 2. world points -------------------------------------------------------------------------

@@ -151,7 +151,11 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
             rec.flush()
         monkeypatch.setattr(engine, "begin", real_begin)
         assert calls["n"] == 1 and count(engine, "pose_frames") == 0
-        assert rec.flush() == 40  # 20 frames + 20 poses: what the failed transaction held
+        # what the failed transaction held, all of it, once: 20 frames and their 20 poses (the
+        # count per table: once in a full suite a 41st row of another table came in between)
+        written = rec.flush()
+        assert rec.rows["pose_frames"] == 20 and rec.rows["poses"] == 20, (written, dict(rec.rows))
+        assert written == sum(rec.rows.values()), (written, dict(rec.rows))
         assert count(engine, "pose_frames") == 20
         node.close()
 

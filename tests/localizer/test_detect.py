@@ -12,7 +12,7 @@ from protocol.messages import Body as TruthBody
 from protocol.messages import GroundTruth
 from services.localizer.calibration import Calibration
 from services.localizer.camera import TRUE_CAMERA
-from services.localizer.detect import Detector
+from services.localizer.detect import Detector, DetectorSettings
 from services.localizer.markers import leds_world
 from services.localizer.node import bodies_at
 from services.localizer.render import Body, Renderer
@@ -165,3 +165,20 @@ def test_truth_is_moved_to_the_capture_instant() -> None:
     assert b[1].x == pytest.approx(0.5 * np.sin(0.04)) and b[1].y == pytest.approx(0.5 * (1 - np.cos(0.04)))
     assert b[2].y == pytest.approx(0.008)
     assert bodies_at([g], 2.0) == []  # too old: the body is not drawn
+
+
+@pytest.mark.parametrize("n", [4, 24])
+def test_the_one_pass_and_the_per_region_blobs_are_the_same(calibration: Calibration, n: int) -> None:
+    """Many regions go through one labelling of the frame, few through one per region: the same
+    LEDs, the same centroids, masses, areas and peaks either way."""
+    rng = np.random.default_rng(n)
+    ren = Renderer(seed=n)
+    per_region = Detector(calibration.camera, DetectorSettings(one_pass_from=10**6))
+    one_pass = Detector(calibration.camera, DetectorSettings(one_pass_from=1))
+    for _ in range(3):
+        img = ren.render([Body(b.robot, b.x, b.y, b.theta, v=float(rng.uniform(0, 0.6)))
+                          for b in random_fleet(rng, n)])
+        a, b = per_region.blobs(img), one_pass.blobs(img)
+        assert len(a) >= 7 * n  # every LED of every robot (some split in two by motion blur)
+        ia, ib = np.lexsort(a[:, :2].T), np.lexsort(b[:, :2].T)
+        assert a.shape == b.shape and np.allclose(a[ia], b[ib], rtol=0, atol=1e-9)
