@@ -17,7 +17,7 @@ from protocol.messages import HeliState
 from services.console.cli import app
 from services.console.launcher import Fleet, LaunchOptions
 from services.heli.node import TICK_HZ
-from tests.helpers.stall import median_offset, stall
+from tests.helpers.stall import rig_lag, stall
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(120)]
 runner = CliRunner()
@@ -85,9 +85,9 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
         assert last.reference[0] == pytest.approx(0.1, abs=0.01)  # still following the accepted step
         # the machine stalls the service five times for 100 ms: the late ticks simulate the slots
         # they stand for, so the rig's clock keeps lab time (it lost 80 ms a stall before)
-        before = median_offset(states, lambda e: e.body.t)
+        before = rig_lag(states, lambda e: e.body.t)
         stall(fleet.children["heli"].proc.pid, 5, 0.1, 0.3)
-        after = median_offset(states, lambda e: e.body.t)
+        after = rig_lag(states, lambda e: e.body.t)
         assert abs(after - before) < 2 / TICK_HZ, (before, after)  # within two ticks of it
     finally:
         if session is not None:

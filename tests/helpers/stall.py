@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import signal
-import statistics
 import time
 from collections.abc import Callable
 
@@ -36,6 +35,9 @@ def clock_offsets(sub: Subscriber, n: int, t_of: Callable[[Envelope], float], ti
     return out
 
 
-def median_offset(sub: Subscriber, t_of: Callable[[Envelope], float], n: int = 25, timeout: float = 10.0) -> float:
+def rig_lag(sub: Subscriber, t_of: Callable[[Envelope], float], n: int = 50, timeout: float = 10.0) -> float:
+    """How far a rig's clock is behind the lab's over the next ``n`` states: the least of (stamp −
+    the state's own time). A state sent late (a tick held up, the work of a catch-up) only adds to
+    it, so the least is the rig's own lag — unchanged by stalls it caught up, up by what it lost."""
     sub.drain()
-    return statistics.median(clock_offsets(sub, n, t_of, timeout))
+    return min(clock_offsets(sub, n, t_of, timeout))

@@ -19,7 +19,7 @@ from protocol.messages import Event, PkmState
 from services.console.cli import app
 from services.console.launcher import Fleet, LaunchOptions
 from services.pkm.node import TICK_HZ
-from tests.helpers.stall import median_offset, stall
+from tests.helpers.stall import rig_lag, stall
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(150)]
 runner = CliRunner()
@@ -95,9 +95,9 @@ def test_pkm_service_tracks_and_hits(tmp_path: Path) -> None:
                 break
         assert got is not None and not got.ok and "outside the frame" in got.reason, got
         # the machine stalls the service five times for 100 ms: the rig's clock keeps lab time
-        before = median_offset(states, lambda e: e.body.t)
+        before = rig_lag(states, lambda e: e.body.t)
         stall(fleet.children["pkm"].proc.pid, 5, 0.1, 0.3)
-        after = median_offset(states, lambda e: e.body.t)
+        after = rig_lag(states, lambda e: e.body.t)
         assert abs(after - before) < 2 / TICK_HZ, (before, after)  # within two ticks of it
     finally:
         if session is not None:
