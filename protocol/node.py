@@ -134,7 +134,10 @@ class ServiceNode:
         if announce:
             self.announce()
         self._stats_pub = self.publisher(keys.stats(self.fleet, self.service, self.instance), ServiceStats)
-        self._event_pub = self.publisher(keys.events(self.fleet, self.service, self.instance), Event)
+        # events (state transitions, faults) are what a run must keep: block while the link is
+        # congested rather than drop (Zenoh drops after 1 ms of a full queue: a stalled router lost
+        # a robot's RUN -> STALE; they are rare, so the wait is short and seldom)
+        self._event_pub = self.publisher(keys.events(self.fleet, self.service, self.instance), Event, block=True)
         self._hb: threading.Thread | None = None
         if heartbeat:
             self._hb = threading.Thread(target=self._heartbeat, name=f"hb-{self.sender}", daemon=True)

@@ -12,7 +12,8 @@ import pytest
 from protocol import keys
 from protocol.bus import BusSettings, Presence, Subscriber, close_session, open_session
 from protocol.clock import LabClock
-from protocol.messages import ServiceStats
+from protocol.messages import Event, ServiceStats
+from protocol.node import ServiceNode
 from tests.conftest import Procs, Router, start_router
 
 pytestmark = pytest.mark.live
@@ -120,3 +121,33 @@ def test_router_port_in_use_is_a_clear_error(procs: Procs, router: Router) -> No
     _, err = p.communicate(timeout=20)
     assert p.returncode == 2
     assert b"cannot open a Zenoh router session" in err
+
+
+def test_events_survive_a_stalled_router(router: Router) -> None:
+    """A burst of a service's events while the router is stopped 0.3 s: every one arrives (with
+    Zenoh's default congestion control, dropping, 180–670 of the 3000 were lost this way)."""
+    settings = BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet)
+    node = ServiceNode("probe", settings=settings, heartbeat=False)
+    session = open_session(settings)
+    try:
+        sub = Subscriber(session, keys.events(router.fleet), Event, receiver="t", clock=LabClock(), mode="queue",
+                         order="all", maxlen=10_000)
+        assert Presence(session, keys.alive(router.fleet, "probe")).wait_until(bool, 10.0)
+        n, got = 3000, 0
+        for k in range(n):
+            if k == 500:
+                router.proc.send_signal(signal.SIGSTOP)
+                stopped = time.monotonic()
+            if k == 2500:  # the stall lasts 0.3 s at least (the fault, not a wait for anything)
+                time.sleep(max(0.0, 0.3 - (time.monotonic() - stopped)))
+                router.proc.send_signal(signal.SIGCONT)
+            node.event("info", f"e{k}")
+        deadline = time.monotonic() + 10.0
+        while got < n and (left := deadline - time.monotonic()) > 0:
+            env = sub.get(left)
+            got += env is not None
+        assert got == n, f"{got} of {n} events arrived"
+    finally:
+        router.proc.send_signal(signal.SIGCONT)
+        close_session(session)
+        node.close()
