@@ -54,12 +54,27 @@ class Detection:
     px: tuple[float, float]  # image position of the centre LED
 
 
+def _label_rows(lab: np.ndarray, xx: np.ndarray, yy: np.ndarray, v: np.ndarray, n: int, thr: int,
+                floor: float) -> np.ndarray:
+    """Rows cx, cy, mass, area, peak of labels 1..n-1 (pixels: label ``lab``, position ``xx, yy``,
+    level ``v``) that hold a pixel > ``thr``; the centroid weighted by the level above ``floor``."""
+    peak = np.zeros(n)
+    np.maximum.at(peak, lab, v)
+    wgt = np.maximum(v - floor, 0.0)
+    sw = np.bincount(lab, weights=wgt, minlength=n)
+    keep = np.flatnonzero((peak > thr) & (sw > 0))
+    keep = keep[keep > 0]
+    swx = np.bincount(lab, weights=wgt * xx, minlength=n)
+    swy = np.bincount(lab, weights=wgt * yy, minlength=n)
+    area = np.bincount(lab, minlength=n)
+    return np.column_stack([swx[keep] / sw[keep], swy[keep] / sw[keep], sw[keep], area[keep], peak[keep]])
+
+
 def _blobs(img: np.ndarray, regions: np.ndarray, stats: np.ndarray, cell: int, thr: int, thr_low: int,
            floor: float) -> np.ndarray:
     """LED blobs in the labelled coarse ``regions`` (label i's box in ``stats[i]``, coarse cells of
     ``cell`` px): the 8-connected components of the pixels > ``thr_low`` in a region (OpenCV) that
-    hold a pixel > ``thr``; rows cx, cy, mass, area, peak, the centroid weighted by the level above
-    ``floor``.  Regions are disjoint, so no pixel is in two blobs."""
+    hold a pixel > ``thr`` (:func:`_label_rows`).  Regions are disjoint, so no pixel is in two blobs."""
     rows = []
     for i in range(1, len(stats)):
         cx0, cy0, cw, ch = (int(v) for v in stats[i, :4])
@@ -67,24 +82,11 @@ def _blobs(img: np.ndarray, regions: np.ndarray, stats: np.ndarray, cell: int, t
         own = np.repeat(np.repeat(regions[cy0:cy0 + ch, cx0:cx0 + cw] == i, cell, axis=0), cell, axis=1)
         sub = img[y0:y1, x0:x1]
         low = (sub > thr_low) & own[:sub.shape[0], :sub.shape[1]]
-        n, labels, cc, _ = cv2.connectedComponentsWithStats(low.view(np.uint8), connectivity=8)
+        n, labels = cv2.connectedComponents(low.view(np.uint8), connectivity=8)
         if n <= 1:
             continue
-        lab = labels[low]  # 1..n-1 of every low pixel, row-major
-        v = sub[low].astype(np.float64)
-        yy, xx = np.nonzero(low)
-        peak = np.zeros(n)
-        np.maximum.at(peak, lab, v)
-        wgt = np.maximum(v - floor, 0.0)
-        sw = np.bincount(lab, weights=wgt, minlength=n)
-        keep = np.flatnonzero((peak > thr) & (sw > 0))
-        keep = keep[keep > 0]
-        if not len(keep):
-            continue
-        swx = np.bincount(lab, weights=wgt * (xx + x0), minlength=n)
-        swy = np.bincount(lab, weights=wgt * (yy + y0), minlength=n)
-        rows.append(np.column_stack([swx[keep] / sw[keep], swy[keep] / sw[keep], sw[keep],
-                                     cc[keep, cv2.CC_STAT_AREA], peak[keep]]))
+        yy, xx = np.nonzero(low)  # row-major, as labels[low]
+        rows.append(_label_rows(labels[low], xx + x0, yy + y0, sub[low].astype(np.float64), n, thr, floor))
     return np.concatenate(rows) if rows else np.zeros((0, 5))
 
 
@@ -106,18 +108,7 @@ def _blobs_global(img: np.ndarray, regions: np.ndarray, cell: int, thr: int, thr
         return np.zeros((0, 5))
     pts = pts.reshape(-1, 2)
     xx, yy = pts[:, 0], pts[:, 1]
-    lab = labels[yy, xx]
-    v = img[yy, xx].astype(np.float64)
-    peak = np.zeros(n)
-    np.maximum.at(peak, lab, v)
-    wgt = np.maximum(v - floor, 0.0)
-    sw = np.bincount(lab, weights=wgt, minlength=n)
-    keep = np.flatnonzero((peak > thr) & (sw > 0))
-    keep = keep[keep > 0]
-    swx = np.bincount(lab, weights=wgt * xx, minlength=n)
-    swy = np.bincount(lab, weights=wgt * yy, minlength=n)
-    area = np.bincount(lab, minlength=n)
-    return np.column_stack([swx[keep] / sw[keep], swy[keep] / sw[keep], sw[keep], area[keep], peak[keep]])
+    return _label_rows(labels[yy, xx], xx, yy, img[yy, xx].astype(np.float64), n, thr, floor)
 
 
 class Detector:
