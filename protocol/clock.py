@@ -25,7 +25,7 @@ from typing import Protocol
 
 from protocol.errors import ConfigError
 
-__all__ = ["Clock", "LabClock", "LoopReport", "RateLoop", "RateMeter", "VirtualClock", "clock_from_env"]
+__all__ = ["CatchUp", "Clock", "LabClock", "LoopReport", "RateLoop", "RateMeter", "VirtualClock", "clock_from_env"]
 
 
 class Clock(Protocol):
@@ -208,3 +208,34 @@ class RateLoop:
 
     def report(self) -> LoopReport:
         return self.meter.report()
+
+
+class CatchUp:
+    """The periods a simulated rig steps on each tick of its :class:`RateLoop` so its clock keeps lab
+    time.  Every slot the loop skipped is owed; a tick pays at most ``per_tick`` of the debt (a stall
+    is caught up over a few ticks, the cost of one tick bounded so a slow machine cannot spiral), and
+    a debt past ``give_up`` periods is written off and counted in ``lost`` (the rig's clock then
+    trails lab time by that much, and says so).
+
+    >>> c = CatchUp(per_tick=4, give_up=10)
+    >>> [c.owe(s) for s in (1, 7, 1, 1, 1)], c.lost
+    ([1, 4, 4, 1, 1], 0)
+    """
+
+    def __init__(self, per_tick: int = 10, give_up: int = 100) -> None:
+        if not (2 <= per_tick <= give_up):  # one period a tick would never pay a debt off
+            raise ConfigError(f"catch-up of {per_tick} periods a tick must be in [2, give_up={give_up}]")
+        self.per_tick = per_tick
+        self.give_up = give_up
+        self.debt = 0  # periods owed, not yet stepped
+        self.lost = 0  # periods written off
+
+    def owe(self, slots: int) -> int:
+        """Add the ``slots`` a tick stands for; return the periods to step now."""
+        self.debt += slots
+        if self.debt > self.give_up:
+            self.lost += self.debt - self.give_up
+            self.debt = self.give_up
+        n = min(self.debt, self.per_tick)
+        self.debt -= n
+        return n

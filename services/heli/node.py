@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from protocol import keys
+from protocol.clock import CatchUp
 from protocol.errors import ConfigError
 from protocol.messages import Ack, HeliCommand, HeliState
 from protocol.node import ServiceNode, setup_logging
@@ -24,7 +25,8 @@ from services.heli.model import DT, HeliPlant
 from services.heli.rig import HeliRig
 
 log = logging.getLogger("mechalab.heli")
-MAX_CATCH_UP = 10  # ticks a late tick simulates at most (0.2 s): a stall is caught up, a spiral bounded
+MAX_CATCH_UP = 10  # periods a tick simulates at most (0.2 s): a stall is caught up over ticks, a spiral bounded
+GIVE_UP = 100  # periods owed past which the rig's clock writes them off (a 2 s stall): it then trails lab time
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·DT) = 20 control periods
 RATE_HZ = 1.0 / DT
 
@@ -58,7 +60,9 @@ class HeliService:
         self.executed = 0
         self.ticks = 0
         self.logged_rest = False  # the resting state is in the recording already
-        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "ctrl.singular": self.rig.ctrl.singular})
+        self.catch_up = CatchUp(MAX_CATCH_UP, GIVE_UP)  # the rig keeps lab time through a stall
+        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_s": self.catch_up.lost / TICK_HZ,
+                                     "ctrl.singular": self.rig.ctrl.singular})
 
     def command(self, c: HeliCommand) -> tuple[bool, str]:
         rig = self.rig
@@ -127,7 +131,12 @@ class HeliService:
     def run(self) -> None:
         loop = self.node.rate_loop("tick", TICK_HZ)
         for _k, _t in loop:
-            self.tick(min(loop.slots, MAX_CATCH_UP))
+            lost = self.catch_up.lost
+            self.tick(self.catch_up.owe(loop.slots))
+            if self.catch_up.lost > lost:
+                self.node.event("warning", f"{self.node.service}: the rig's clock lost "
+                                           f"{(self.catch_up.lost - lost) / TICK_HZ:.2f} s of lab time (stalled past "
+                                           f"{GIVE_UP / TICK_HZ:.0f} s)", lost_s=self.catch_up.lost / TICK_HZ)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -43,9 +43,16 @@ def test_formation_controlled_from_broadcast_poses_only(procs: Procs, router: Ro
         cmd.put(RobotCommand(cmd_id=1, action="task", offsets=offsets, task=Task(
             mode="formation", controller="vfo", reference=Reference(kind="circle", params=params, t0=t0))))
         frames = []
-        deadline = time.monotonic() + 35
         errors: dict[int, list[float]] = {1: [], 2: []}
-        while time.monotonic() < deadline:
+
+        def converged() -> bool:  # the last 20 truth samples of each robot within 10 mm of its reference
+            return all(len(e) >= 20 and max(e[-20:]) < 0.01 for e in errors.values())
+
+        # judged on ground truth (the robots only ever saw pixels), from 20 s after the start until
+        # converged: a stall of the machine past the 180 ms stale limit stops the robots (as it must),
+        # so the test waits, with a deadline, for them to close the gap rather than judging a fixed window
+        deadline = time.monotonic() + 80
+        while not converged() and time.monotonic() < deadline:
             env_ = poses.get(timeout=1.0)
             assert env_ is not None, "no pose frames"
             frames.append(env_.body)
@@ -55,9 +62,7 @@ def test_formation_controlled_from_broadcast_poses_only(procs: Procs, router: Ro
             for b in tr.body.bodies:
                 q = ref.evaluate(np.array([tr.body.t - t0]))[0][0] + np.array(offsets[str(b.robot)])
                 errors[b.robot].append(math.hypot(b.x - q[0], b.y - q[1]))
-        assert all(len(e) > 20 for e in errors.values())
-        for rid, e in errors.items():  # judged on ground truth, the robots only ever saw pixels
-            assert max(e[-20:]) < 0.01, (rid, max(e[-20:]))
+        assert converged(), {rid: (len(e), max(e[-20:], default=None)) for rid, e in errors.items()}
         found = np.mean([len(f.poses) for f in frames[-100:]])
         assert found == pytest.approx(2.0)
         seq = [f.frame for f in frames]

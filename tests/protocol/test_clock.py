@@ -7,8 +7,10 @@ import threading
 import time
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
-from protocol.clock import LabClock, RateLoop, RateMeter, VirtualClock, clock_from_env
+from protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, VirtualClock, clock_from_env
 from protocol.errors import ConfigError
 
 
@@ -116,3 +118,22 @@ def test_virtual_clock() -> None:
     assert c.advance(0.5) == 0.5
     with pytest.raises(ValueError):
         c.advance(-1)
+
+
+@given(st.lists(st.integers(1, 60), min_size=1, max_size=80), st.integers(2, 12), st.integers(12, 120))
+def test_a_rig_catching_up_steps_every_slot_it_owes_unless_written_off(slots: list[int], per_tick: int,
+                                                                       give_up: int) -> None:
+    """Every slot is stepped, still owed or written off; no tick steps more than ``per_tick``; ticks
+    that come on time pay the debt off; nothing is written off while the debt stays in bounds."""
+    c = CatchUp(per_tick, give_up)
+    steps = [c.owe(s) for s in slots]
+    assert sum(steps) + c.debt + c.lost == sum(slots)
+    assert all(1 <= n <= per_tick for n in steps) and 0 <= c.debt <= give_up
+    owed, lost = 0, 0  # the same bookkeeping, by hand: the debt is only written off past give_up
+    for s in slots:
+        owed += s
+        lost += max(owed - give_up, 0)
+        owed = min(owed, give_up) - min(min(owed, give_up), per_tick)
+    assert (c.debt, c.lost) == (owed, lost)
+    on_time = [c.owe(1) for _ in range(give_up)]  # one slot a tick: the debt shrinks by per_tick - 1
+    assert c.debt == 0 and c.lost == lost and sum(on_time) == give_up + owed
