@@ -16,7 +16,7 @@ import socket
 import sys
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 from protocol import keys
@@ -30,38 +30,15 @@ from protocol.bus import (
     open_session,
 )
 from protocol.clock import LabClock, RateLoop, RateMeter, clock_from_env
-from protocol.errors import ConfigError
 from protocol.faults import FaultSpec, faults_from_env
 from protocol.messages import Event, LoopStats, Message, ServiceStats
+from protocol.priority import apply_priority, started
 from protocol.procstats import cpu_percent, rss_mb
 
 __all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger("mechalab.node")
-
-
-_NICED = False
-
-
-def apply_priority(env: Mapping[str, str] | None = None) -> int:
-    """Lower this process's CPU priority by ``$LAB_NICE`` (0-19), once: on a full 2-core machine
-    the camera and the robots' loops go before the rigs and the recorder (compose.yaml sets it per
-    service; the same variable works in a container, where raising niceness needs no privilege).
-    Returns the niceness now."""
-    global _NICED
-    env = os.environ if env is None else env
-    raw = env.get("LAB_NICE", "").strip()
-    if raw and not _NICED:
-        try:
-            n = int(raw)
-        except ValueError:
-            raise ConfigError(f"LAB_NICE={raw!r}: an integer 0-19") from None
-        if not 0 <= n <= 19:
-            raise ConfigError(f"LAB_NICE={n}: must be in [0, 19]")
-        os.nice(n)
-        _NICED = True
-    return os.nice(0)
 
 
 def setup_logging(service: str, level: str | None = None) -> None:
@@ -153,6 +130,7 @@ class ServiceNode:
         after (``announce=False``), so being live means being subscribed."""
         if self._token is None:
             freeze_heap()
+            started()  # built: the service's own priority back (it started behind the running fleet)
             self._token = declare_token(self.session, keys.alive(self.fleet, self.service, self.instance))
 
     # --- bus helpers -------------------------------------------------------------------------

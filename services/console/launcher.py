@@ -26,6 +26,7 @@ from protocol import keys
 from protocol.bus import BusSettings, Presence, all_credentials, close_session, open_session
 from protocol.errors import ConfigError
 from protocol.keys import parse_id_ranges
+from protocol.priority import hold_startup, startup_env
 from protocol.recording import new_run_id
 from services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
 
@@ -206,6 +207,7 @@ class Fleet:
     def _spawn(self, spec: ServiceSpec) -> None:
         env = dict(self._vars)
         env.update(spec.environment)
+        env.update(startup_env(env))  # it starts behind the running fleet, then takes its own priority
         cmd = local_command(spec)
         log_path = self.log_dir / f"{spec.name}.log"
         proc = subprocess.Popen(
@@ -218,6 +220,7 @@ class Fleet:
             bufsize=1,
             start_new_session=True,  # its own process group: we stop the whole group
         )
+        hold_startup(proc.pid, env)
         child = Child(spec, proc, log_path)
         child.pump = threading.Thread(target=self._pump, args=(child,), name=f"log-{spec.name}", daemon=True)
         child.pump.start()

@@ -56,6 +56,8 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
                                                    "--per-process", "1"])
         assert 3 in ctx.console.wait_for_robots([3], timeout=20.0)
         marks["restart"] = ctx.console.clock.now()
+        # it started behind the running fleet (protocol.priority) and, live, runs at the robots' own
+        marks["niceness"] = sorted(set(_thread_niceness(ctx.fleet.children["robot3"].proc.pid)))
         res = ctx.console.send(lambda cid: scenario_task(cid, ctx.scenario, ctx.t0, [3]), [3])
         assert res.ok, res  # it takes its slot in the running formation (same reference, same t0)
 
@@ -80,6 +82,7 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
         lags[r] = run.loop_lag_s("robot_agent", (str(r),), m["judged_from"])
         assert m["max_position_error_m"] < v_ref * (0.18 + lags[r]) + 0.005 and m["converged"], (m, lags)
         assert m["rms_position_error_m"] < 0.01, m
+    assert marks["niceness"] == [0], marks
     assert marks["seen_gone_s"] < 2.5, marks  # the Zenoh lease (1 s) and the router's notice
     e3 = run.run.robots[3]
     e_pos, _ = e3.errors()
@@ -92,6 +95,17 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
                                 "rejoined_final_error_mm": float(e_pos[-1]) * 1e3,
                                 "others_loop_lag_max_ms": max(lags.values()) * 1e3,
                                 "min_distance_m": s["min_robot_distance_m"]})
+
+
+def _thread_niceness(pid: int) -> list[int]:
+    """The niceness of every thread of process ``pid`` (field 19 of /proc/pid/task/tid/stat)."""
+    out = []
+    for t in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            out.append(int((t / "stat").read_text().rsplit(")", 1)[1].split()[16]))
+        except OSError:  # a thread that ended since the listing
+            continue
+    return out
 
 
 def _robot_process(ctx: LiveContext, rid: int) -> int:
