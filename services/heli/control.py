@@ -20,6 +20,7 @@ u2 falls back to levelling the pitch (PD) and u1 to the hover value — safe, no
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,21 +65,28 @@ class ModelFollowing:
                          self.fns["h2"](*a), self.fns["h3"](*a)])
 
     def _args(self, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> list[Any]:
-        return [tuple(s), tuple(xm), (*self.p, *self.dist), (*self.sigma1, *self.sigma2), tuple(self.km),
-                tuple(self.bm), tuple(um)]
+        """The generated functions' arguments, as Python floats (their arithmetic is plain Python)."""
+        return [tuple(np.asarray(s, float).tolist()), tuple(np.asarray(xm, float).tolist()),
+                (*self.p.tolist(), *self.dist.tolist()), (*self.sigma1.tolist(), *self.sigma2.tolist()),
+                tuple(self.km.tolist()), tuple(self.bm.tolist()), tuple(np.asarray(um, float).tolist())]
 
     def __call__(self, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> tuple[float, float]:
         """(u1, u2) for the state ``s`` (estimated), model state ``xm`` and model input ``um``."""
         a = self._args(s, xm, um)
         f = self.fns
-        th = s[1]
-        u1 = float(f["u1"](*a)) if abs(np.cos(th)) > COS_MIN else float("nan")
-        if not np.isfinite(u1) or abs(u1) < U1_MIN:
-            self.singular += 1
-            hover = hover_u1(self.p, float(s[0]), float(self.dist[0]))
-            return max(hover, U1_MIN), float((-8.0 * th - 2.0 * s[4]) / self.p[7])
-        e2, de2 = xm[4] - s[2], xm[5] - s[5]
-        h2, h3 = f["h2"](*a), f["h3"](*a)
-        v2 = -self.sigma2[3] * h3 - self.sigma2[2] * h2 - self.sigma2[1] * de2 - self.sigma2[0] * e2
-        u2 = (v2 - f["R2"](*a)) / f["D2"](*a)
-        return u1, float(u2)
+        th = a[0][1]
+        try:
+            u1 = float(f["u1"](*a)) if abs(math.cos(th)) > COS_MIN else math.nan
+            if math.isfinite(u1) and abs(u1) >= U1_MIN:
+                e2, de2 = a[1][4] - a[0][2], a[1][5] - a[0][5]
+                h2, h3 = f["h2"](*a), f["h3"](*a)
+                sg = a[3][2:]  # σ21 .. σ24
+                v2 = -sg[3] * h3 - sg[2] * h2 - sg[1] * de2 - sg[0] * e2
+                u2 = float((v2 - f["R2"](*a)) / f["D2"](*a))
+                if math.isfinite(u2):
+                    return u1, u2
+        except (ArithmeticError, ValueError):  # a float overflowed or divided by zero: the fallback
+            pass
+        self.singular += 1
+        hover = hover_u1(self.p, float(s[0]), float(self.dist[0]))
+        return max(hover, U1_MIN), float((-8.0 * th - 2.0 * s[4]) / self.p[7])

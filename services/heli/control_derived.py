@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from numpy import cos, sin
+from math import cos, sin
 
 
 def h2(state: Any, xm: Any, p: Any, sigma: Any, km: Any, bm: Any, um: Any) -> Any:

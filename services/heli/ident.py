@@ -101,6 +101,7 @@ class Identifier:
         self._q_in: np.ndarray | None = None  # the angle filter's last input
         self._last_contact = np.full(3, -(10**9))  # control period of each axis' last stop contact
         self.skipped = np.zeros(3, int)  # updates not made, per axis, because of a stop contact
+        self.updates = 0  # estimate updates made: ``p`` and ``disturbance`` change only when it does
 
     @property
     def p(self) -> np.ndarray:
@@ -154,6 +155,7 @@ class Identifier:
         for ax, (r, (phi, y)) in enumerate(zip(self.rls, self.de_regression(), strict=True)):
             if self._clear(ax, round(5 / (self.omega_f * self.dt))):  # the filter forgets a contact in ~5/ω_f
                 r.update(phi, y)
+                self.updates += 1
 
     def de_regression(self) -> list[tuple[np.ndarray, float]]:
         """Per axis (H[φ], H[q̈]) from the filters' states after the last sample: H[q̈] and H[q̇]
@@ -211,3 +213,4 @@ class Identifier:
         for ax, r in enumerate(self.rls):
             if self._clear(ax, 2 * self.n):
                 r.update(self._c2[ax] - old2[ax], float(lhs[ax]))
+                self.updates += 1

@@ -15,6 +15,7 @@ external gust torque on the travel axis.  Integrated with RK4 at 1 kHz simulated
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,15 +74,21 @@ def hover_u1(p: np.ndarray, elevation: float = 0.0, offset: float = 0.0) -> floa
     return float(-(p[0] * np.cos(elevation) + p[1] * np.sin(elevation) + offset) / p[3])
 
 
+def _acc(p: list[float], e: float, th: float, de: float, dth: float, dph: float, u1: float, u2: float
+         ) -> tuple[float, float, float]:
+    """[ε̈, θ̈, φ̈] of the model on plain floats (the 1 kHz plant calls it four times a period:
+    NumPy's per-call cost on 3-vectors was most of the rig's time)."""
+    cth = math.cos(th)
+    return (p[0] * math.cos(e) + p[1] * math.sin(e) + p[2] * de + p[3] * cth * u1,
+            p[4] * cth + p[5] * math.sin(th) + p[6] * dth + p[7] * u2,
+            p[8] * dph + p[9] * math.sin(th) * u1)
+
+
 def accelerations(p: np.ndarray, s: np.ndarray, u1: float, u2: float, extra: np.ndarray | None = None
                   ) -> np.ndarray:
     """[ε̈, θ̈, φ̈] of the model (plus ``extra`` accelerations from unmodelled terms)."""
-    e, th, _ph, de, dth, dph = s
-    acc = np.array([
-        p[0] * np.cos(e) + p[1] * np.sin(e) + p[2] * de + p[3] * np.cos(th) * u1,
-        p[4] * np.cos(th) + p[5] * np.sin(th) + p[6] * dth + p[7] * u2,
-        p[8] * dph + p[9] * np.sin(th) * u1,
-    ])
+    e, th, _ph, de, dth, dph = (float(x) for x in s)
+    acc = np.array(_acc([float(x) for x in p], e, th, de, dth, dph, float(u1), float(u2)))
     return acc if extra is None else acc + extra
 
 
@@ -110,27 +117,29 @@ class HeliPlant:
     def __post_init__(self) -> None:
         self.p = self.physics.params()
 
-    def _extra(self, s: np.ndarray) -> np.ndarray:
-        a = np.zeros(3)
+    def _f(self, p: list[float], s: tuple[float, ...], u1: float, u2: float) -> tuple[float, ...]:
+        """ṡ of the rig: the model's accelerations plus the unmodelled travel torques."""
+        _e, _th, _ph, de, dth, dph = s
+        a1, a2, a3 = _acc(p, s[0], s[1], de, dth, dph, u1, u2)
         if self.coulomb_travel:
-            a[2] -= self.coulomb_travel * np.tanh(s[5] / 0.01) / self.physics.J_p
+            a3 -= self.coulomb_travel * math.tanh(dph / 0.01) / self.physics.J_p
         if self.gust:
-            a[2] += self.gust / self.physics.J_p
-        return a
-
-    def _f(self, s: np.ndarray, u1: float, u2: float) -> np.ndarray:
-        return np.concatenate([s[3:], accelerations(self.p, s, u1, u2, self._extra(s))])
+            a3 += self.gust / self.physics.J_p
+        return de, dth, dph, a1, a2, a3
 
     def step(self, vf: float, vb: float, dt: float = DT) -> None:
         """Advance ``dt`` with motor voltages (clipped to ±24 V), RK4, then the mechanical stops."""
         vf, vb = _clip(vf, V_MAX), _clip(vb, V_MAX)
         u1, u2 = vf + vb, vf - vb
-        s = self.state
-        k1 = self._f(s, u1, u2)
-        k2 = self._f(s + 0.5 * dt * k1, u1, u2)
-        k3 = self._f(s + 0.5 * dt * k2, u1, u2)
-        k4 = self._f(s + dt * k3, u1, u2)
-        s = s + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        p = self.p.tolist()
+        x = tuple(self.state.tolist())
+        h = 0.5 * dt
+        k1 = self._f(p, x, u1, u2)
+        k2 = self._f(p, tuple(a + h * b for a, b in zip(x, k1, strict=True)), u1, u2)
+        k3 = self._f(p, tuple(a + h * b for a, b in zip(x, k2, strict=True)), u1, u2)
+        k4 = self._f(p, tuple(a + dt * b for a, b in zip(x, k3, strict=True)), u1, u2)
+        s = np.array([a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4,
+                                                                                            strict=True)])
         # stops: inelastic (the rate into the stop is lost)
         if (s[0] <= ELEV_MIN and s[3] < 0) or (s[0] >= ELEV_MAX and s[3] > 0):
             s[3] = 0.0

@@ -41,12 +41,13 @@ class RateEstimator:
         if not self.started:
             self.q, self.started = meas.copy(), True
             return
-        w = self.omega
+        w, h = self.omega, dt / 2
+        q, dq, m = self.q.tolist(), self.dq.tolist(), meas.tolist()  # floats: 3-vectors cost NumPy more than math
         for _ in range(2):  # two half steps: stable well past w·dt = 0.1
-            h = dt / 2
-            ddq = w * w * (meas - self.q) - 2 * w * self.dq
-            self.dq = self.dq + h * ddq
-            self.q = self.q + h * self.dq
+            for i in range(3):
+                dq[i] = dq[i] + h * (w * w * (m[i] - q[i]) - 2 * w * dq[i])
+                q[i] = q[i] + h * dq[i]
+        self.q, self.dq = np.array(q), np.array(dq)
 
 
 class HeliRig:
@@ -80,6 +81,7 @@ class HeliRig:
         self.adapt = method
         start = self.ctrl.p if p0 is None else p0
         kw = {} if omega_f is None else {"omega_f": omega_f}
+        self._ident_seen = -1  # the identifier's update count the controller has
         self.ident = None if method == "off" else Identifier(start, "de" if method == "de" else "integral",
                                                              extended=method == "integral_dist", dt=self.dt, **kw)
 
@@ -125,8 +127,10 @@ class HeliRig:
             self.volts = voltages(u1, u2)
             if self.ident is not None and self.running:
                 self.ident.feed(enc, self.rates.dq, *self.u, contact=stop_contact(enc))
-                self.ctrl.p = self.ident.p
-                self.ctrl.dist = self.ident.disturbance
+                if self.ident.updates != self._ident_seen:  # the estimates moved (every 10th period)
+                    self.ctrl.p = self.ident.p
+                    self.ctrl.dist = self.ident.disturbance
+                    self._ident_seen = self.ident.updates
             self.plant.step(*self.volts, self.dt)
             self.model.step(um)
             if before is not None and np.array_equal(before, self.plant.state) and not self.rates.dq.any():

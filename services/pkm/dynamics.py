@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from services.pkm.calibration import ee_geom
 from services.pkm.kinematics import ARM, accel_bias, constraint_terms, fk, jacobian, solve3
 
 GRAVITY = 9.81  # [m/s²]
@@ -157,6 +158,20 @@ def rk4_step(x: np.ndarray, tau: np.ndarray, P: np.ndarray, f_ext: np.ndarray, d
     return True
 
 
+@njit(cache=True)
+def ee_state(x: np.ndarray, geometry: np.ndarray, p: np.ndarray, v: np.ndarray) -> bool:
+    """Platform position ``p`` and velocity ``v`` (world frame) of the joint state x = (θ, θ̇): of
+    the robot as built (``geometry``, calibration's parameters) or, when it is empty, as drawn."""
+    if geometry.size:
+        return ee_geom(x[:3], x[3:], geometry, p, v)
+    ok = fk(x[:3], p)
+    J = np.empty((3, 3))
+    ok = jacobian(p, x[:3], J) and ok
+    for i in range(3):
+        v[i] = J[i, 0] * x[3] + J[i, 1] * x[4] + J[i, 2] * x[5]
+    return ok
+
+
 class PkmPlant:
     """The simulated robot: joint state integrated at 0.5 ms, torques saturated at the actuators."""
 
@@ -166,6 +181,7 @@ class PkmPlant:
 
         self.params = params or PkmParams()
         self.geometry = geometry  # the robot as built (``calibration.Geometry.g``); None: the nominal one
+        self.geometry_array = np.empty((0, 3)) if geometry is None else np.ascontiguousarray(geometry, float)
         self.P = self.params.pack()
         self.x = np.zeros(6)
         if q0 is None:
@@ -186,17 +202,9 @@ class PkmPlant:
 
     def ee(self) -> tuple[np.ndarray, np.ndarray]:
         """Platform position and velocity (world frame), of the robot as built."""
-        if self.geometry is not None:
-            from services.pkm.calibration import ee_geom
-
-            p, v = np.empty(3), np.empty(3)
-            ee_geom(self.x[:3], self.x[3:], self.geometry, p, v)
-            return p, v
-        p = np.empty(3)
-        fk(self.x[:3], p)
-        J = np.empty((3, 3))
-        jacobian(p, self.x[:3], J)
-        return p, J @ self.x[3:]
+        p, v = np.empty(3), np.empty(3)
+        ee_state(self.x, self.geometry_array, p, v)
+        return p, v
 
     def step(self, tau: np.ndarray, dt: float) -> np.ndarray:
         lim = self.params.tau_max

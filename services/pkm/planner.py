@@ -29,6 +29,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 MVS = 3.0  # [m/s] maximum allowed end-effector speed
 MAS = 50.0  # [m/s²] maximum allowed acceleration
@@ -43,6 +44,20 @@ class Limits:
     mjs: float = MJS
 
 
+@njit(cache=True)
+def segment_at(t: float, t0: float, T: float, p0: np.ndarray, v0: np.ndarray, a: np.ndarray, out: np.ndarray) -> None:
+    """Rows p, v, a, j of the segment (t0, T, p0, v0, amax) at ``t``, held at its end state past
+    it (compiled: the 2 kHz joint loop evaluates it every period)."""
+    tau = min(max((t - t0) / T, 0.0), 1.0)
+    s, c = math.sin(TWO_PI * tau), math.cos(TWO_PI * tau)
+    shape = tau * tau / 2.0 + (c - 1.0) / (TWO_PI * TWO_PI)
+    for k in range(3):
+        out[0, k] = p0[k] + v0[k] * T * tau + a[k] * T * T * 0.5 * shape
+        out[1, k] = v0[k] + a[k] * T * 0.5 * (tau - s / TWO_PI)
+        out[2, k] = 0.0 if tau >= 1.0 else a[k] * 0.5 * (1.0 - c)
+        out[3, k] = 0.0 if tau >= 1.0 else a[k] * (math.pi / T) * s
+
+
 @dataclass
 class Segment:
     t0: float
@@ -54,16 +69,9 @@ class Segment:
 
     def eval(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """p, v, a, j at time ``t`` (held at the end state past the segment)."""
-        tau = min(max((t - self.t0) / self.T, 0.0), 1.0)
-        T, a = self.T, self.amax
-        s, c = math.sin(TWO_PI * tau), math.cos(TWO_PI * tau)
-        p = self.p0 + self.v0 * T * tau + a * T * T * 0.5 * (tau * tau / 2.0 + (c - 1.0) / (TWO_PI * TWO_PI))
-        v = self.v0 + a * T * 0.5 * (tau - s / TWO_PI)
-        acc = a * 0.5 * (1.0 - c)
-        jerk = a * (math.pi / T) * s
-        if tau >= 1.0:
-            acc, jerk = np.zeros(3), np.zeros(3)
-        return p, v, acc, jerk
+        out = np.empty((4, 3))
+        segment_at(t, self.t0, self.T, self.p0, self.v0, self.amax, out)
+        return out[0], out[1], out[2], out[3]
 
     @property
     def p_final(self) -> np.ndarray:

@@ -26,7 +26,7 @@ from services.pkm.calibration import Geometry
 from services.pkm.camera import FOCAL, R_CW, Camera, Detection, detect, to_camera, to_world
 from services.pkm.dynamics import PkmParams, PkmPlant
 from services.pkm.estimator import BallFilter, LinearPredictor, make_estimator
-from services.pkm.joint import computed_torque, joint_reference
+from services.pkm.joint import BROKEN, SATURATED, joint_step
 from services.pkm.kinematics import HOME, condition_index, fk, jacobian, safe
 from services.pkm.planner import Planner, Segment
 from services.pkm.visual import HitPlan, VisualController
@@ -288,7 +288,8 @@ class PkmRig:
 
     def _release(self) -> None:
         self.braked = False
-        self.q_meas = self.q_prev = self._encoders()
+        self.q_meas = self._encoders()
+        self.q_prev = self.q_meas.copy()  # the joint step writes both in place
         self.qd, self.dqd, self.ddqd = self.q_meas.copy(), np.zeros(3), np.zeros(3)
         p, _v = self.plant.ee()
         self.planner.reset(p, self.t)
@@ -316,22 +317,16 @@ class PkmRig:
             self._joint()
 
     def _joint(self) -> None:
-        dt = JOINT_DT
-        self.q_prev, self.q_meas = self.q_meas, self._encoders()
-        self.dq_meas = 0.5 * self.dq_meas + 0.5 * (self.q_meas - self.q_prev) / dt  # 2-tap smoothing
-        p_d, v_d, a_d, _j = self.seg.eval(self.t)
-        qd, dqd, ddqd = np.empty(3), np.empty(3), np.empty(3)
-        if joint_reference(p_d, v_d, a_d, qd, dqd, ddqd):
-            self.qd, self.dqd, self.ddqd = qd, dqd, ddqd
-        tau = np.empty(3)
-        if not computed_torque(self.q_meas, self.dq_meas, self.qd, self.dqd, self.ddqd, self.model, tau):
-            tau[:] = 0.0
-        self.tau = self.plant.step(tau, dt)
-        if np.any(np.abs(self.tau) >= self.plant_params.tau_max):
-            self.saturated += 1
+        dt, pl, seg = JOINT_DT, self.plant, self.seg
+        pp, pv = np.empty(3), np.empty(3)
+        flags = joint_step(self.t, dt, pl.x, ENCODER_RES, self.q_meas, self.q_prev, self.dq_meas,
+                           (seg.t0, seg.T, seg.p0, seg.v0, seg.amax), self.qd, self.dqd, self.ddqd, self.model,
+                           pl.P, pl.f_ext, pl.params.tau_max, pl.geometry_array, self.tau, pp, pv)
+        pl.t += dt
+        pl.broken |= bool(flags & BROKEN)
+        self.saturated += bool(flags & SATURATED)
         self.t += dt
         self.ticks += 1
-        pp, pv = self.plant.ee()
         imp = self.ball.step(dt, pp, pv)
         if imp is not None:
             self._impact(imp)
