@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from services.pkm.calibration import ee_geom
-from services.pkm.kinematics import ARM, accel_bias, constraint_terms, fk, jacobian, solve3
+from services.pkm.kinematics import ARM, accel_bias, constraint_terms, fk, jacobian, matvec3, solve3
 
 GRAVITY = 9.81  # [m/s²]
 # packed parameter vector
@@ -77,7 +77,9 @@ def _platform(q: np.ndarray, dq: np.ndarray, p: np.ndarray, J: np.ndarray, w: np
     """Platform position p, Jacobian J and acceleration bias w at (q, dq) — both dynamics need them."""
     if not fk(q, p) or not jacobian(p, q, J):
         return False
-    return accel_bias(p, q, dq, J @ dq, w)
+    dp = np.empty(3)
+    matvec3(J, dq, dp)
+    return accel_bias(p, q, dq, dp, w)
 
 
 @njit(cache=True)
@@ -88,7 +90,9 @@ def inverse_dynamics(q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, P: np.ndarr
     p, J, w = np.empty(3), np.empty((3, 3)), np.empty(3)
     if not _platform(q, dq, p, J, w):
         return False
-    ddp = J @ ddq + w
+    ddp = np.empty(3)
+    matvec3(J, ddq, ddp)
+    ddp += w
     A = np.empty((3, 3))
     Bd = np.empty(3)
     constraint_terms(p, q, A, Bd)
@@ -115,14 +119,17 @@ def forward_dynamics(q: np.ndarray, dq: np.ndarray, tau: np.ndarray, P: np.ndarr
     if not _platform(q, dq, p, J, w):
         return False
     m = P[P_MPLAT]
-    Mj = m * (J.T @ J)
-    for k in range(3):
-        Mj[k, k] += P[P_IARM]
+    Mj = np.empty((3, 3))  # m JᵀJ + I_arm
+    for i in range(3):
+        for j in range(3):
+            Mj[i, j] = m * (J[0, i] * J[0, j] + J[1, i] * J[1, j] + J[2, i] * J[2, j])
+        Mj[i, i] += P[P_IARM]
     fp = np.empty(3)
     fp[0] = m * w[0] - f_ext[0]
     fp[1] = m * w[1] - f_ext[1]
     fp[2] = m * (w[2] + GRAVITY) - f_ext[2]
-    jt = J.T @ fp
+    jt = np.empty(3)
+    matvec3(J, fp, jt, True)
     rhs = np.empty(3)
     for k in range(3):
         rhs[k] = tau[k] - _joint_terms(q, dq, P, k) - jt[k]
@@ -167,8 +174,7 @@ def ee_state(x: np.ndarray, geometry: np.ndarray, p: np.ndarray, v: np.ndarray) 
     ok = fk(x[:3], p)
     J = np.empty((3, 3))
     ok = jacobian(p, x[:3], J) and ok
-    for i in range(3):
-        v[i] = J[i, 0] * x[3] + J[i, 1] * x[4] + J[i, 2] * x[5]
+    matvec3(J, x[3:], v)
     return ok
 
 

@@ -150,6 +150,17 @@ def solve3(A: np.ndarray, b: np.ndarray, out: np.ndarray) -> bool:
 
 
 @njit(cache=True)
+def matvec3(A: np.ndarray, x: np.ndarray, out: np.ndarray, transpose: bool = False) -> None:
+    """out = A x (or Aᵀ x) for 3×3 A, written out: inside the 2 kHz loop a BLAS call per product
+    cost more than the product."""
+    for i in range(3):
+        if transpose:
+            out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
+        else:
+            out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+
+
+@njit(cache=True)
 def jacobian(p: np.ndarray, q: np.ndarray, J: np.ndarray) -> bool:
     """J = A⁻¹ diag(Bd): ṗ = J θ̇ (column k = A⁻¹ e_k Bd_k)."""
     A = np.empty((3, 3))
