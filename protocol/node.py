@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import operator
 import os
 import signal
 import socket
@@ -106,6 +107,7 @@ class ServiceNode:
         self._subs: list[Subscriber[Any]] = []
         self._pubs: list[Publisher[Any]] = []
         self._stats_hooks: list[Callable[[], dict[str, int]]] = []
+        self._bad_counters: set[str] = set()
         self.session = open_session(self.settings)
         self._token: Any = None
         if announce:
@@ -182,7 +184,14 @@ class ServiceNode:
         for sub in self._subs:
             counters.update(sub.fault_counts())
         for hook in self._stats_hooks:
-            counters.update(hook())
+            for name, value in hook().items():
+                try:
+                    counters[name] = operator.index(value)  # int, bool or a NumPy integer
+                except TypeError:  # a service's bug must not cost it its heartbeat: leave it out, say so once
+                    if name not in self._bad_counters:
+                        self._bad_counters.add(name)
+                        log.warning("%s: counter %r = %r is not an integer: left out of the heartbeat",
+                                    self.sender, name, value)
         return ServiceStats(
             service=self.service,
             instance=self.instance,

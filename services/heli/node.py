@@ -61,7 +61,7 @@ class HeliService:
         self.ticks = 0
         self.logged_rest = False  # the resting state is in the recording already
         self.catch_up = CatchUp(MAX_CATCH_UP, GIVE_UP)  # the rig keeps lab time through a stall
-        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_s": self.catch_up.lost / TICK_HZ,
+        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_periods": self.catch_up.lost,
                                      "ctrl.singular": self.rig.ctrl.singular})
 
     def command(self, c: HeliCommand) -> tuple[bool, str]:

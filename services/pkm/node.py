@@ -106,7 +106,7 @@ class PkmService:
         self.ticks = 0
         self.logged_rest = False  # the braked state is in the recording already
         self.catch_up = CatchUp(MAX_CATCH_UP, GIVE_UP)  # the rig keeps lab time through a stall
-        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_s": self.catch_up.lost / TICK_HZ,
+        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_periods": self.catch_up.lost,
                                      "pkm.frames": self.rig.frames,
                                      "pkm.guard": self.rig.guard, "pkm.hits": self.rig.hits})
         if self.rec is not None:

@@ -18,6 +18,7 @@ from services.console.cli import app
 from services.console.launcher import Fleet, LaunchOptions
 from services.heli.node import TICK_HZ
 from tests.helpers.stall import rig_lag, stall
+from tests.helpers.stats import heartbeat
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(120)]
 runner = CliRunner()
@@ -32,7 +33,8 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
         ep = f"tcp/127.0.0.1:{fleet.port}"
         name = fleet.opts.fleet
         session = open_session(BusSettings(mode="client", connect=(ep,), fleet=name))
-        states = Subscriber(session, keys.rig_state(name, "heli"), HeliState, receiver="t", clock=clock_from_env(),
+        clock = clock_from_env()
+        states = Subscriber(session, keys.rig_state(name, "heli"), HeliState, receiver="t", clock=clock,
                             mode="queue", order="all")
 
         def lab(*args: str) -> str:
@@ -89,6 +91,12 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
         stall(fleet.children["heli"].proc.pid, 5, 0.1, 0.3)
         after = rig_lag(states, lambda e: e.body.t)
         assert abs(after - before) < 2 / TICK_HZ, (before, after)  # within two ticks of it
+        # and its heartbeat says so: nothing written off, the tick loop's slots counted
+        now = states.get(2.0)  # the fleet's lab time (its epoch is the run's, not this process's)
+        assert now is not None
+        hb = heartbeat(session, name, "heli", clock, now.stamp)
+        assert hb.counters.get("clock.lost_periods") == 0 and hb.counters["cmd.executed"] > 0, hb.counters
+        assert {lp.name for lp in hb.loops} == {"tick"}, hb.loops
     finally:
         if session is not None:
             close_session(session)

@@ -20,6 +20,7 @@ from services.console.cli import app
 from services.console.launcher import Fleet, LaunchOptions
 from services.pkm.node import TICK_HZ
 from tests.helpers.stall import rig_lag, stall
+from tests.helpers.stats import heartbeat
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(150)]
 runner = CliRunner()
@@ -99,6 +100,12 @@ def test_pkm_service_tracks_and_hits(tmp_path: Path) -> None:
         stall(fleet.children["pkm"].proc.pid, 5, 0.1, 0.3)
         after = rig_lag(states, lambda e: e.body.t)
         assert abs(after - before) < 2 / TICK_HZ, (before, after)  # within two ticks of it
+        # and its heartbeat says so: nothing written off, the tick loop's slots counted
+        now = states.get(2.0)  # the fleet's lab time (its epoch is the run's, not this process's)
+        assert now is not None
+        hb = heartbeat(session, name, "pkm", clock, now.stamp)
+        assert hb.counters.get("clock.lost_periods") == 0 and hb.counters["cmd.executed"] > 0, hb.counters
+        assert {lp.name for lp in hb.loops} == {"tick"}, hb.loops
     finally:
         if session is not None:
             close_session(session)

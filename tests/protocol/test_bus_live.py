@@ -151,3 +151,24 @@ def test_events_survive_a_stalled_router(router: Router) -> None:
         router.proc.send_signal(signal.SIGCONT)
         close_session(session)
         node.close()
+
+
+def test_a_counter_that_is_not_an_integer_is_left_out_of_the_heartbeat_not_the_heartbeat(
+        router: Router, caplog: pytest.LogCaptureFixture) -> None:
+    """A service's stats hook that returns a float (the rigs' ``clock.lost_s`` once did) cost the
+    service every heartbeat: ``lab status`` and the benches lost it. The node leaves the value out
+    and says so, once."""
+    import numpy as np
+
+    settings = BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet)
+    node = ServiceNode("probe", settings=settings, heartbeat=False)
+    try:
+        node.add_stats_hook(lambda: {"good": 3, "numpy": np.int64(4), "flag": True, "bad": 0.5})
+        with caplog.at_level("WARNING", logger="mechalab.node"):
+            first, second = node.stats(), node.stats()
+        for st in (first, second):
+            assert st.counters["good"] == 3 and st.counters["numpy"] == 4 and st.counters["flag"] == 1
+            assert "bad" not in st.counters
+        assert sum("'bad' = 0.5 is not an integer" in r.getMessage() for r in caplog.records) == 1
+    finally:
+        node.close()
