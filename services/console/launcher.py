@@ -383,9 +383,20 @@ class Fleet:
         if child.proc.poll() is None:
             self.kill(name, signal.SIGTERM)
         self.crashed.pop(name, None)
+        if wait_live:  # the old process's token outlives a kill -9 by up to a lease: not the new one's
+            self._wait_gone(name)
         self._spawn(child.spec)
         if wait_live:
             self._wait_live([name])
+
+    def _wait_gone(self, name: str) -> None:
+        """Until no liveliness token of service ``name`` is seen (a killed process's lingers until
+        the router notices the lost session: the 1 s lease and its notice)."""
+        assert self.presence is not None
+        if not self.presence.wait_until(lambda alive: name not in {keys.parse_alive(k)[0] for k in alive},
+                                        self.opts.ready_timeout):
+            raise LaunchError(f"{name}: the old process's liveliness token still seen after "
+                              f"{self.opts.ready_timeout:.0f} s")
 
     def spawn_extra(self, name: str, like: str, command: list[str], env: dict[str, str] | None = None) -> None:
         """Start one more process under ``name`` with the environment of service ``like`` (e.g. one

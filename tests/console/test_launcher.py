@@ -76,6 +76,27 @@ def test_a_crashed_service_is_reported_with_status_and_last_lines(tmp_path: Path
         fleet.stop()
 
 
+def test_a_restart_waits_for_the_killed_process_token_to_go_before_it_waits_for_the_new_one(tmp_path: Path) -> None:
+    """A kill -9 leaves the old process's liveliness token up until the router notices (the 1 s
+    lease): a restart right after it must not take that token for the new process being live
+    (the recorder's fault test once measured its outage from such a "live")."""
+    fleet = Fleet(_opts(tmp_path, only=("heli",)), out=lambda s: None)
+    try:
+        fleet.start()
+        assert fleet.presence is not None
+        old = fleet.pids()["heli"]
+        fleet.kill("heli", signal.SIGKILL)
+        fleet.restart("heli")
+        returned = time.monotonic()
+        assert fleet.pids()["heli"] != old
+        heli = [(t, up) for t, key, up in fleet.presence.events if "/heli/" in key]
+        downs = [t for t, up in heli if not up]
+        assert downs, heli  # the old token went
+        assert any(up and downs[0] < t <= returned for t, up in heli), heli  # then the new one came, before the return
+    finally:
+        fleet.stop()
+
+
 def test_a_service_that_fails_at_start_is_a_launch_error(tmp_path: Path) -> None:
     compose = tmp_path / "compose.yaml"
     compose.write_text(
