@@ -36,9 +36,8 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
 
     def kill(ctx: LiveContext) -> None:
         # a restarted recorder writes the gap it was down for with its first batch: wait for that
-        # row before killing it again (restarting takes 1-3 s of a loaded machine: it starts behind the
-        # fleet, at niceness 10; a kill
-        # before the first flush would merge two outages into one gap)
+        # row before killing it again (restarting takes 1-3 s of a loaded machine: it starts behind
+        # the fleet, at niceness 10; a kill before the first flush would merge two outages into one gap)
         db_file = ctx.fleet.run_dir / "lab.db"
         deadline = time.monotonic() + 10.0
         while killed and _gap_rows(db_file) < len(killed) and time.monotonic() < deadline:
