@@ -30,7 +30,7 @@ from protocol.bus import (
     declare_token,
     open_session,
 )
-from protocol.clock import LabClock, RateLoop, RateMeter, clock_from_env
+from protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, clock_from_env
 from protocol.faults import FaultSpec, faults_from_env
 from protocol.messages import Event, LoopStats, Message, ServiceStats
 from protocol.priority import apply_priority, started
@@ -152,6 +152,23 @@ class ServiceNode:
         loop = RateLoop(name, rate_hz, self.clock, self.stop_event)
         self._loops.append(loop)
         return loop
+
+    def run_on_lab_time(self, name: str, rate_hz: float, step: Callable[[int], object],
+                        catch_up: CatchUp | None = None) -> None:
+        """Call ``step(periods)`` on every tick of a loop at ``rate_hz`` until stopped, ``periods``
+        being what :class:`CatchUp` pays of the slots owed: a simulated rig keeps lab time through
+        a stall. What is written off is counted in the heartbeat (``clock.lost_periods``) and
+        reported in a warning event."""
+        owed = catch_up or CatchUp()
+        self.add_stats_hook(lambda: {"clock.lost_periods": owed.lost})
+        loop = self.rate_loop(name, rate_hz)
+        for _k, _t in loop:
+            lost = owed.lost
+            step(owed.owe(loop.slots))
+            if owed.lost > lost:
+                self.event("warning", f"{self.service}: the rig's clock lost {(owed.lost - lost) / rate_hz:.2f} s "
+                                      f"of lab time (stalled past {owed.give_up / rate_hz:.0f} s)",
+                           lost_s=owed.lost / rate_hz)
 
     def meter(self, name: str, nominal_hz: float) -> RateMeter:
         m = RateMeter(name, nominal_hz)

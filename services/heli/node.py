@@ -15,7 +15,6 @@ from typing import Any
 import numpy as np
 
 from protocol import keys
-from protocol.clock import CatchUp
 from protocol.errors import ConfigError
 from protocol.messages import Ack, HeliCommand, HeliState
 from protocol.node import ServiceNode, setup_logging
@@ -25,8 +24,6 @@ from services.heli.model import DT, HeliPlant
 from services.heli.rig import HeliRig
 
 log = logging.getLogger("mechalab.heli")
-MAX_CATCH_UP = 10  # periods a tick simulates at most (0.2 s): a stall is caught up over ticks, a spiral bounded
-GIVE_UP = 100  # periods owed past which the rig's clock writes them off (a 2 s stall): it then trails lab time
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·DT) = 20 control periods
 RATE_HZ = 1.0 / DT
 
@@ -60,9 +57,7 @@ class HeliService:
         self.executed = 0
         self.ticks = 0
         self.logged_rest = False  # the resting state is in the recording already
-        self.catch_up = CatchUp(MAX_CATCH_UP, GIVE_UP)  # the rig keeps lab time through a stall
-        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_periods": self.catch_up.lost,
-                                     "ctrl.singular": self.rig.ctrl.singular})
+        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "ctrl.singular": self.rig.ctrl.singular})
 
     def command(self, c: HeliCommand) -> tuple[bool, str]:
         rig = self.rig
@@ -129,14 +124,9 @@ class HeliService:
         rec.log("heli/params", rr.Scalars(np.asarray(st.params)))
 
     def run(self) -> None:
-        loop = self.node.rate_loop("tick", TICK_HZ)
-        for _k, _t in loop:
-            lost = self.catch_up.lost
-            self.tick(self.catch_up.owe(loop.slots))
-            if self.catch_up.lost > lost:
-                self.node.event("warning", f"{self.node.service}: the rig's clock lost "
-                                           f"{(self.catch_up.lost - lost) / TICK_HZ:.2f} s of lab time (stalled past "
-                                           f"{GIVE_UP / TICK_HZ:.0f} s)", lost_s=self.catch_up.lost / TICK_HZ)
+        """Ticks on lab time: a late tick steps the rig through every slot it owes (up to 0.2 s
+        at once; a stall past 2 s is written off and reported)."""
+        self.node.run_on_lab_time("tick", TICK_HZ, self.tick)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,7 +18,6 @@ import cv2
 import numpy as np
 
 from protocol import keys
-from protocol.clock import CatchUp
 from protocol.errors import ConfigError
 from protocol.messages import Ack, PkmCommand, PkmState
 from protocol.node import ServiceNode, setup_logging
@@ -30,8 +29,6 @@ from services.pkm.limits import check_command
 from services.pkm.rig import JOINT_DT, PkmRig
 
 log = logging.getLogger("mechalab.pkm")
-MAX_CATCH_UP = 10  # periods a tick simulates at most (0.2 s): a stall is caught up over ticks, a spiral bounded
-GIVE_UP = 100  # periods owed past which the rig's clock writes them off (a 2 s stall): it then trails lab time
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·JOINT_DT) = 40 joint periods
 RERUN_EVERY = 5  # ticks per Rerun sample of the rig state (10 Hz, as the robots')
 CAMERA_LOG_EVERY = 5  # log every 5th tick's camera frame to Rerun (10 Hz), JPEG, only with a ball in play
@@ -105,9 +102,7 @@ class PkmService:
         self.reported = 0
         self.ticks = 0
         self.logged_rest = False  # the braked state is in the recording already
-        self.catch_up = CatchUp(MAX_CATCH_UP, GIVE_UP)  # the rig keeps lab time through a stall
-        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "clock.lost_periods": self.catch_up.lost,
-                                     "pkm.frames": self.rig.frames,
+        node.add_stats_hook(lambda: {"cmd.executed": self.executed, "pkm.frames": self.rig.frames,
                                      "pkm.guard": self.rig.guard, "pkm.hits": self.rig.hits})
         if self.rec is not None:
             self._log_static()
@@ -195,14 +190,9 @@ class PkmService:
                 rec.log("pkm/camera/ball", rr.Clear(recursive=False))
 
     def run(self) -> None:
-        loop = self.node.rate_loop("tick", TICK_HZ)
-        for _k, _t in loop:
-            lost = self.catch_up.lost
-            self.tick(self.catch_up.owe(loop.slots))
-            if self.catch_up.lost > lost:
-                self.node.event("warning", f"{self.node.service}: the rig's clock lost "
-                                           f"{(self.catch_up.lost - lost) / TICK_HZ:.2f} s of lab time (stalled past "
-                                           f"{GIVE_UP / TICK_HZ:.0f} s)", lost_s=self.catch_up.lost / TICK_HZ)
+        """Ticks on lab time: a late tick steps the rig through every slot it owes (up to 0.2 s
+        at once; a stall past 2 s is written off and reported)."""
+        self.node.run_on_lab_time("tick", TICK_HZ, self.tick)
 
 
 def main(argv: list[str] | None = None) -> int:
