@@ -165,6 +165,25 @@ def rk4_step(x: np.ndarray, tau: np.ndarray, P: np.ndarray, f_ext: np.ndarray, d
     return True
 
 
+SATURATED, BROKEN = 1, 2  # the flags of :func:`actuated_step`
+
+
+@njit(cache=True)
+def actuated_step(x: np.ndarray, tau: np.ndarray, tau_max: float, P: np.ndarray, f_ext: np.ndarray,
+                  dt: float) -> int:
+    """The actuators saturate ``tau`` at ±``tau_max`` (in place: it is then what they apply) and
+    the joint state ``x`` takes one RK4 step under it. Returns the flags SATURATED (an actuator
+    at its limit) and BROKEN (the forward kinematics failed: a singular configuration)."""
+    flags = 0
+    for k in range(3):
+        tau[k] = min(max(tau[k], -tau_max), tau_max)
+        if abs(tau[k]) >= tau_max:
+            flags |= SATURATED
+    if not rk4_step(x, tau, P, f_ext, dt):
+        flags |= BROKEN
+    return flags
+
+
 @njit(cache=True)
 def ee_state(x: np.ndarray, geometry: np.ndarray, p: np.ndarray, v: np.ndarray) -> bool:
     """Platform position ``p`` and velocity ``v`` (world frame) of the joint state x = (θ, θ̇): of
@@ -179,7 +198,8 @@ def ee_state(x: np.ndarray, geometry: np.ndarray, p: np.ndarray, v: np.ndarray) 
 
 
 class PkmPlant:
-    """The simulated robot: joint state integrated at 0.5 ms, torques saturated at the actuators."""
+    """The simulated robot: joint state (integrated at 0.5 ms with the torques its actuators
+    saturate, :func:`actuated_step`), parameters, the robot as built, the external force."""
 
     def __init__(self, params: PkmParams | None = None, q0: np.ndarray | None = None,
                  geometry: np.ndarray | None = None) -> None:
@@ -212,10 +232,3 @@ class PkmPlant:
         ee_state(self.x, self.geometry_array, p, v)
         return p, v
 
-    def step(self, tau: np.ndarray, dt: float) -> np.ndarray:
-        lim = self.params.tau_max
-        applied = np.clip(tau, -lim, lim)
-        if not rk4_step(self.x, applied, self.P, self.f_ext, dt):
-            self.broken = True
-        self.t += dt
-        return applied

@@ -16,14 +16,13 @@ import math
 import numpy as np
 from numba import njit
 
-from services.pkm.dynamics import ee_state, inverse_dynamics, rk4_step
+from services.pkm.dynamics import actuated_step, ee_state, inverse_dynamics
 from services.pkm.kinematics import accel_bias, ik, jacobian, solve3
 from services.pkm.planner import segment_at
 
 OMEGA_N = 2.0 * math.pi * 25.0  # [rad/s]
 KP = OMEGA_N ** 2
 KD = 2.0 * OMEGA_N
-SATURATED, BROKEN = 1, 2  # the flags of :func:`joint_step`
 
 
 @njit(cache=True)
@@ -63,8 +62,8 @@ def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.nd
     (qd, dqd, ddqd), kept where the reference has no inverse kinematics; computed torque with the
     model's parameters, saturated at ±``tau_max`` into ``tau``; one RK4 step of the plant (``P``,
     external force ``f_ext``); the platform's position and velocity after it into ``pp``, ``pv``.
-    Returns the flags SATURATED (an actuator at its limit) and BROKEN (the plant's forward
-    kinematics failed). Compiled as one: the 2 kHz loop costs a call a period, not twenty."""
+    Returns the flags of :func:`dynamics.actuated_step`. Compiled as one: the 2 kHz loop costs
+    a call a period, not twenty."""
     for k in range(3):
         q_prev[k] = q_meas[k]
     q_meas[:] = np.round(x[:3] / enc_res) * enc_res
@@ -78,12 +77,6 @@ def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.nd
         ddqd[:] = ddq_r
     if not computed_torque(q_meas, dq_meas, qd, dqd, ddqd, model, tau):
         tau[:] = 0.0
-    flags = 0
-    for k in range(3):
-        tau[k] = min(max(tau[k], -tau_max), tau_max)
-        if abs(tau[k]) >= tau_max:
-            flags |= SATURATED
-    if not rk4_step(x, tau, P, f_ext, dt):
-        flags |= BROKEN
+    flags = actuated_step(x, tau, tau_max, P, f_ext, dt)
     ee_state(x, geometry, pp, pv)
     return flags

@@ -24,9 +24,9 @@ from scipy.optimize import least_squares
 from services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, TABLE_Z, Ball, Impact, flight_path
 from services.pkm.calibration import Geometry
 from services.pkm.camera import FOCAL, R_CW, Camera, Detection, detect, to_camera, to_world
-from services.pkm.dynamics import PkmParams, PkmPlant
+from services.pkm.dynamics import BROKEN, SATURATED, PkmParams, PkmPlant
 from services.pkm.estimator import BallFilter, LinearPredictor, make_estimator
-from services.pkm.joint import BROKEN, SATURATED, joint_step
+from services.pkm.joint import joint_step
 from services.pkm.kinematics import HOME, condition_index, fk, jacobian, safe
 from services.pkm.planner import Planner, Segment
 from services.pkm.visual import HitPlan, VisualController
