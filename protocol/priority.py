@@ -58,11 +58,11 @@ def can_renice_to(nice: int) -> bool:
     return soft == resource.RLIM_INFINITY or soft >= 20 - nice
 
 
-def _threads() -> list[int]:
+def _threads(pid: int | str = "self") -> list[int]:
     try:
-        return [int(t) for t in os.listdir("/proc/self/task")]
+        return [int(t) for t in os.listdir(f"/proc/{pid}/task")]
     except OSError:
-        return [0]
+        return [0] if pid == "self" else []
 
 
 def _renice_all(nice: int) -> None:
@@ -73,10 +73,10 @@ def _renice_all(nice: int) -> None:
             os.setpriority(os.PRIO_PROCESS, tid, nice)
 
 
-def niceness_of_threads() -> dict[int, int]:
-    """Each thread's niceness (tests, diagnostics)."""
+def niceness_of_threads(pid: int | None = None) -> dict[int, int]:
+    """Each thread's niceness, of this process or of ``pid`` (tests, diagnostics)."""
     out = {}
-    for tid in _threads():
+    for tid in _threads("self" if pid is None else pid):
         with contextlib.suppress(ProcessLookupError):
             out[tid] = os.getpriority(os.PRIO_PROCESS, tid)
     return out

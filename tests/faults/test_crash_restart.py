@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from protocol import keys
+from protocol.priority import niceness_of_threads
 from protocol.scenario import load_scenario
 from services.console.commands import scenario_task
 from services.console.demo import Action, LiveContext
@@ -57,7 +58,7 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
         assert 3 in ctx.console.wait_for_robots([3], timeout=20.0)
         marks["restart"] = ctx.console.clock.now()
         # it started behind the running fleet (protocol.priority) and, live, runs at the robots' own
-        marks["niceness"] = sorted(set(_thread_niceness(ctx.fleet.children["robot3"].proc.pid)))
+        marks["niceness"] = sorted(set(niceness_of_threads(ctx.fleet.children["robot3"].proc.pid).values()))
         res = ctx.console.send(lambda cid: scenario_task(cid, ctx.scenario, ctx.t0, [3]), [3])
         assert res.ok, res  # it takes its slot in the running formation (same reference, same t0)
 
@@ -95,17 +96,6 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
                                 "rejoined_final_error_mm": float(e_pos[-1]) * 1e3,
                                 "others_loop_lag_max_ms": max(lags.values()) * 1e3,
                                 "min_distance_m": s["min_robot_distance_m"]})
-
-
-def _thread_niceness(pid: int) -> list[int]:
-    """The niceness of every thread of process ``pid`` (field 19 of /proc/pid/task/tid/stat)."""
-    out = []
-    for t in Path(f"/proc/{pid}/task").iterdir():
-        try:
-            out.append(int((t / "stat").read_text().rsplit(")", 1)[1].split()[16]))
-        except OSError:  # a thread that ended since the listing
-            continue
-    return out
 
 
 def _robot_process(ctx: LiveContext, rid: int) -> int:
