@@ -8,6 +8,7 @@ of its loops, its counters) and stops on SIGTERM/SIGINT with a bounded close.
 
 from __future__ import annotations
 
+import faulthandler
 import gc
 import logging
 import operator
@@ -40,6 +41,8 @@ __all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
 
 M = TypeVar("M", bound=Message)
 log = logging.getLogger("mechalab.node")
+STACKS_SIGNAL = signal.SIGUSR1  # a service prints its threads' stacks on it (setup_logging)
+STACKS_HEADER = ("Thread 0x", "Current thread 0x")  # how faulthandler starts each stack
 
 
 def setup_logging(service: str, level: str | None = None) -> None:
@@ -51,6 +54,10 @@ def setup_logging(service: str, level: str | None = None) -> None:
         stream=sys.stderr,
         force=True,
     )
+    # SIGUSR1 prints every thread's stack on stderr (the service's log), from the C signal handler:
+    # it works even when a thread is stuck in native code holding the GIL. The launcher asks for it
+    # before it SIGKILLs a service that did not stop on SIGTERM, so the log says where it hung.
+    faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True)
 
 
 def stop_on_signals(stop: threading.Event, who: str = "service") -> threading.Event:
@@ -63,6 +70,27 @@ def stop_on_signals(stop: threading.Event, who: str = "service") -> threading.Ev
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
     return stop
+
+
+SIGNAL_POLL_S = 0.1  # [s wall] how often a main thread blocked on its stop event wakes (wait_for_stop)
+
+
+def wait_for_stop(stop: threading.Event, timeout: float | None = None) -> bool:
+    """The main thread's wait for ``stop`` (or ``timeout``); True if stopped.
+
+    The kernel may deliver a SIGTERM to any thread of the process (Zenoh's, the loops', BLAS's);
+    CPython's C handler then only flags it, and the Python handler (``stop_on_signals``) runs when
+    the *main* thread next executes bytecode -- never, while it is blocked in an untimed
+    ``Event.wait()``. Seen: 1 stop in ~25 of ``lab up``'s, the robots service went on running
+    until the launcher's SIGKILL, its log without "SIGTERM received". Waking every
+    ``SIGNAL_POLL_S`` lets the handler run; a stop set by another thread ends the wait at once."""
+    deadline = None if timeout is None else time.monotonic() + timeout
+    while True:
+        left = SIGNAL_POLL_S if deadline is None else min(SIGNAL_POLL_S, deadline - time.monotonic())
+        if stop.wait(max(0.0, left)):
+            return True
+        if deadline is not None and time.monotonic() >= deadline:
+            return False
 
 
 class ServiceNode:
@@ -236,8 +264,9 @@ class ServiceNode:
         stop_on_signals(self.stop_event, getattr(self, "sender", self.__class__.__name__))
 
     def wait(self, timeout: float | None = None) -> bool:
-        """Block until stopped (or ``timeout``); True if stopped."""
-        return self.stop_event.wait(timeout)
+        """Block until stopped (or ``timeout``); True if stopped. From the main thread: see
+        :func:`wait_for_stop`."""
+        return wait_for_stop(self.stop_event, timeout)
 
     def close(self, timeout: float = 3.0) -> bool:
         self.stop_event.set()

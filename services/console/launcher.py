@@ -26,6 +26,7 @@ from protocol import keys
 from protocol.bus import BusSettings, Presence, all_credentials, close_session, open_session
 from protocol.errors import ConfigError
 from protocol.keys import parse_id_ranges
+from protocol.node import STACKS_HEADER, STACKS_SIGNAL
 from protocol.priority import hold_startup, startup_env
 from protocol.recording import new_run_id
 from services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
@@ -93,6 +94,8 @@ class Child:
     lines: deque[str] = field(default_factory=lambda: deque(maxlen=40))
     pump: threading.Thread | None = None
     reported: bool = False
+    stacks: threading.Event = field(default_factory=threading.Event)  # its log shows a stack dump
+    last_line_at: float = 0.0  # [s monotonic] when its last log line arrived
 
     @property
     def name(self) -> str:
@@ -236,6 +239,9 @@ class Fleet:
                 child.lines.append(line)
                 f.write(line + "\n")
                 f.flush()
+                child.last_line_at = time.monotonic()
+                if line.startswith(STACKS_HEADER):
+                    child.stacks.set()
                 if self.opts.echo_logs:
                     self.out(f"[{child.name}] {line}")
 
@@ -428,17 +434,36 @@ class Fleet:
             _signal_group(router.proc, signal.SIGTERM)
             _wait_all([router], t_end - 0.5)
         leftovers = [c for c in self.children.values() if c.proc.poll() is None]
+        self._ask_for_stacks(leftovers)
         for c in self.children.values():  # the whole group: helpers a service may have started
             _signal_group(c.proc, signal.SIGKILL)
         _wait_all(leftovers, t_end + 1.0)
         for c in leftovers:
-            self.out(f"[lab] {c.name} did not stop on SIGTERM; killed")
+            where = f"its threads' stacks are in {c.log_path}" if c.stacks.is_set() else "it printed no stacks"
+            self.out(f"[lab] {c.name} did not stop on SIGTERM ({where}); killed")
         for c in self.children.values():
             if c.pump is not None:
                 c.pump.join(timeout=1.0)
             if c.proc.stdout is not None:
                 c.proc.stdout.close()
         return {n: c.proc.returncode for n, c in self.children.items()}
+
+
+    def _ask_for_stacks(self, children: list[Child], timeout: float = 1.5, quiet: float = 0.2) -> None:
+        """Before a hung service is killed: have it print where every thread is (STACKS_SIGNAL, see
+        ``setup_logging``). faulthandler writes the dump line by line from its signal handler, and
+        has no end marker: wait until the log shows the dump and then has been ``quiet`` for a
+        while, all within ``timeout`` (a diagnosis on the way to a SIGKILL: it may come cut short
+        on a stalled machine, it cannot hold the stop up)."""
+        for c in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(c.proc.pid, STACKS_SIGNAL)
+        deadline = time.monotonic() + timeout
+        for c in children:
+            if c.pump is None or not c.stacks.wait(max(0.0, deadline - time.monotonic())):
+                continue
+            while (now := time.monotonic()) < deadline and now - c.last_line_at < quiet:
+                time.sleep(quiet / 4)  # polling the pump's last line: no event marks a dump's end
 
 
 def _signal_group(proc: subprocess.Popen[str], sig: signal.Signals) -> None:

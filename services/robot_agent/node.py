@@ -39,7 +39,7 @@ from protocol.clock import clock_from_env
 from protocol.errors import ConfigError, LinkError
 from protocol.faults import faults_from_env
 from protocol.messages import Ack, Body, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
-from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.node import ServiceNode, setup_logging, stop_on_signals, wait_for_stop
 from protocol.recording import start_recording
 from protocol.rerun_log import blueprint as rerun_blueprint
 from protocol.rerun_log import log_scene
@@ -452,7 +452,7 @@ class RobotHost:
                          threading.Thread(target=self._guard, args=(self._control,), name="control", daemon=True)]
         for th in self._threads:
             th.start()
-        self.stop.wait()
+        wait_for_stop(self.stop)  # not stop.wait(): a SIGTERM another thread received must still stop us
         for th in self._threads:
             th.join(timeout=2.0)
 

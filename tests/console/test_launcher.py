@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import signal
@@ -112,6 +113,48 @@ def test_a_service_that_fails_at_start_is_a_launch_error(tmp_path: Path) -> None
     assert "broken" in str(ei.value) and "exit status 3" in str(ei.value)
     assert "cannot find the camera" in str(ei.value)
     assert _pgids_alive(set(fleet.pids().values())) == []
+
+
+_WEDGED = """
+import threading
+from protocol.node import ServiceNode, setup_logging, stop_on_signals
+setup_logging("wedged")
+stop = stop_on_signals(threading.Event(), "wedged")
+node = ServiceNode("wedged", stop_event=stop)
+def stuck_in_a_call_that_never_returns():
+    threading.Event().wait()
+threading.Thread(target=stuck_in_a_call_that_never_returns).start()  # not a daemon: exit waits for it
+stop.wait()
+node.close()
+"""
+
+
+def test_a_service_that_does_not_stop_on_sigterm_leaves_its_stacks_in_its_log_and_is_killed(tmp_path: Path) -> None:
+    """A hung shutdown must say where it hung: before the SIGKILL the launcher has the service
+    print every thread's stack (faulthandler, set up by ``setup_logging``) into its log."""
+    compose = tmp_path / "compose.yaml"
+    env = ("    environment: {LAB_FLEET: '${LAB_FLEET}', LAB_ZENOH_MODE: client, "
+           "LAB_ZENOH_CONNECT: '${LAB_ZENOH_CONNECT}', LAB_ZENOH_LISTEN: '${LAB_ZENOH_LISTEN}', LAB_SECURE: '0'}\n")
+    compose.write_text(
+        "services:\n"
+        "  router:\n    command: [python, -m, protocol.router]\n"
+        "    environment: {LAB_ROUTER_LISTEN: '${LAB_ROUTER_LISTEN}'}\n"
+        f"  wedged:\n    command: [python, -c, {json.dumps(_WEDGED)}]\n" + env +
+        "    depends_on: [router]\n"
+    )
+    lines: list[str] = []
+    fleet = Fleet(_opts(tmp_path, compose_file=compose, stop_timeout=3.0), out=lines.append)
+    try:
+        fleet.start()
+        pids = fleet.pids()
+    finally:
+        codes = fleet.stop()
+    assert codes == {"router": 0, "wedged": -signal.SIGKILL}, codes
+    log = (tmp_path / fleet.run_id / "logs" / "wedged.log").read_text()
+    assert "SIGTERM received" in log
+    assert "in stuck_in_a_call_that_never_returns" in log, log[-2000:]
+    assert any("wedged did not stop on SIGTERM (its threads' stacks are in" in line for line in lines), lines
+    assert _pgids_alive(set(pids.values())) == []
 
 
 def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:

@@ -1,0 +1,72 @@
+"""A SIGTERM stops a service whichever of its threads the kernel delivers it to."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+# The kernel may hand a process-directed SIGTERM to any thread; pthread_kill forces the rare case
+# (a thread other than the main one) once the main thread is blocked in its wait for the stop.
+_SERVICE = """
+import linecache, signal, sys, threading, time
+from protocol.node import setup_logging, stop_on_signals, wait_for_stop
+setup_logging("t")
+stop = stop_on_signals(threading.Event(), "t")
+main = threading.main_thread().ident
+
+def main_blocked_in_its_lock_wait() -> bool:
+    f = sys._current_frames()[main]
+    line = linecache.getline(f.f_code.co_filename, f.f_lineno).strip()
+    if f.f_code.co_name != "wait" or not line.startswith("waiter.acquire("):
+        return False
+    stat = open(f"/proc/self/task/{threading.main_thread().native_id}/stat").read()
+    return stat.rsplit(")", 1)[1].split()[0] == "S"  # asleep in that acquire, not between bytecodes
+
+def sigterm_to_this_thread() -> None:
+    while not main_blocked_in_its_lock_wait():
+        time.sleep(0.001)
+    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)
+    print("delivered", flush=True)
+
+threading.Thread(target=sigterm_to_this_thread, daemon=True).start()
+stop.wait() if sys.argv[1] == "untimed" else wait_for_stop(stop)
+print("stopped", flush=True)
+"""
+
+
+def _start(mode: str) -> subprocess.Popen[str]:
+    return subprocess.Popen([sys.executable, "-c", _SERVICE, mode], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _first_line(p: subprocess.Popen[str]) -> str:
+    assert p.stdout is not None
+    return p.stdout.readline().strip()
+
+
+def test_a_sigterm_another_thread_received_stops_the_main_threads_wait() -> None:
+    p = _start("wait_for_stop")
+    try:
+        assert _first_line(p) == "delivered"
+        out, _ = p.communicate(timeout=30)  # generous: it ends within SIGNAL_POLL_S of the delivery
+        assert p.returncode == 0 and "SIGTERM received, stopping" in out and "stopped" in out, out
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_the_untimed_wait_it_replaces_never_sees_that_sigterm() -> None:
+    """The control: with ``Event.wait()`` the handler never runs (the robots service's hung stop)."""
+    p = _start("untimed")
+    try:
+        assert _first_line(p) == "delivered"
+        with pytest.raises(subprocess.TimeoutExpired):  # it cannot end: nothing wakes the main thread
+            p.wait(timeout=1.0)
+    finally:
+        p.kill()
+        p.wait()
