@@ -41,6 +41,8 @@ from services.robot_agent.vfo import ControlInput, ControlOutput, Gains, Scene, 
 __all__ = ["DoLaw", "DoState", "psi"]
 
 DELTA = 1e-5  # [s] step of the directional differences along the model
+MAX_ADAPT_STEP = 0.2  # [s] the adaptation integrates at most this at once (a tick after a stall: the
+#                       error it integrates is one sample, not the whole gap's; past 180 ms the robot is STALE)
 
 
 def psi(x: np.ndarray) -> np.ndarray:
@@ -182,7 +184,7 @@ class DoLaw:
         body = np.einsum("nij,nj->ni", Phi, st.theta_hat) - L * eta_e - np.column_stack([chi, th_e])
         tau = body @ self.T  # Tᵀ applied row-wise
         gamma = gains["k3"][:, None] * self.theta0[None, :] ** 2
-        st.theta_hat = np.maximum(st.theta_hat - dt * gamma * np.einsum("nij,ni->nj", Phi, eta_e),
+        st.theta_hat = np.maximum(st.theta_hat - min(dt, MAX_ADAPT_STEP) * gamma * np.einsum("nij,ni->nj", Phi, eta_e),
                                   0.05 * self.theta0[None, :])
 
         theta_d = np.arctan2(dp_d[:, 1], dp_d[:, 0])

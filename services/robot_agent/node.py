@@ -65,7 +65,6 @@ log = logging.getLogger("mechalab.robot_agent")
 
 BOARD_HZ = 100.0  # [Hz] low-level tick (10 x 1 ms substeps)
 CONTROL_HZ = 50.0  # [Hz] high-level loop
-MAX_LAW_STEP = 0.2  # [s] a law's clock advances at most this in one tick (past the stale limit: stopped)
 URGENT = ("estop", "release")  # commands run on arrival, not at the next control tick
 TELEMETRY_EVERY = 5  # control ticks per telemetry message (10 Hz)
 TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
@@ -294,10 +293,12 @@ class RobotHost:
         The laws advance their clocks (VFO's reference time, Do's adaptation) by the lab time since
         the last tick (``t_last``), not by one period: a loop that came late or skipped slots on a
         stalled machine otherwise let its reference fall behind lab time (25 mm in a formation
-        whose loops missed a tenth of their slots)."""
+        whose loops missed a tenth of their slots). All of it, however long: a cap here (once
+        0.2 s) put the reference behind lab time after every longer stall, to be caught up over
+        seconds; what must not take one long step (Do's adaptation) bounds its own."""
         hl = self.hl
         t = self.clock.now()
-        dt = 1.0 / CONTROL_HZ if t_last is None else min(max(t - t_last, 0.0), MAX_LAW_STEP)
+        dt = 1.0 / CONTROL_HZ if t_last is None else max(t - t_last, 0.0)  # a law bounds its own integration
         reports: list[list[tuple[int, float, TelemetryFrame]]] = []  # [rank] -> (robot index, sent, report)
         frames: dict[tuple[str, int, int], tuple[list[int], PoseFrame]] = {}
         for a in self.agents:

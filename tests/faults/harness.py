@@ -94,14 +94,15 @@ class ChaosRun:
                                .order_by(st.c.stamp.desc())).first()
         return dict(row[0]) if row else {}
 
-    def loop_lag_s(self, service: str, instances: tuple[str, ...], after: float) -> float:
+    def loop_lag_s(self, service: str, instances: tuple[str, ...], after: float, until: float = np.inf) -> float:
         """The longest any loop of these service instances went past a due time without running
-        (``late_max_ms`` of the heartbeats stamped at or after lab time ``after``), in s: how long
-        the machine stalled them, which no controller can act through."""
+        (``late_max_ms`` of the heartbeats stamped in lab time [``after``, ``until``]), in s: how
+        long the machine stalled them, which no controller can act through."""
         st = db.service_stats
         with self.engine.connect() as conn:
             rows = conn.execute(select(st.c.loops).where(st.c.run == self.run.run, st.c.service == service,
-                                                         st.c.instance.in_(instances), st.c.stamp >= after)).all()
+                                                         st.c.instance.in_(instances), st.c.stamp >= after,
+                                                         st.c.stamp <= until)).all()
         return max((float(lp.get("late_max_ms", 0.0)) for (loops,) in rows for lp in loops or []), default=0.0) / 1e3
 
     def action_time(self, name: str) -> float:
