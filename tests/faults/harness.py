@@ -9,6 +9,7 @@ the control tick), ground truth, telemetry, heartbeats' counters.
 
 from __future__ import annotations
 
+import inspect
 import io
 import json
 import time
@@ -24,11 +25,14 @@ from sqlalchemy import Engine, select
 from services.console import db
 from services.console.analysis import Run, load_run
 from services.console.demo import ROBOT_FLEET, Action, DemoOptions, DemoResult, LiveContext, run_demo
+from services.robot_agent.highlevel import HighLevel
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "faults_3_circle.yaml"
 IDS = (1, 2, 3)
 RESULTS = Path(__file__).resolve().parent / "results"  # measured figures, one JSON per test (git-ignored)
+STALE_LIMIT_S = inspect.signature(HighLevel).parameters["stale_after"].default  # [s] 0.18
+POSE_PERIOD_S = 1 / 25  # [s] the camera's frame period
 
 
 @dataclass
@@ -57,6 +61,25 @@ class ChaosRun:
             if r == robot and new == state and t >= after:
                 return t
         return None
+
+    def stale_entries(self, robot: int, after: float = -np.inf) -> list[float]:
+        """Lab times ``robot`` entered STALE at or after ``after``."""
+        return [t for t, r, _old, new in self.transitions() if r == robot and new == "STALE" and t >= after]
+
+    def unexplained_stale(self, robot: int, after: float = -np.inf) -> list[tuple[float, float]]:
+        """STALE entries of ``robot`` (lab time, the stall reported around it in s) that no stall
+        of the machine accounts for. A robot must stop when its poses are older than the stale
+        limit; the machine holding the poses back that long -- the robot's own process or the
+        localizer stalled past the limit less a pose period (the freshest pose is up to one old
+        at a punctual tick) -- is the safe stop working, not a fault of what a test did. The
+        heartbeats report a stall (``late_max_ms``) within the second after it."""
+        out = []
+        for t in self.stale_entries(robot, after):
+            held = max(self.loop_lag_s("robot_agent", (str(robot),), t - 0.5, t + 1.5),
+                       self.loop_lag_s("localizer", ("0",), t - 0.5, t + 1.5))
+            if held < STALE_LIMIT_S - POSE_PERIOD_S:
+                out.append((t, held))
+        return out
 
     def spells(self, robot: int, state: str, after: float = -np.inf) -> list[float]:
         """Durations (s) of each stay of ``robot`` in ``state`` that began at or after ``after``;

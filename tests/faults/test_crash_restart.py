@@ -5,7 +5,6 @@ whose reference stays on lab time."""
 
 from __future__ import annotations
 
-import inspect
 import math
 import os
 import signal
@@ -21,9 +20,8 @@ from protocol.priority import niceness_of_threads
 from protocol.scenario import load_scenario
 from services.console.commands import scenario_task
 from services.console.demo import Action, LiveContext
-from services.robot_agent.highlevel import HighLevel
 from services.robot_agent.references import make_reference
-from tests.faults.harness import SCENARIO, ChaosRun, chaos, report
+from tests.faults.harness import SCENARIO, chaos, report
 from tests.helpers.stall import stall
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
@@ -79,14 +77,8 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
     v_ref = 2 * math.pi * 0.7 / 30.0  # faults_3_circle: radius 0.7 m, period 30 s
     lags = {}
     for r in (1, 2):
-        for t_stale in _stale_entries(run, r, after=marks["kill"]):
-            # only as the stale limit demands it: the machine held the poses back that long (the
-            # robot's own process or the localizer stalled past the limit less a pose period:
-            # the freshest pose is up to one old at a punctual tick); heartbeats report a stall
-            # within the second after it
-            stalled = max(run.loop_lag_s("robot_agent", (str(r),), t_stale - 0.5, t_stale + 1.5),
-                          run.loop_lag_s("localizer", ("0",), t_stale - 0.5, t_stale + 1.5))
-            assert stalled >= STALE_LIMIT_S - POSE_PERIOD_S, (r, t_stale, stalled, run.transitions())
+        # never stopped, unless the machine held their poses back past the stale limit
+        assert run.unexplained_stale(r, after=marks["kill"]) == [], run.transitions()
         m = s["robots"][str(r)]
         # the stall: the robot's heartbeats' late_max_ms over the judged window
         lags[r] = run.loop_lag_s("robot_agent", (str(r),), m["judged_from"])
@@ -105,14 +97,6 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
                                 "rejoined_final_error_mm": float(e_pos[-1]) * 1e3,
                                 "others_loop_lag_max_ms": max(lags.values()) * 1e3,
                                 "min_distance_m": s["min_robot_distance_m"]})
-
-
-STALE_LIMIT_S = inspect.signature(HighLevel).parameters["stale_after"].default  # [s] 0.18
-POSE_PERIOD_S = 1 / 25  # [s] the camera's frame period
-
-
-def _stale_entries(run: ChaosRun, robot: int, after: float) -> list[float]:
-    return [t for t, r, _old, new in run.transitions() if r == robot and new == "STALE" and t >= after]
 
 
 def _robot_process(ctx: LiveContext, rid: int) -> int:
@@ -147,13 +131,11 @@ def test_a_stalled_robot_agent_keeps_its_reference_on_lab_time(tmp_path: Path) -
     e2 = run.run.robots[2]
     judged = np.array([st == "RUN" and m == "formation" for st, m in zip(e2.state, e2.mode, strict=True)])
     until = marks["to"] + 2.0
-    stale = _stale_entries(run, 2, after=marks["from"])
+    stale = run.stale_entries(2, after=marks["from"])
     if stale:  # the machine's own stall on top of a test stall may pass the stale limit; only then.
         # The stopped robot's reference is held while it is STALE and caught up after (VFO's
         # reference time): from there on it is behind lab time by design, not judged here
-        for t_stale in stale:
-            held = run.loop_lag_s("robot_agent", ("2",), t_stale - 0.5, t_stale + 1.5)
-            assert held >= STALE_LIMIT_S - POSE_PERIOD_S, (t_stale, held, run.transitions())
+        assert run.unexplained_stale(2, after=marks["from"]) == [], run.transitions()
         until = min(until, stale[0])
     judged &= (e2.t > marks["from"]) & (e2.t < until)
     if not stale:

@@ -50,7 +50,7 @@ def test_rs232_bit_errors_are_rejected_and_the_watchdog_stops_a_robot_without_co
     assert t_stop is not None and t_stop - cut < 0.35, t_stop
     assert t_back is not None and t_back - (cut + 1.0) < 0.15, t_back
     for r in (1, 3):  # the others never stopped
-        assert run.entered(r, "WATCHDOG") is None and run.entered(r, "STALE", after=8.0) is None, run.transitions()
+        assert run.entered(r, "WATCHDOG") is None and run.unexplained_stale(r, after=8.0) == [], run.transitions()
     assert s["converged"] and not s["collision"], s["robots"]
     figures["cut_robot_2"] = {"watchdog_after_ms": (t_wd - cut) * 1e3, "standstill_after_ms": (t_stop - cut) * 1e3,
                               "run_again_after_restore_ms": (t_back - cut - 1.0) * 1e3}
