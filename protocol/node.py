@@ -8,6 +8,7 @@ of its loops, its counters) and stops on SIGTERM/SIGINT with a bounded close.
 
 from __future__ import annotations
 
+import contextlib
 import faulthandler
 import gc
 import logging
@@ -60,12 +61,31 @@ def setup_logging(service: str, level: str | None = None) -> None:
     faulthandler.register(STACKS_SIGNAL, file=sys.stderr, all_threads=True)
 
 
-def stop_on_signals(stop: threading.Event, who: str = "service") -> threading.Event:
+class StopEvent(threading.Event):
+    """A ``threading.Event`` a signal handler may set.
+
+    A Python signal handler runs in the main thread between two of its bytecodes -- possibly
+    inside that thread's own ``Event.wait()``, with the event's lock held. ``Event.set()`` takes
+    the same lock, which is not re-entrant: the handler waits for itself forever (seen: the robots
+    service stuck in its SIGTERM handler, called from its stop wait, until the launcher's
+    SIGKILL). Here the condition's lock is re-entrant, so the handler's ``set`` goes through;
+    a ``wait`` it interrupted may still return False once, which :func:`wait_for_stop`'s next
+    round sees."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._cond = threading.Condition(threading.RLock())
+
+
+def stop_on_signals(stop: StopEvent, who: str = "service") -> StopEvent:
     """SIGTERM and SIGINT set ``stop`` (call from the main thread, before declaring liveliness)."""
+    if not isinstance(stop, StopEvent):
+        raise TypeError("stop_on_signals needs a StopEvent: a plain Event set from a handler can deadlock")
 
     def _stop(signum: int, _frame: Any) -> None:
-        log.info("%s: %s received, stopping", who, signal.Signals(signum).name)
-        stop.set()
+        stop.set()  # first: the log line below could fail (a write the handler interrupted)
+        with contextlib.suppress(Exception):
+            log.info("%s: %s received, stopping", who, signal.Signals(signum).name)
 
     signal.signal(signal.SIGTERM, _stop)
     signal.signal(signal.SIGINT, _stop)
@@ -116,7 +136,7 @@ class ServiceNode:
         announce: bool = True,
     ) -> None:
         apply_priority()
-        self.stop_event = stop_event or threading.Event()
+        self.stop_event = stop_event or StopEvent()
         if handle_signals:  # before the liveliness token: once live, a SIGTERM must stop us cleanly
             self.install_signal_handlers()
         self.service = keys.chunk(service, "service")

@@ -81,8 +81,10 @@ def check_or_fail(sc: Any, where: str) -> None:
 # --- lab up -----------------------------------------------------------------------------------
 def run_fleet(opts: LaunchOptions, duration: float | None, out=console.print) -> int:  # noqa: ANN001
     """Start the fleet, watch it, stop it; 0 if nothing crashed."""
+    from protocol.node import StopEvent
+
     fleet = Fleet(opts, out=lambda s: out(s, highlight=False, markup=False, soft_wrap=True))
-    stop = threading.Event()
+    stop = StopEvent()  # set from a signal handler
     previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
 
     def _stop(_sig: int, _frm: object) -> None:
@@ -813,7 +815,7 @@ def record(
     fleet: FleetOpt = None,
 ) -> None:
     """Store every pose frame, command, ack, telemetry sample and event in the database."""
-    from protocol.node import ServiceNode, stop_on_signals
+    from protocol.node import ServiceNode, StopEvent, stop_on_signals
     from protocol.recording import RecordingSettings
     from services.console import db
     from services.console.recorder import Recorder, resolve_url
@@ -826,7 +828,7 @@ def record(
         rs = RecordingSettings.from_env(env)
         url = resolve_url(_db_url(db_url) if db_url else None, rs, env)
         engine = db.connect(url)
-        stop_ev = threading.Event()
+        stop_ev = StopEvent()
         node = ServiceNode("recorder", f"cli-{os.getpid()}", settings=_client_settings(router, fleet),
                            stop_event=stop_ev, announce=False)
     except ConfigError as exc:

@@ -37,7 +37,7 @@ from protocol.messages import (
     ServiceStats,
     Telemetry,
 )
-from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
 from protocol.recording import RecordingSettings
 from services.console import db
 from services.console.export import TextWriter
@@ -255,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--db", help="SQLAlchemy URL (default: $LAB_DB or sqlite:///recordings/<run>/lab.db)")
     args = parser.parse_args(argv)
     setup_logging("recorder")
-    stop = stop_on_signals(threading.Event(), "recorder")
+    stop = stop_on_signals(StopEvent(), "recorder")
     try:
         rs = RecordingSettings.from_env()
         run = rs.run_id

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import logging
 import os
-import threading
 import time
 from collections import deque
 from typing import Any
@@ -32,7 +31,7 @@ from protocol import keys
 from protocol.bus import Presence
 from protocol.errors import ConfigError, ScenarioError
 from protocol.messages import GroundTruth, MissCounter, PoseFrame, RobotPose
-from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from protocol.rerun_log import blueprint as rerun_blueprint
 from services.localizer.calibration import Calibration, load_or_calibrate
@@ -218,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"calibrated from {cal.views} views: RMS {cal.rms_px:.3f} px, "
               f"extrinsic RMS {cal.extrinsic_rms_px:.3f} px")
         return 0
-    stop = stop_on_signals(threading.Event(), "localizer")
+    stop = stop_on_signals(StopEvent(), "localizer")
     try:
         failures = _parse_failures(args.fail)
         occ = np.array([[float(v) for v in o.split(",")] for o in args.occluder]).reshape(-1, 3) if args.occluder \

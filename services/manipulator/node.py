@@ -23,7 +23,6 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import numpy as np
@@ -31,7 +30,7 @@ import numpy as np
 from protocol import keys
 from protocol.errors import ConfigError, ScenarioError
 from protocol.messages import ManipulatorState
-from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
 from protocol.recording import start_recording
 from services.manipulator.free import FreeMember, row_step
 from services.manipulator.kernel import controls_and_lyapunov
@@ -331,7 +330,7 @@ def agent_main(argv: list[str] | None = None) -> int:
 
 def host_main(scenario: str) -> int:
     """The ``robots`` service for a manipulator scenario: one agent process per swarm member."""
-    stop = stop_on_signals(threading.Event(), "robots")
+    stop = stop_on_signals(StopEvent(), "robots")
     try:
         sc = load_manipulator_scenario(scenario)
     except ScenarioError as exc:

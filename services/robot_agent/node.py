@@ -39,7 +39,7 @@ from protocol.clock import clock_from_env
 from protocol.errors import ConfigError, LinkError
 from protocol.faults import faults_from_env
 from protocol.messages import Ack, Body, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
-from protocol.node import ServiceNode, setup_logging, stop_on_signals, wait_for_stop
+from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals, wait_for_stop
 from protocol.recording import start_recording
 from protocol.rerun_log import blueprint as rerun_blueprint
 from protocol.rerun_log import log_scene
@@ -495,7 +495,7 @@ def main(argv: list[str] | None = None) -> int:
     kind = scenario_kind(args.scenario) if args.scenario else None
     if kind is not None and kind.host is not None:  # a kind with robots of its own (the manipulator swarm)
         return kind.run_host(args.scenario)
-    stop = stop_on_signals(threading.Event(), "robots")
+    stop = stop_on_signals(StopEvent(), "robots")
     sys.setswitchinterval(0.001)  # [s] the loop threads get the GIL back within a millisecond
     host: RobotHost | None = None
     siblings: list[subprocess.Popen[bytes]] = []

@@ -117,9 +117,9 @@ def test_a_service_that_fails_at_start_is_a_launch_error(tmp_path: Path) -> None
 
 _WEDGED = """
 import threading
-from protocol.node import ServiceNode, setup_logging, stop_on_signals
+from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
 setup_logging("wedged")
-stop = stop_on_signals(threading.Event(), "wedged")
+stop = stop_on_signals(StopEvent(), "wedged")
 node = ServiceNode("wedged", stop_event=stop)
 def stuck_in_a_call_that_never_returns():
     threading.Event().wait()

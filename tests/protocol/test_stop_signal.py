@@ -1,9 +1,11 @@
-"""A SIGTERM stops a service whichever of its threads the kernel delivers it to."""
+"""A SIGTERM stops a service whichever of its threads the kernel delivers it to, and wherever
+its main thread is when the handler runs."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
@@ -14,9 +16,9 @@ ROOT = Path(__file__).resolve().parents[2]
 # (a thread other than the main one) once the main thread is blocked in its wait for the stop.
 _SERVICE = """
 import linecache, signal, sys, threading, time
-from protocol.node import setup_logging, stop_on_signals, wait_for_stop
+from protocol.node import StopEvent, setup_logging, stop_on_signals, wait_for_stop
 setup_logging("t")
-stop = stop_on_signals(threading.Event(), "t")
+stop = stop_on_signals(StopEvent(), "t")
 main = threading.main_thread().ident
 
 def main_blocked_in_its_lock_wait() -> bool:
@@ -70,3 +72,45 @@ def test_the_untimed_wait_it_replaces_never_sees_that_sigterm() -> None:
     finally:
         p.kill()
         p.wait()
+
+
+# The handler runs in the main thread between two bytecodes: here, inside the stop event's own
+# wait, with the event's lock held (what a timed wait does after it wakes). os.kill to itself
+# runs the handler right after the call, still inside the ``with``.
+_IN_THE_LOCK = """
+import os, signal, sys, threading
+from protocol.node import StopEvent
+stop = StopEvent() if sys.argv[1] == "stop_event" else threading.Event()
+signal.signal(signal.SIGTERM, lambda *_: stop.set())  # what stop_on_signals' handler does
+print("ready", flush=True)
+with stop._cond:  # as inside stop.wait()
+    os.kill(os.getpid(), signal.SIGTERM)
+    print("handled", flush=True)
+print("set" if stop.is_set() else "not set", flush=True)
+"""
+
+
+@pytest.mark.parametrize("event", ["stop_event", "threading_event"])
+def test_a_handler_that_runs_inside_the_stop_wait_sets_the_stop_event(event: str) -> None:
+    """With ``threading.Event`` (a plain lock) the handler's ``set`` waits for the lock its own
+    thread holds, forever: the robots service once hung so, in its stop wait, until SIGKILL."""
+    p = subprocess.Popen([sys.executable, "-c", _IN_THE_LOCK, event], cwd=ROOT, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    try:
+        assert _first_line(p) == "ready"
+        if event == "stop_event":
+            out, _ = p.communicate(timeout=30)
+            assert p.returncode == 0 and out.split() == ["handled", "set"], out
+        else:  # the control: it never gets out of the handler (imports done: "ready" came)
+            with pytest.raises(subprocess.TimeoutExpired):
+                p.communicate(timeout=3.0)
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_stop_on_signals_refuses_a_plain_event() -> None:
+    with pytest.raises(TypeError, match="StopEvent"):
+        from protocol.node import stop_on_signals
+
+        stop_on_signals(threading.Event())  # type: ignore[arg-type]
