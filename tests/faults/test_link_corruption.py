@@ -4,6 +4,7 @@ stops a robot whose commands stop (a 1 s cut of one robot's downlink) and it res
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -58,9 +59,12 @@ def test_rs232_bit_errors_are_rejected_and_the_watchdog_stops_a_robot_without_co
     report("rs232_ber_1e-3_and_cut", figures)
 
 
+RADIO_RUN_S = 14.0  # [s] of formation over the lossy radio
+
+
 def test_cc2500_loss_is_counted_and_tracking_holds(tmp_path: Path) -> None:
     faults = {"seed": 4, "rules": [{"key": "lab/*/radio/**", "receiver": "robot_agent.*", "loss": "20%"}]}
-    run = chaos(tmp_path, faults, duration=14.0, link="cc2500")
+    run = chaos(tmp_path, faults, duration=RADIO_RUN_S, link="cc2500")
     assert run.result.code == 0, run.output[-3000:]
     s = run.summary
     figures: dict[str, object] = {}
@@ -68,7 +72,12 @@ def test_cc2500_loss_is_counted_and_tracking_holds(tmp_path: Path) -> None:
         c = run.instance_counters("robot_agent", str(r))
         dropped = sum(v for k, v in c.items() if k.startswith("rx.radio") and k.endswith("loss.dropped"))
         packets = sum(v for k, v in c.items() if k.startswith("rx.radio") and k.endswith("fault.packets"))
-        assert packets > 1000 and abs(dropped / packets - 0.2) < 0.03, c
+        # the radio carried the run: at least half of it at the control rate (commands alone); a
+        # count, not a time bound -- on a loaded machine fewer ticks ran and fewer heartbeats came
+        assert packets >= CONTROL_HZ * RADIO_RUN_S / 2, c
+        # the drop rate is the rule's, within 4 binomial standard deviations of n packets (a
+        # fixed 0.03 was 2.3 sigma at the ~940 packets a loaded run counts)
+        assert abs(dropped / packets - 0.2) < 4 * math.sqrt(0.2 * 0.8 / packets), (dropped / packets, c)
         link = s["robots"][str(r)]["link"]
         assert link["kind"] == "cc2500" and link["seq_gaps"] > 0, link  # the lost reports show as gaps
         assert run.entered(r, "WATCHDOG") is None, run.transitions()  # 20 % loss never starves 200 ms
