@@ -95,7 +95,7 @@ class Child:
     pump: threading.Thread | None = None
     reported: bool = False
     stacks: threading.Event = field(default_factory=threading.Event)  # its log shows a stack dump
-    last_line_at: float = 0.0  # [s monotonic] when its last log line arrived
+    line_arrived: threading.Condition = field(default_factory=threading.Condition)  # notified per log line
 
     @property
     def name(self) -> str:
@@ -239,9 +239,10 @@ class Fleet:
                 child.lines.append(line)
                 f.write(line + "\n")
                 f.flush()
-                child.last_line_at = time.monotonic()
                 if line.startswith(STACKS_HEADER):
                     child.stacks.set()
+                with child.line_arrived:
+                    child.line_arrived.notify_all()
                 if self.opts.echo_logs:
                     self.out(f"[{child.name}] {line}")
 
@@ -448,7 +449,6 @@ class Fleet:
                 c.proc.stdout.close()
         return {n: c.proc.returncode for n, c in self.children.items()}
 
-
     def _ask_for_stacks(self, children: list[Child], timeout: float = 1.5, quiet: float = 0.2) -> None:
         """Before a hung service is killed: have it print where every thread is (STACKS_SIGNAL, see
         ``setup_logging``). faulthandler writes the dump line by line from its signal handler, and
@@ -462,8 +462,9 @@ class Fleet:
         for c in children:
             if c.pump is None or not c.stacks.wait(max(0.0, deadline - time.monotonic())):
                 continue
-            while (now := time.monotonic()) < deadline and now - c.last_line_at < quiet:
-                time.sleep(quiet / 4)  # polling the pump's last line: no event marks a dump's end
+            with c.line_arrived:  # until no line came for ``quiet``: nothing marks a dump's end
+                while (left := deadline - time.monotonic()) > 0 and c.line_arrived.wait(min(quiet, left)):
+                    pass
 
 
 def _signal_group(proc: subprocess.Popen[str], sig: signal.Signals) -> None:
