@@ -51,11 +51,19 @@ def _first_line(p: subprocess.Popen[str]) -> str:
     return p.stdout.readline().strip()
 
 
+def _rest(p: subprocess.Popen[str], timeout: float = 30.0) -> str:
+    """What ``p`` printed after the line already read (the text stream has buffered it: not
+    ``communicate``, which reads the pipe beneath and would miss it), once it has exited."""
+    assert p.stdout is not None
+    p.wait(timeout=timeout)
+    return p.stdout.read()
+
+
 def test_a_sigterm_another_thread_received_stops_the_main_threads_wait() -> None:
     p = _start("wait_for_stop")
     try:
         assert _first_line(p) == "delivered"
-        out, _ = p.communicate(timeout=30)  # generous: it ends within SIGNAL_POLL_S of the delivery
+        out = _rest(p)  # generous: it ends within SIGNAL_POLL_S of the delivery
         assert p.returncode == 0 and "SIGTERM received, stopping" in out and "stopped" in out, out
     finally:
         p.kill()
@@ -99,7 +107,7 @@ def test_a_handler_that_runs_inside_the_stop_wait_sets_the_stop_event(event: str
     try:
         assert _first_line(p) == "ready"
         if event == "stop_event":
-            out, _ = p.communicate(timeout=30)
+            out = _rest(p)
             assert p.returncode == 0 and out.split() == ["handled", "set"], out
         else:  # the control: it never gets out of the handler (imports done: "ready" came)
             with pytest.raises(subprocess.TimeoutExpired):
