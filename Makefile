@@ -16,12 +16,12 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(BIN)/lab demo
 
-# the offline tests (CPU only: cores, plants, controllers, figures) run on both cores; the live
-# ones (processes over Zenoh, timing asserted) run alone, one at a time
+# the live tests (processes over Zenoh, timing asserted) run one at a time at normal priority;
+# the offline ones (CPU only: cores, plants, controllers, figures) run beside them on both cores at
+# SCHED_IDLE, in the CPU the fleets leave (tests/suite.py)
 test: $(STAMP)
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -m "not live and not soak" -n 2 --dist worksteal
-	$(BIN)/python -m pytest -m "live and not soak"
+	$(BIN)/python -m tests.suite
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

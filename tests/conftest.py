@@ -15,16 +15,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from hypothesis import settings
+from hypothesis import HealthCheck, settings
 
 REPO = Path(__file__).resolve().parents[1]
 
 # Property tests, two ways (LAB_HYPOTHESIS): ``explore`` (default, `make test`) draws fresh examples
 # each run and replays earlier failures from .hypothesis/; ``gate`` (CI, .ci/run) is derandomized —
 # the same examples every run, so a CI verdict is about the change and not about the draw. A
-# failure found while exploring is pinned with @example in the test.
-settings.register_profile("explore", print_blob=True)
-settings.register_profile("gate", derandomize=True, database=None, print_blob=True)
+# failure found while exploring is pinned with @example in the test. No deadline and no too-slow
+# health check in either: both time an example on the wall clock, and the offline tests run at
+# SCHED_IDLE beside the live ones (tests/suite.py), getting only the CPU the fleets leave.
+_UNTIMED = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow], "print_blob": True}
+settings.register_profile("explore", **_UNTIMED)
+settings.register_profile("gate", derandomize=True, database=None, **_UNTIMED)
 settings.load_profile(os.environ.get("LAB_HYPOTHESIS", "explore"))
 
 

@@ -73,6 +73,7 @@ class DemoOptions:
     port_listen: tuple[str, ...] = ()  # more router endpoints (another host's side of a link)
     after_start: Callable[[Fleet], None] | None = None  # e.g. start a robot agent on another host
     only: tuple[str, ...] = ()  # run only these services (router always); empty: all of compose.yaml
+    figures: bool = True  # draw the run's report figures (the fault harness reads the database only)
 
 
 @dataclass
@@ -223,7 +224,7 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
     out.print(f"database:  {result.db_url}  (lab report {fleet.run_id}; lab export {fleet.run_id} --csv DIR)",
               highlight=False)
     out.print(f"summary:   {run_dir / 'summary.json'}", highlight=False)
-    if run.robots:
+    if run.robots and opts.figures:
         from services.console.fleet_figures import write_fleet_figures
         from services.console.fleet_run import fleet_record
 

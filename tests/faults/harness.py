@@ -4,7 +4,8 @@ A run is ``lab chaos`` in-process (:func:`services.console.demo.run_demo`): rout
 three robot agents, recorder as separate processes on loopback, the scenario ``faults_3_circle``,
 a fault spec in every service's ``LAB_FAULTS``, timed actions (kill, restart, cut a link) during
 the run.  Measurements come from the recorder's database: state transitions (events, stamped at
-the control tick), ground truth, telemetry, heartbeats' counters.
+the control tick), ground truth, telemetry, heartbeats' counters; no figures are drawn (~2 s a
+run; ``lab chaos`` and ``lab demo`` test theirs).
 """
 
 from __future__ import annotations
@@ -158,7 +159,7 @@ def chaos(tmp_path: Path, faults: dict[str, Any] | None = None, duration: float 
     opts = DemoOptions(duration=duration, scenario=kw.pop("scenario", SCENARIO), port=kw.pop("port", 0), rerun="off",
                        recordings=tmp_path, live=False, settle=kw.pop("settle", 4.0),
                        faults=yaml.safe_dump(faults) if faults else "", camera=kw.pop("camera", "ideal"),
-                       actions=list(actions or []), only=kw.pop("only", ROBOT_FLEET), **kw)
+                       actions=list(actions or []), only=kw.pop("only", ROBOT_FLEET), figures=False, **kw)
     res = run_demo(opts, out)
     text = out.file.getvalue()  # type: ignore[attr-defined]
     assert res.db_url, text[-3000:]

@@ -1,0 +1,58 @@
+"""`make test`: the offline suite runs beside the live one, in the CPU the live one leaves idle.
+
+The live tests are bound by real time (a fleet runs its scenario for its seconds) and use about
+one of two cores; the offline tests are bound by CPU. Run one after the other, the suite took
+~25 min on CI. Here the live suite runs as before (one test at a time, normal priority) and the
+offline suite runs at the same time on both cores under ``SCHED_IDLE``: the kernel gives its
+processes only CPU no other task wants, and a waking fleet process preempts them at once, so the
+live tests see the machine they would see alone (``sched(7)``). The offline output is written to
+a log and printed when the live suite has finished; the exit code is the worse of the two.
+
+Usage: ``python -m tests.suite [--offline-log FILE]`` (extra arguments go to both pytest runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+OFFLINE = ["-m", "not live and not soak", "-n", "2", "--dist", "worksteal"]
+LIVE = ["-m", "live and not soak"]
+
+
+def _idle() -> None:
+    """In the offline pytest before exec: its workers and their threads inherit the policy."""
+    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--offline-log", type=Path, default=REPO / ".pytest-offline.log")
+    args, extra = ap.parse_known_args(argv)
+    pytest = [sys.executable, "-m", "pytest"]
+    print(f"[suite] offline tests beside the live ones at SCHED_IDLE; their output: {args.offline_log}", flush=True)
+    with args.offline_log.open("w") as log:
+        offline = subprocess.Popen([*pytest, *OFFLINE, *extra], cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, preexec_fn=_idle, start_new_session=True)
+        try:
+            live = subprocess.run([*pytest, *LIVE, *extra], cwd=REPO).returncode
+            off = offline.wait()
+        finally:
+            if offline.poll() is None:  # interrupted: stop the offline run and its workers
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(offline.pid, signal.SIGTERM)
+                offline.wait()
+    print(f"\n[suite] offline tests (exit {off}):", flush=True)
+    sys.stdout.write(args.offline_log.read_text())
+    print(f"[suite] live tests exit {live}, offline tests exit {off}", flush=True)
+    return max(live, off)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
