@@ -59,9 +59,10 @@ SAVE_FLUSH_S = 1.0  # [s] how long a saving recording batches its rows into one 
 
 
 def start_recording(
-    service: str, settings: RecordingSettings | None = None, blueprint: Any = None
+    service: str, settings: RecordingSettings | None = None, blueprint: Any = None, save_flush_s: float = SAVE_FLUSH_S
 ) -> rr.RecordingStream | None:
-    """A :class:`rerun.RecordingStream` for ``service`` (None when ``LAB_RERUN=off``)."""
+    """A :class:`rerun.RecordingStream` for ``service`` (None when ``LAB_RERUN=off``); a saved one
+    batches its rows for ``save_flush_s`` (a service logging many entities asks for longer)."""
     settings = settings or RecordingSettings.from_env()
     if settings.mode == "off":
         return None
@@ -73,7 +74,7 @@ def start_recording(
         from datetime import timedelta
 
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=settings.run_id,
-                                 batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=SAVE_FLUSH_S)))
+                                 batcher_config=rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=save_flush_s)))
     else:
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=settings.run_id)
     if settings.mode == "save":

@@ -22,8 +22,10 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-OFFLINE = ["-m", "not live and not soak", "-n", "2", "--dist", "worksteal"]
-LIVE = ["-m", "live and not soak"]
+# the tests that assert on the wall clock (``realtime``: a rate loop's period, a pty's baud rate)
+# need the CPU when they ask for it, as the live ones do: they run with them
+OFFLINE = ["-m", "not live and not realtime and not soak", "-n", "2", "--dist", "worksteal"]
+LIVE = ["-m", "(live or realtime) and not soak"]
 
 
 def _idle() -> None:

@@ -40,7 +40,7 @@ from protocol.errors import ConfigError, LinkError
 from protocol.faults import faults_from_env
 from protocol.messages import Ack, Body, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
 from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals, wait_for_stop
-from protocol.recording import start_recording
+from protocol.recording import SAVE_FLUSH_S, start_recording
 from protocol.rerun_log import blueprint as rerun_blueprint
 from protocol.rerun_log import log_scene
 from protocol.scenario import Scenario, load_scenario
@@ -67,6 +67,16 @@ BOARD_HZ = 100.0  # [Hz] low-level tick (10 x 1 ms substeps)
 CONTROL_HZ = 50.0  # [Hz] high-level loop
 URGENT = ("estop", "release")  # commands run on arrival, not at the next control tick
 TELEMETRY_EVERY = 5  # control ticks per telemetry message (10 Hz)
+RERUN_ROBOTS_PER_FLUSH_S = 16  # robots whose Rerun rows a saved recording batches for SAVE_FLUSH_S
+
+
+def rerun_flush_s(n_robots: int) -> float:
+    """How long a saved recording of ``n_robots`` batches its rows into one chunk per entity: a
+    chunk's schema, not its rows, is most of a file (~1.3 kB a chunk; 16 robots at 10 Hz flushed
+    every second: 111 kB/s, 64: 399 kB/s), so the flush tick grows with the robots (64: 4 s,
+    171 kB/s) to keep every ``.rrd`` under issue 16's 200 kB/s. A saved file has no viewer waiting
+    for it; a kill loses at most this much of it."""
+    return SAVE_FLUSH_S * max(1, -(-n_robots // RERUN_ROBOTS_PER_FLUSH_S))
 TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
 DEFAULT_ARENA = (-2.0, -1.6, 2.0, 1.6)
 
@@ -163,7 +173,8 @@ class RobotHost:
         self.truth = self.host.publisher(keys.truth(self.host.fleet, host_instance), GroundTruth, express=False)
         self.others = self.host.subscriber(keys.truth(self.host.fleet), GroundTruth, mode="latest_per_key",
                                            name="truth")
-        self.rec = start_recording(f"robots-{host_instance}", blueprint=rerun_blueprint())
+        self.rec = start_recording(f"robots-{host_instance}", blueprint=rerun_blueprint(),
+                                   save_flush_s=rerun_flush_s(len(self.ids)))
         if self.rec is not None:
             log_scene(self.rec, list(self.plant.arena), self.plant.obstacles, self.ids)
         self.board_loop = self.host.rate_loop("board", BOARD_HZ)

@@ -14,6 +14,7 @@ from protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, VirtualClock,
 from protocol.errors import ConfigError
 
 
+@pytest.mark.realtime
 def test_lab_clock_scales_and_is_monotonic() -> None:
     c1, c4 = LabClock(1.0, epoch=time.time()), LabClock(4.0, epoch=time.time())
     a1, a4 = c1.now(), c4.now()
@@ -25,6 +26,7 @@ def test_lab_clock_scales_and_is_monotonic() -> None:
     assert all(b >= a for a, b in itertools.pairwise(samples))
 
 
+@pytest.mark.realtime
 def test_two_clocks_with_the_same_epoch_agree() -> None:
     epoch = time.time() - 10.0
     a, b = LabClock(2.0, epoch), LabClock(2.0, epoch)
@@ -40,6 +42,7 @@ def test_clock_from_env_errors() -> None:
         clock_from_env({"LAB_TIME_SCALE": "0"})
 
 
+@pytest.mark.realtime
 def test_rate_loop_keeps_its_period_without_drift() -> None:
     stop = threading.Event()
     loop = RateLoop("t", 200.0, LabClock(), stop)
@@ -61,6 +64,7 @@ def test_rate_loop_keeps_its_period_without_drift() -> None:
     assert rep.jitter_ms < 5.0
 
 
+@pytest.mark.realtime
 def test_rate_loop_counts_missed_deadlines_and_realigns() -> None:
     stop = threading.Event()
     loop = RateLoop("t", 100.0, LabClock(), stop)
@@ -83,6 +87,7 @@ def test_rate_loop_counts_missed_deadlines_and_realigns() -> None:
     assert all(g == pytest.approx(0.01, abs=1e-6) for g in gaps)
 
 
+@pytest.mark.realtime
 def test_rate_loop_on_scaled_time() -> None:
     stop = threading.Event()
     loop = RateLoop("t", 100.0, LabClock(5.0), stop)  # 100 Hz lab time = 500 Hz wall
@@ -93,6 +98,7 @@ def test_rate_loop_on_scaled_time() -> None:
     assert time.monotonic() - t == pytest.approx(0.2, abs=0.05)
 
 
+@pytest.mark.realtime
 def test_rate_loop_stops_promptly() -> None:
     stop = threading.Event()
     loop = RateLoop("slow", 0.5, LabClock(), stop)  # 2 s period

@@ -144,6 +144,7 @@ def test_half_duplex_cannot_hear_while_transmitting() -> None:
     assert s2 == pytest.approx(end)
 
 
+@pytest.mark.realtime
 def test_pty_link_carries_frames_at_the_baud_rate_both_ways() -> None:
     link = Rs232Link(1, LabClock())
     try:
@@ -167,6 +168,7 @@ def test_pty_link_carries_frames_at_the_baud_rate_both_ways() -> None:
         link.close()
 
 
+@pytest.mark.realtime
 def test_pty_link_rejects_and_counts_frames_corrupted_on_the_wire() -> None:
     """1e-3 bit error rate on the down direction: every corrupted frame is rejected, none accepted."""
     chain = FaultChain([Corruption(ber=1e-3)], seed=4)
