@@ -29,8 +29,12 @@ LIVE = ["-m", "(live or realtime) and not soak"]
 
 
 def _idle() -> None:
-    """In the offline pytest before exec: its workers and their threads inherit the policy."""
-    os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    """In the offline pytest before exec: its workers and their threads inherit the policy. Where
+    the policy is refused (a sandbox's seccomp), the lowest niceness is the next best thing."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except OSError:
+        os.nice(19)
 
 
 def main(argv: list[str] | None = None) -> int:
