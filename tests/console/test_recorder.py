@@ -121,9 +121,15 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
     clock = LabClock()
     pub_node = ServiceNode("localizer", settings=settings, clock=clock, heartbeat=False)
     node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
+    # the recorder's token as the publisher's session sees it: its session declared its
+    # subscriptions before the token, so once the token reached this session through the router,
+    # the router routes this session's frames to them (published earlier, they may go nowhere:
+    # once, the restarted recorder's 5 frames never came and the gap ended at another row's time)
+    recorder_seen = Presence(pub_node.session, keys.alive(router.fleet, "recorder"))
     try:
         rec = Recorder(node, engine, "rg")
         node.announce()
+        assert recorder_seen.wait_until(bool, 10.0)
         pub = pub_node.publisher(keys.poses(router.fleet), PoseFrame, block=True)
 
         def publish(first: int, n: int, t0: float) -> None:
@@ -136,6 +142,7 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
             deadline = time.monotonic() + 5
             while len(sub._queue) < n and time.monotonic() < deadline:
                 sub.wait_newer(sub.version, 0.2)
+            assert len(sub._queue) >= n, f"{len(sub._queue)} of {n} frames reached the recorder"
 
         publish(0, 20, 100.0)
         wait_queued(20)
@@ -158,11 +165,13 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         assert written == sum(rec.rows.values()), (written, dict(rec.rows))
         assert count(engine, "pose_frames") == 20
         node.close()
+        assert recorder_seen.wait_until(lambda alive: not alive, 10.0)
 
         # a new recorder into the same run: the time between is a gap
         node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
         rec = Recorder(node, engine, "rg")
         node.announce()
+        assert recorder_seen.wait_until(bool, 10.0)
         publish(100, 5, 100.0)
         wait_queued(5)
         rec.flush()
@@ -171,5 +180,6 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 100))]
         assert count(engine, "runs") == 1
     finally:
+        recorder_seen.undeclare()
         node.close()
         pub_node.close()

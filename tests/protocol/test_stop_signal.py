@@ -15,22 +15,29 @@ ROOT = Path(__file__).resolve().parents[2]
 # The kernel may hand a process-directed SIGTERM to any thread; pthread_kill forces the rare case
 # (a thread other than the main one) once the main thread is blocked in its wait for the stop.
 _SERVICE = """
-import linecache, signal, sys, threading, time
+import linecache, os, signal, sys, threading, time
 from protocol.node import StopEvent, setup_logging, stop_on_signals, wait_for_stop
 setup_logging("t")
 stop = stop_on_signals(StopEvent(), "t")
 main = threading.main_thread().ident
 
 def main_blocked_in_its_lock_wait() -> bool:
+    # in Condition.wait, on a blocking acquire: a later one than the first, which takes the fresh
+    # waiter lock and never blocks (the timed wait's line is `gotit = waiter.acquire(True, timeout)`)
     f = sys._current_frames()[main]
-    line = linecache.getline(f.f_code.co_filename, f.f_lineno).strip()
-    if f.f_code.co_name != "wait" or not line.startswith("waiter.acquire("):
+    lines = [linecache.getline(f.f_code.co_filename, k) for k in range(f.f_code.co_firstlineno, f.f_lineno + 1)]
+    if (f.f_code.co_name != "wait" or "waiter.acquire(" not in lines[-1]
+            or sum("waiter.acquire(" in x for x in lines) < 2):
         return False
     stat = open(f"/proc/self/task/{threading.main_thread().native_id}/stat").read()
     return stat.rsplit(")", 1)[1].split()[0] == "S"  # asleep in that acquire, not between bytecodes
 
 def sigterm_to_this_thread() -> None:
+    give_up = time.monotonic() + 20.0  # it sleeps there 0.1 s at a time (or for ever): seen at once
     while not main_blocked_in_its_lock_wait():
+        if time.monotonic() > give_up:
+            print("main thread never seen asleep in its wait", flush=True)
+            os._exit(3)
         time.sleep(0.001)
     signal.pthread_kill(threading.get_ident(), signal.SIGTERM)
     print("delivered", flush=True)
