@@ -67,6 +67,8 @@ BOARD_HZ = 100.0  # [Hz] low-level tick (10 x 1 ms substeps)
 CONTROL_HZ = 50.0  # [Hz] high-level loop
 URGENT = ("estop", "release")  # commands run on arrival, not at the next control tick
 TELEMETRY_EVERY = 5  # control ticks per telemetry message (10 Hz)
+TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
+DEFAULT_ARENA = (-2.0, -1.6, 2.0, 1.6)
 RERUN_ROBOTS_PER_FLUSH_S = 16  # robots whose Rerun rows a saved recording batches for SAVE_FLUSH_S
 
 
@@ -77,8 +79,6 @@ def rerun_flush_s(n_robots: int) -> float:
     171 kB/s) to keep every ``.rrd`` under issue 16's 200 kB/s. A saved file has no viewer waiting
     for it; a kill loses at most this much of it."""
     return SAVE_FLUSH_S * max(1, -(-n_robots // RERUN_ROBOTS_PER_FLUSH_S))
-TRUTH_EVERY = 2  # board ticks per ground-truth message (50 Hz)
-DEFAULT_ARENA = (-2.0, -1.6, 2.0, 1.6)
 
 
 def default_pose(rid: int) -> list[float]:
