@@ -58,10 +58,12 @@ def potential(l: np.ndarray, r: float | np.ndarray, R: float | np.ndarray) -> np
     """V_a(l); +inf at or below r, 0 from R on."""
     l, r, R = np.broadcast_arrays(np.asarray(l, float), np.asarray(r, float), np.asarray(R, float))
     inside = (l > r) & (l < R)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        e = np.where(inside, np.exp((l - r) / (l - R)), 0.0)
-        v = np.where(inside, e / (1.0 - e), 0.0)
-    return np.where(l <= r, np.inf, v)
+    v = np.where(l <= r, np.inf, 0.0)
+    li, ri, Ri = l[inside], r[inside], R[inside]  # usually a few of many pairs: the exponential only there
+    with np.errstate(over="ignore"):
+        e = np.exp((li - ri) / (li - Ri))
+        v[inside] = e / (1.0 - e)
+    return v
 
 
 def potential_derivatives(l: np.ndarray, r: float | np.ndarray, R: float | np.ndarray

@@ -93,6 +93,78 @@ def _odo_at(idx: np.ndarray, t: np.ndarray, hist: np.ndarray, odo: np.ndarray, o
                 out[j, c] = odo[i, c]
 
 
+@njit(cache=True)
+def _pose_now(cam: np.ndarray, odo_at_cam: np.ndarray, odo: np.ndarray, vel: np.ndarray, t_odo: np.ndarray,
+              t: float, emax: float, out: np.ndarray) -> None:
+    """cam ⊕ (odo_at_cam⁻¹ ⊕ odo(t)) per robot, odo(t) dead-reckoned from the last report (NaN t:
+    at the last report) — ``se2_compose(cam, se2_between(odo_at_cam, odo))`` in one pass."""
+    for i in range(cam.shape[0]):
+        ox, oy, oth = odo[i, 0], odo[i, 1], odo[i, 2]
+        if not np.isnan(t):
+            dt = t - t_odo[i]
+            dt = min(max(dt if np.isfinite(dt) else 0.0, 0.0), emax)
+            mid = oth + 0.5 * vel[i, 1] * dt
+            ds = vel[i, 0] * dt
+            ox, oy, oth = ox + ds * np.cos(mid), oy + ds * np.sin(mid), oth + vel[i, 1] * dt
+        c, s = np.cos(odo_at_cam[i, 2]), np.sin(odo_at_cam[i, 2])
+        dx, dy = ox - odo_at_cam[i, 0], oy - odo_at_cam[i, 1]
+        bx, by, bth = c * dx + s * dy, -s * dx + c * dy, oth - odo_at_cam[i, 2]
+        c, s = np.cos(cam[i, 2]), np.sin(cam[i, 2])
+        out[i, 0] = cam[i, 0] + c * bx - s * by
+        out[i, 1] = cam[i, 1] + s * bx + c * by
+        out[i, 2] = cam[i, 2] + bth
+
+
+@njit(cache=True)
+def _views_update(egos: np.ndarray, t_capture: float, ids: np.ndarray, xy: np.ndarray, pos: np.ndarray,
+                  vel: np.ndarray, tt: np.ndarray, beta: float) -> None:
+    """α-β update of what egos saw of robots ``ids`` (NeighborViews.update, one pair at a time)."""
+    for a in range(egos.size):
+        e = egos[a]
+        for b in range(ids.size):
+            j = ids[b]
+            dt = t_capture - tt[e, j]
+            if not dt > 0:
+                continue  # not newer: nothing changes
+            for c in range(2):
+                if 1e-6 < dt < 0.5:
+                    vel[e, j, c] = (1 - beta) * vel[e, j, c] + beta * (xy[b, c] - pos[e, j, c]) / dt
+                elif dt >= 0.5:
+                    vel[e, j, c] = 0.0
+                pos[e, j, c] = xy[b, c]
+            tt[e, j] = t_capture
+
+
+@njit(cache=True)
+def _views_scene(tt: np.ndarray, pos: np.ndarray, vel: np.ndarray, egos: np.ndarray, t: float,
+                 forget: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """NeighborViews.scene_arrays: the ids some ego knows (seen within ``forget``, not itself),
+    their positions extrapolated to ``t`` and velocities as each ego sees them, and who knows whom."""
+    n, m = tt.shape
+    known = np.zeros((n, m), dtype=np.bool_)
+    anyone = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        for j in range(m):
+            if t - tt[i, j] < forget and j != egos[i]:
+                known[i, j] = True
+                anyone[j] = True
+    cols = np.flatnonzero(anyone)
+    k = cols.size
+    p_out = np.empty((n, k, 2))
+    v_out = np.empty((n, k, 2))
+    m_out = np.empty((n, k), dtype=np.bool_)
+    for i in range(n):
+        for a in range(k):
+            j = cols[a]
+            dt = t - tt[i, j]
+            dt = 0.0 if np.isnan(dt) else min(max(dt, 0.0), forget)  # np.clip, then NaN -> 0
+            for c in range(2):
+                v_out[i, a, c] = vel[i, j, c]
+                p_out[i, a, c] = pos[i, j, c] + vel[i, j, c] * dt
+            m_out[i, a] = known[i, j]
+    return p_out, v_out, m_out
+
+
 class PoseEstimator:
     HISTORY = 64  # odometry samples kept (0.64 s at 100 Hz) for latency compensation
     EXTRAPOLATE_MAX = 0.05  # [s] the estimate is dead-reckoned forward at most this far past the last report
@@ -174,8 +246,10 @@ class PoseEstimator:
         odometry dead-reckoned forward from its last report at the measured wheel speeds (at most
         ``EXTRAPOLATE_MAX``: a report is up to a board tick plus the link old when the controller
         runs; without it the estimate lags the body by v·that age), or at the last report (None)."""
-        odo = self.odo if t is None else self._dead_reckoned(np.arange(self.n), t - self.t_odo)
-        return se2_compose(self.cam, se2_between(self.odo_at_cam, odo))
+        out = np.empty((self.n, 3))
+        _pose_now(self.cam, self.odo_at_cam, self.odo, self.vel, self.t_odo, np.nan if t is None else float(t),
+                  self.EXTRAPOLATE_MAX, out)
+        return out
 
     def age(self, t: float) -> np.ndarray:
         """Seconds since the capture of the camera pose in use (inf: none yet)."""
@@ -200,31 +274,16 @@ class NeighborViews:
         self.t = np.full((self.n, 255), -np.inf)
         self.beta = beta
         self.forget_after = forget_after
+        self._ego_ids = np.asarray(self.egos, dtype=np.int64)
 
     def update(self, egos: np.ndarray, t_capture: float, ids: np.ndarray, xy: np.ndarray) -> None:
         """Egos ``egos`` (E,) saw robots ``ids`` (K,) at positions ``xy`` (K, 2) captured at ``t_capture``."""
         if ids.size == 0:
             return
-        e = np.asarray(egos)[:, None]
-        j = np.asarray(ids)[None, :]
-        dt = t_capture - self.t[e, j]  # (E, K)
-        fresh = (dt > 1e-6) & (dt < 0.5)
-        new_v = (xy[None] - self.pos[e, j]) / np.where(fresh, dt, 1.0)[..., None]
-        old_v = self.vel[e, j]
-        vel = np.where(fresh[..., None], (1 - self.beta) * old_v + self.beta * new_v,
-                       np.where((dt >= 0.5)[..., None], 0.0, old_v))
-        newer = dt > 0
-        self.vel[e, j] = np.where(newer[..., None], vel, old_v)
-        self.pos[e, j] = np.where(newer[..., None], xy[None], self.pos[e, j])
-        self.t[e, j] = np.where(newer, t_capture, self.t[e, j])
+        _views_update(np.asarray(egos, dtype=np.int64), float(t_capture), np.asarray(ids, dtype=np.int64),
+                      np.ascontiguousarray(xy, dtype=float), self.pos, self.vel, self.t, self.beta)
 
     def scene_arrays(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """others (N, K, 2), velocities (N, K, 2) extrapolated to ``t``, mask (N, K)."""
-        known = (t - self.t) < self.forget_after
-        for i, ego in enumerate(self.egos):
-            known[i, ego] = False
-        cols = np.flatnonzero(known.any(axis=0))
-        dt = np.clip(t - self.t[:, cols], 0.0, self.forget_after)[..., None]
-        vel = self.vel[:, cols]
-        pos = self.pos[:, cols] + vel * np.where(np.isfinite(dt), dt, 0.0)
-        return pos, vel, known[:, cols]
+        """others (N, K, 2), velocities (N, K, 2) extrapolated to ``t``, mask (N, K): the K robot ids
+        some ego knows (seen within ``forget_after``, itself excluded)."""
+        return _views_scene(self.t, self.pos, self.vel, self._ego_ids, float(t), self.forget_after)

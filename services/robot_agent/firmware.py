@@ -64,13 +64,13 @@ def board_substeps(
     n_sub: int, t0: float, dt: float, x: np.ndarray, mode: np.ndarray, setpoint: np.ndarray, t_valid: np.ndarray,
     integ: np.ndarray, hist: np.ndarray, kk: np.ndarray, speed: np.ndarray, status: np.ndarray, ir: np.ndarray,
     ir_cos: np.ndarray, tau_out: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray, gyro_acc: np.ndarray,
-    wd_trips: np.ndarray, P: np.ndarray, F: np.ndarray, kinematic: np.ndarray,
+    wd_trips: np.ndarray, P: np.ndarray, F: np.ndarray, kinematic: np.ndarray, effort: np.ndarray,
 ) -> float:
     """Run ``n_sub`` substeps of every robot from time ``t0``; returns the new time.
 
     ``P`` (N, NP) the robots' packed parameters; ``F`` = [kp, ki, watchdog, cpr, torque_limit,
     ir_stop]; ``kinematic`` (N,) which bodies are unicycles; ``hist`` is the (window+1, N, 2) ring
-    of encoder counts, ``kk[0]`` its write index.
+    of encoder counts, ``kk[0]`` its write index; ``effort`` (N,) accumulates ∫ τ_l² + τ_r² dt.
     """
     kp, ki, wd, cpr, tmax, ir_stop = F[0], F[1], F[2], F[3], F[4], F[5]
     n = x.shape[0]
@@ -152,12 +152,47 @@ def board_substeps(
             tau_out[i, 0] = tau_l
             tau_out[i, 1] = tau_r
             status[i] = st
+            effort[i] += (tau_l * tau_l + tau_r * tau_r) * dt
             rk4_step(x[i], tau_l, tau_r, dt, Pi, work)
             used_mah[i] += cur_total * dt / 3.6
             v_bat[i] = battery_voltage(used_mah[i], cur_total, Pi)
             gyro_acc[i] += (x[i, WR] - x[i, WL]) * Pi[P_R] / (2.0 * Pi[P_B])
         t += dt
     return t
+
+
+def _as(v: np.ndarray | float, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
+    """``v`` as a contiguous array of ``shape`` (a scalar or a broadcastable array is spread)."""
+    if isinstance(v, np.ndarray) and v.shape == shape and v.dtype == dtype and v.flags.c_contiguous:
+        return v
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=dtype), shape))
+
+
+@njit(cache=True)
+def _accept(idx: np.ndarray, seq: np.ndarray, mode: np.ndarray, a: np.ndarray, b: np.ndarray, t: float,
+            last_seq: np.ndarray, t_valid: np.ndarray, mode_now: np.ndarray, integ: np.ndarray, setpoint: np.ndarray,
+            accepted: np.ndarray, stale: np.ndarray, speed_lim: float, torque_lim: float, take: np.ndarray) -> None:
+    """Command acceptance, robot by robot: a fresh sequence number and valid values; a mode change
+    clears the PI integrators; set-points clipped to the mode's limit."""
+    for k in range(idx.size):
+        i = idx[k]
+        last = last_seq[i]
+        ahead = (seq[k] - last) % 65536
+        fresh = last < 0 or (ahead != 0 and ahead < 32768)
+        valid = 0 <= mode[k] <= 2 and np.isfinite(a[k]) and np.isfinite(b[k])
+        take[k] = fresh and valid
+        if not take[k]:
+            stale[i] += 1
+            continue
+        if mode_now[i] != mode[k]:
+            integ[i, 0] = integ[i, 1] = 0.0
+        last_seq[i] = seq[k]
+        t_valid[i] = t
+        mode_now[i] = mode[k]
+        lim = speed_lim if mode[k] == 1 else torque_lim  # Mode.VELOCITY
+        setpoint[i, 0] = min(max(a[k], -lim), lim)
+        setpoint[i, 1] = min(max(b[k], -lim), lim)
+        accepted[i] += 1
 
 
 class Firmware:
@@ -191,37 +226,25 @@ class Firmware:
         self.accepted = np.zeros(n, dtype=np.int64)
         self.stale = np.zeros(n, dtype=np.int64)
         self.watchdog_trips = np.zeros(n, dtype=np.int64)
+        self._effort = np.zeros(n)  # where run() accumulates the effort when not asked for it
 
     def command(self, idx: np.ndarray | int, seq: np.ndarray | int, mode: np.ndarray | int, a: np.ndarray | float,
                 b: np.ndarray | float, t: float) -> np.ndarray:
         """Apply decoded commands to robots ``idx`` where their sequence number advances (modulo 2¹⁶,
         by less than 2¹⁵) and the values are valid; returns which were taken."""
-        idx = np.atleast_1d(np.asarray(idx))
-        seq = np.broadcast_to(np.asarray(seq, dtype=np.int64), idx.shape)
-        mode = np.broadcast_to(np.asarray(mode, dtype=np.int64), idx.shape)
-        ab = np.column_stack([np.broadcast_to(np.asarray(a, float), idx.shape),
-                              np.broadcast_to(np.asarray(b, float), idx.shape)])
-        last = self.last_seq[idx]
-        ahead = (seq - last) % 65536
-        fresh = (last < 0) | ((ahead != 0) & (ahead < 32768))
-        valid = (mode >= 0) & (mode <= 2) & np.isfinite(ab).all(axis=1)
-        take = fresh & valid
-        self.stale[idx[~take]] += 1
-        j = idx[take]
-        if j.size:
-            m = mode[take]
-            self.integ[j[self.mode[j] != m]] = 0.0
-            self.last_seq[j] = seq[take]
-            self.t_valid[j] = t
-            self.mode[j] = m
-            lim = np.where(m == Mode.VELOCITY, self.p.wheel_speed_max * 1.2, self.p.torque_limit)[:, None]
-            self.setpoint[j] = np.clip(ab[take], -lim, lim)
-            self.accepted[j] += 1
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        shape = idx.shape
+        take = np.empty(shape, dtype=np.bool_)
+        _accept(idx, _as(seq, np.int64, shape), _as(mode, np.int64, shape), _as(a, np.float64, shape),
+                _as(b, np.float64, shape), float(t), self.last_seq, self.t_valid, self.mode, self.integ, self.setpoint,
+                self.accepted, self.stale, self.p.wheel_speed_max * 1.2, self.p.torque_limit, take)
         return take
 
     def run(self, n_sub: int, t: float, x: np.ndarray, tau: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray,
-            gyro_acc: np.ndarray) -> float:
-        """``n_sub`` substeps of boards and bodies (compiled); returns the new time."""
+            gyro_acc: np.ndarray, effort: np.ndarray | None = None) -> float:
+        """``n_sub`` substeps of boards and bodies (compiled); returns the new time.  ``effort``
+        (N,), if given, accumulates ∫ τ_l² + τ_r² dt."""
         return board_substeps(n_sub, t, self.fw.dt, x, self.mode, self.setpoint, self.t_valid, self.integ, self.hist,
                               self.kk, self.speed, self.status, self.ir, self.ir_cos, tau, used_mah, v_bat, gyro_acc,
-                              self.watchdog_trips, self.P, self.F, self.kinematic)
+                              self.watchdog_trips, self.P, self.F, self.kinematic,
+                              self._effort if effort is None else effort)

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from protocol.errors import ConfigError
 from protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults, validate_gains, validate_limits
@@ -39,7 +40,7 @@ __all__ = ["HighLevel", "HighLevelOutput"]
 JOYSTICK_DEADMAN = 0.5  # [s] a joystick command holds this long
 KINDS = ("vfo", "vfo_apf", "vfo_dyn", "do")
 TORQUE_LAWS = ("vfo_dyn", "do")  # command wheel torques: need the dynamic body
-_STATE_NAMES = ["ESTOP", "WATCHDOG", "PROXIMITY", "STALE", "IDLE"]
+STATE_NAMES = np.array(["ESTOP", "WATCHDOG", "PROXIMITY", "STALE", "IDLE", "RUN"])  # by priority
 
 
 @dataclass
@@ -47,6 +48,26 @@ class HighLevelOutput:
     mode: np.ndarray  # (N,) 1 velocity, 2 torque (firmware.Mode values)
     wheels: np.ndarray  # (N, 2)
     state: list[str]  # (N,)
+
+
+@njit(cache=True)
+def _state_codes(estop: np.ndarray, status: np.ndarray, tracking: np.ndarray, idle: np.ndarray, t_cam: np.ndarray,
+                 t: float, stale_after: float, out: np.ndarray) -> None:
+    """Each robot's state as an index into STATE_NAMES: the first condition that holds, by priority."""
+    for i in range(out.size):
+        st = status[i]
+        if estop[i]:
+            out[i] = 0
+        elif (st & 1) != 0 and (st & 4) == 0:  # WATCHDOG, and commanded once (not NEVER_COMMANDED)
+            out[i] = 1
+        elif (st & 2) != 0:  # PROXIMITY
+            out[i] = 2
+        elif tracking[i] and t - t_cam[i] > stale_after:
+            out[i] = 3
+        elif idle[i]:
+            out[i] = 4
+        else:
+            out[i] = 5
 
 
 class HighLevel:
@@ -116,6 +137,9 @@ class HighLevel:
         self.kick = np.zeros(n, dtype=bool)  # the e_a = ±π/2 perturbation acted
         self.e_a = np.zeros(n)  # auxiliary orientation error [rad]
         self.joystick_mode = np.full(n, "velocity", dtype="<U8")
+        self._uniform: bool | None = None  # see _one_group
+        self._tracking: np.ndarray | None = None  # see tracking
+        self._idle: np.ndarray | None = None  # see state_codes
 
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) every law once, before any loop runs on time."""
@@ -168,6 +192,7 @@ class HighLevel:
     def on_command(self, i: int, cmd: RobotCommand, t: float) -> tuple[bool, str]:
         """Execute ``cmd`` for robot index ``i`` once; returns (ok, reason) for the ack."""
         done = self._done[i]
+        self._uniform = self._tracking = self._idle = None  # tasks may change: the control groups are found again
         if cmd.cmd_id in done:
             ok, reason = done[cmd.cmd_id]
             self.cmd_counts["duplicates"][i] += 1
@@ -259,6 +284,14 @@ class HighLevel:
         self.refs[i] = make_reference(ref.kind, dict(ref.params))
         self.t0[i] = ref.t0 if ref.t0 != 0 else t  # 0: now (a negative t0 starts a reference mid-way)
 
+    def _one_group(self) -> bool:
+        """Every robot runs the same controller on the same reference (equal: frozen dataclasses)
+        from the same start (the usual formation): one call for all.  Cached until the next command."""
+        if self._uniform is None:
+            self._uniform = (len(set(self.controller)) == 1 and all(r == self.refs[0] for r in self.refs)
+                             and bool(np.all(self.t0 == self.t0[0])))
+        return self._uniform
+
     def _check_plant(self, ctl: str) -> None:
         if not self.torque_ok and ctl in TORQUE_LAWS:
             raise ConfigError(f"controller {ctl!r} commands wheel torques; these robots are kinematic bodies "
@@ -278,14 +311,22 @@ class HighLevel:
         return self.state_array(t).tolist()
 
     def tracking(self) -> np.ndarray:
-        """(N,) robots whose task follows a reference."""
-        return (self.mode == "trajectory") | (self.mode == "setpoint") | (self.mode == "formation")
+        """(N,) robots whose task follows a reference (cached until the next command)."""
+        if self._tracking is None:
+            self._tracking = (self.mode == "trajectory") | (self.mode == "setpoint") | (self.mode == "formation")
+        return self._tracking
+
+    def state_codes(self, t: float) -> np.ndarray:
+        """(N,) index into ``STATE_NAMES`` of each robot's state (the highest-priority condition)."""
+        if self._idle is None:
+            self._idle = self.mode == "idle"
+        code = np.empty(self.n, dtype=np.int64)
+        _state_codes(self.estop, self.ll_status, self.tracking(), self._idle, self.est.t_cam, float(t),
+                     self.est.stale_after, code)
+        return code
 
     def state_array(self, t: float) -> np.ndarray:
-        st = self.ll_status
-        conds = [self.estop, ((st & Status.WATCHDOG) != 0) & ((st & Status.NEVER_COMMANDED) == 0),
-                 (st & Status.PROXIMITY) != 0, self.tracking() & self.est.stale(t), self.mode == "idle"]
-        return np.select(conds, _STATE_NAMES, "RUN")
+        return STATE_NAMES[self.state_codes(t)]
 
     # --- control ------------------------------------------------------------------------------
     def _joystick_controls(self, i: int, pose: np.ndarray) -> np.ndarray:
@@ -303,14 +344,19 @@ class HighLevel:
         n = self.n
         pose = self.est.pose(t)
         vel = self.est.vel
-        states = self.state_array(t)
+        codes = self.state_codes(t)
+        states = STATE_NAMES[codes]
         mode = np.full(n, 1, dtype=np.int64)  # velocity
         wheels = np.zeros((n, 2))
-        active = (states == "RUN") & self.tracking()
+        running = codes == 5
+        active = running & self.tracking()
         others, others_vel, mask = self.views.scene_arrays(t)
         groups: dict[tuple[str, Reference | None, float], list[int]] = {}
-        for i in np.flatnonzero(active):  # one vectorized call per (controller, reference, start time)
-            groups.setdefault((self.controller[i], self.refs[i], float(self.t0[i])), []).append(int(i))
+        if active.all() and self._one_group():
+            groups[(self.controller[0], self.refs[0], float(self.t0[0]))] = list(range(n))
+        else:
+            for i in np.flatnonzero(active):  # one vectorized call per (controller, reference, start time)
+                groups.setdefault((self.controller[i], self.refs[i], float(self.t0[i])), []).append(int(i))
         for (kind, ref, t0), members in groups.items():
             assert ref is not None
             whole = len(members) == n  # the usual case in a formation: no subsets to gather
@@ -344,7 +390,7 @@ class HighLevel:
             self.e_a[idx] = 0.0 if out.e_a is None else out.e_a
         for i in np.flatnonzero(~active) if not active.all() else ():
             u = np.zeros(2)
-            if states[i] == "RUN" and self.mode[i] == "joystick" and t <= self.joystick_until[i]:
+            if running[i] and self.mode[i] == "joystick" and t <= self.joystick_until[i]:
                 u = self._joystick_controls(i, pose[i])
             self.u_raw[i] = u
             u = np.clip(u, [-self.limits["v_max"][i], -self.limits["w_max"][i]],

@@ -34,29 +34,33 @@ must contain that level.  The bound is then true but loose — it proves bounded
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 from services.robot_agent.apf import potential
 
-__all__ = ["HEADING_TIME_CONSTANTS", "LAMBDA_MARGIN", "bound", "epsilon_needed", "lyapunov", "ultimate_radius"]
+__all__ = ["HEADING_TIME_CONSTANTS", "LAMBDA_MARGIN", "bound", "epsilon_needed", "lyapunov", "robot_distances",
+           "ultimate_radius"]
 
 LAMBDA_MARGIN = 4.0  # λ = 2k_p / LAMBDA_MARGIN
 HEADING_TIME_CONSTANTS = 3.0  # the bound is taken from t₀ = this / k_a
 
 
 def lyapunov(q: np.ndarray, q_ref: np.ndarray, r: np.ndarray, R: np.ndarray, obstacles: np.ndarray,
-             ro: np.ndarray, Ro: np.ndarray, body_radius: float, apf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+             ro: np.ndarray, Ro: np.ndarray, body_radius: float, apf: np.ndarray, d: np.ndarray | None = None
+             ) -> tuple[np.ndarray, np.ndarray]:
     """V_tl and V_al along a run: ``q``, ``q_ref`` (T, N, 2) positions and followed references;
     ``r``, ``R``, ``ro``, ``Ro`` (N,) each robot's APF radii (robot pairs) and margins (obstacles:
     the collision/interaction radius is obstacle radius + body radius + margin); ``obstacles``
-    (M, 3); ``apf`` (N,) which robots run an APF controller (the others get V_al = 0).  Returns two
-    (T, N) arrays; V_al is +inf where a robot is inside a collision radius."""
+    (M, 3); ``apf`` (N,) which robots run an APF controller (the others get V_al = 0); ``d`` the
+    robots' distances (T, N, N) if already at hand (:func:`robot_distances`).  Returns two (T, N)
+    arrays; V_al is +inf where a robot is inside a collision radius."""
     q = np.asarray(q, float)
     e = np.asarray(q_ref, float) - q
     v_t = 0.5 * np.sum(e * e, axis=2)
     T, N, _ = q.shape
     v_a = np.zeros((T, N))
     if N > 1:
-        d = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=3)  # (T, N, N)
+        d = robot_distances(q) if d is None else d  # (T, N, N)
         pair = potential(d, r[None, :, None], R[None, :, None])
         pair[:, np.arange(N), np.arange(N)] = 0.0
         v_a += pair.sum(axis=2)
@@ -67,6 +71,24 @@ def lyapunov(q: np.ndarray, q_ref: np.ndarray, r: np.ndarray, R: np.ndarray, obs
         v_a += potential(dob, base + ro[None, :, None], base + Ro[None, :, None]).sum(axis=2)
     v_a = np.where(np.asarray(apf, bool)[None, :], v_a, 0.0)
     return v_t, v_a
+
+
+@njit(cache=True)
+def _distances(q: np.ndarray, out: np.ndarray) -> None:
+    for t in range(q.shape[0]):
+        for i in range(q.shape[1]):
+            out[t, i, i] = 0.0
+            for j in range(i + 1, q.shape[1]):
+                dx, dy = q[t, i, 0] - q[t, j, 0], q[t, i, 1] - q[t, j, 1]
+                out[t, i, j] = out[t, j, i] = np.sqrt(dx * dx + dy * dy)
+
+
+def robot_distances(q: np.ndarray) -> np.ndarray:
+    """(T, N, N) centre distances between the robots at positions ``q`` (T, N, 2) (diagonal 0)."""
+    q = np.ascontiguousarray(q, dtype=float)
+    out = np.empty((q.shape[0], q.shape[1], q.shape[1]))
+    _distances(q, out)
+    return out
 
 
 def bound(t: np.ndarray, v0: float, lam: float, eps: float) -> np.ndarray:

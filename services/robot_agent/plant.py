@@ -17,11 +17,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from services.robot_agent.dynamics import NX, PHL, PHR, TH, WL, WR
 from services.robot_agent.firmware import Firmware, FirmwareParams
 from services.robot_agent.params import MTV3, RobotParams
-from services.robot_agent.sensors import encoder_counts, ir_ranges
+from services.robot_agent.sensors import ir_ranges
 
 __all__ = ["FleetPlant", "SensorBatch"]
 
@@ -72,10 +73,14 @@ class FleetPlant:
         self.arena = tuple(float(a) for a in arena)
         self.obstacles = np.zeros((0, 3)) if obstacles is None else np.atleast_2d(np.asarray(obstacles, float))
         self.others = np.zeros((0, 3))  # bodies simulated elsewhere (live: robots of other processes)
+        self._circles: np.ndarray | None = None  # see circles()
+        self._others_seen: np.ndarray | None = None
+        self._own_rows = np.arange(self.n)
         self.t = 0.0
         self.used_mah = np.zeros(self.n)
         self.v_bat = np.full(self.n, p.battery_full)
         self.tau = np.zeros((self.n, 2))
+        self.effort = np.zeros(self.n)  # [N²·m²·s] ∫ τ_l² + τ_r² dt of each robot's wheels
         self._gyro_acc = np.zeros(self.n)
         self._since_sense = 0
         self.rng = np.random.default_rng([seed, 0xB0A2D])
@@ -93,18 +98,29 @@ class FleetPlant:
         """(N, 2) true v [m/s], ω [rad/s]."""
         r, b = self.p.wheel_radius, self.p.half_track
         wl, wr = self.x[:, WL], self.x[:, WR]
-        return np.column_stack([r * (wl + wr) / 2, r * (wr - wl) / (2 * b)])
+        out = np.empty((self.n, 2))
+        out[:, 0] = r * (wl + wr) / 2
+        out[:, 1] = r * (wr - wl) / (2 * b)
+        return out
 
     def circles(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every body an IR sensor can see (x, y, radius), and the row of each own robot."""
-        own = np.column_stack([self.x[:, :2], np.full(self.n, self.p.body_radius)])
-        return np.vstack([own, self.obstacles, self.others]), np.arange(self.n)
+        """Every body an IR sensor can see (x, y, radius), and the row of each own robot (one
+        buffer, refilled: the own rows always, the rest when the other bodies change)."""
+        rows = self.n + len(self.obstacles) + len(self.others)
+        buf = self._circles
+        if buf is None or buf.shape[0] != rows or self._others_seen is not self.others:
+            buf = self._circles = np.vstack([np.zeros((self.n, 3)), self.obstacles, self.others])
+            buf[:self.n, 2] = self.p.body_radius
+            self._others_seen = self.others
+        buf[:self.n, :2] = self.x[:, :2]
+        return buf, self._own_rows
 
     # --- stepping ------------------------------------------------------------------------------
     def advance(self, n_sub: int) -> None:
         """Run ``n_sub`` 1 ms substeps (commands given to ``fw.command`` apply from now on)."""
         if n_sub > 0:
-            self.t = self.fw.run(n_sub, self.t, self.x, self.tau, self.used_mah, self.v_bat, self._gyro_acc)
+            self.t = self.fw.run(n_sub, self.t, self.x, self.tau, self.used_mah, self.v_bat, self._gyro_acc,
+                                 self.effort)
             self._since_sense += n_sub
 
     def step(self) -> SensorBatch:
@@ -116,22 +132,49 @@ class FleetPlant:
         """Sample every sensor now (gyro and accelerometer are means since the previous call)."""
         p = self.p
         span = max(self._since_sense, 1)
-        gyro_mean = self._gyro_acc / span
-        self._gyro_acc[:] = 0.0
         self._since_sense = 0
         circles, own = self.circles()
         ir = ir_ranges(self.x[:, :3], circles, self.arena, p, own)
-        k = ir.shape[1]
-        z = self.rng.standard_normal((self.n, k + 4))  # one draw: IR, accel x/y, gyro, compass
-        ir = np.clip(ir + p.ir_noise * z[:, :k] * (ir < p.ir_range), 0.0, p.ir_range)
-        self.fw.ir[:] = ir
-        vw = self.body_velocity()
+        n, k = ir.shape
+        z = self.rng.standard_normal((n, k + 4))  # one draw: IR, accel x/y, gyro, compass
+        enc = np.empty((n, 2), dtype=np.int64)
+        gyro, compass = np.empty(n), np.empty(n)
+        acc = np.empty((n, 2))
         dt = max(self.t - self._t_prev, self.dt)
-        acc = np.column_stack([(vw[:, 0] - self._v_prev) / dt, vw[:, 0] * vw[:, 1]]) + p.accel_noise * z[:, k:k + 2]
-        self._v_prev = vw[:, 0].copy()
+        _readings(self.x, z, ir, self._gyro_acc, span, self.gyro_bias, self.compass_offset, self._v_prev, dt,
+                  np.array([p.ir_noise, p.ir_range, p.gyro_noise, p.accel_noise, p.compass_noise, p.wheel_radius,
+                            p.half_track, p.encoder_counts]), enc, gyro, acc, compass)
         self._t_prev = self.t
-        gyro = gyro_mean + self.gyro_bias + (p.gyro_noise / np.sqrt(span)) * z[:, k + 2]
-        compass = np.angle(np.exp(1j * (self.x[:, TH] + self.compass_offset + p.compass_noise * z[:, k + 3])))
         fw = self.fw
-        return SensorBatch(self.t, encoder_counts(self.x[:, PHL:PHR + 1], p), gyro, acc, compass, ir, self.v_bat.copy(),
-                           fw.status.copy(), fw.mode.copy(), fw.last_seq.copy(), fw.speed.copy(), self.tau.copy())
+        fw.ir[:] = ir
+        return SensorBatch(self.t, enc, gyro, acc, compass, ir, self.v_bat.copy(), fw.status.copy(), fw.mode.copy(),
+                           fw.last_seq.copy(), fw.speed.copy(), self.tau.copy())
+
+
+@njit(cache=True)
+def _readings(x: np.ndarray, z: np.ndarray, ir: np.ndarray, gyro_acc: np.ndarray, span: int, gyro_bias: np.ndarray,
+              compass_offset: np.ndarray, v_prev: np.ndarray, dt: float, c: np.ndarray, enc: np.ndarray,
+              gyro: np.ndarray, acc: np.ndarray, compass: np.ndarray) -> None:
+    """The readings of one report from the true state and one normal draw ``z`` (N, K + 4): IR
+    noise (in place, clipped to the range; none where nothing is seen), accelerometer (forward
+    from the speed change since the last report, lateral v·ω), gyro (mean since the last report),
+    compass (wrapped), encoder counts (floor).  Resets the gyro accumulator and ``v_prev``.
+    ``c`` = [ir_noise, ir_range, gyro_noise, accel_noise, compass_noise, wheel_radius, half_track, cpr]."""
+    ir_noise, ir_range, gyro_noise, accel_noise, compass_noise = c[0], c[1], c[2], c[3], c[4]
+    r, b, cpr = c[5], c[6], c[7]
+    k = ir.shape[1]
+    for i in range(x.shape[0]):
+        for j in range(k):
+            if ir[i, j] < ir_range:
+                ir[i, j] = min(max(ir[i, j] + ir_noise * z[i, j], 0.0), ir_range)
+        v = r * (x[i, WL] + x[i, WR]) / 2
+        w = r * (x[i, WR] - x[i, WL]) / (2 * b)
+        acc[i, 0] = (v - v_prev[i]) / dt + accel_noise * z[i, k]
+        acc[i, 1] = v * w + accel_noise * z[i, k + 1]
+        v_prev[i] = v
+        gyro[i] = gyro_acc[i] / span + gyro_bias[i] + (gyro_noise / np.sqrt(span)) * z[i, k + 2]
+        gyro_acc[i] = 0.0
+        a = x[i, TH] + compass_offset[i] + compass_noise * z[i, k + 3]
+        compass[i] = np.pi - np.mod(np.pi - a, 2 * np.pi)
+        enc[i, 0] = np.int64(np.floor(x[i, PHL] * (cpr / (2 * np.pi))))
+        enc[i, 1] = np.int64(np.floor(x[i, PHR] * (cpr / (2 * np.pi))))

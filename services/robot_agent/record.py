@@ -22,6 +22,7 @@ from services.robot_agent.lyapunov import (
     LAMBDA_MARGIN,
     epsilon_needed,
     lyapunov,
+    robot_distances,
     ultimate_radius,
 )
 
@@ -78,7 +79,15 @@ class FleetRecord:
         apf = np.array([c in APF_CONTROLLERS for c in self.controllers])
         g = self.gains
         return lyapunov(self.truth[:, :, :2], self.followed[:, :, :2], g["r"], g["R"], self.obstacles, g["ro"],
-                        g["Ro"], ROBOT_RADIUS, apf)
+                        g["Ro"], ROBOT_RADIUS, apf, self.distances() if self.n > 1 else None)
+
+    def distances(self) -> np.ndarray:
+        """(T, N, N) true centre distances between the robots (diagonal 0), computed once: the
+        least distances, the contacts and the Lyapunov function all need them."""
+        d = self.__dict__.get("_distances")
+        if d is None or d.shape[0] != self.t.size:
+            d = self.__dict__["_distances"] = robot_distances(self.truth[:, :, :2])
+        return d
 
     def errors(self) -> tuple[np.ndarray, np.ndarray]:
         """Position error |q − q_d| (T, N) and heading error θ_d − θ (T, N; NaN: no heading) against
@@ -94,7 +103,7 @@ def pair_distances(rec: FleetRecord) -> tuple[np.ndarray, np.ndarray]:
     T, N = q.shape[:2]
     near = np.full((T, N), np.inf)
     if N > 1:
-        d = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=3)
+        d = rec.distances().copy()
         d[:, np.arange(N), np.arange(N)] = np.inf
         near = d.min(axis=2)
     clear = np.full((T, N), np.inf)
@@ -160,8 +169,7 @@ def evaluate(rec: FleetRecord, settle: float = 10.0) -> dict[str, Any]:
         }
     collisions = 0
     if rec.n > 1:  # contacts begun (a pair touching for several samples counts once)
-        q = rec.truth[:, :, :2]
-        d = np.linalg.norm(q[:, :, None, :] - q[:, None, :, :], axis=3)
+        d = rec.distances()
         iu = np.triu_indices(rec.n, 1)
         touch = d[:, iu[0], iu[1]] < COLLISION
         collisions = int(np.sum(touch[0]) + np.sum(touch[1:] & ~touch[:-1]))

@@ -24,9 +24,18 @@ def encoder_counts(wheel_angles: np.ndarray, p: RobotParams) -> np.ndarray:
 def _ir_kernel(poses: np.ndarray, circles: np.ndarray, self_index: np.ndarray, angles: np.ndarray,
                arena: np.ndarray, body_r: float, rng: float, out: np.ndarray) -> None:
     xmin, ymin, xmax, ymax = arena[0], arena[1], arena[2], arena[3]
+    near = np.empty(circles.shape[0], dtype=np.int64)
     for n in range(poses.shape[0]):
         px, py, th = poses[n, 0], poses[n, 1], poses[n, 2]
         reach = body_r + rng
+        # the bodies a ray from this robot's edge can reach (centre within body + range + radius)
+        k_near = 0
+        for m in range(circles.shape[0]):
+            lim = reach + circles[m, 2]
+            dx, dy = px - circles[m, 0], py - circles[m, 1]
+            if m != self_index[n] and abs(dx) <= lim and abs(dy) <= lim and dx * dx + dy * dy <= lim * lim:
+                near[k_near] = m
+                k_near += 1
         near_wall = (px - xmin < reach) or (xmax - px < reach) or (py - ymin < reach) or (ymax - py < reach)
         for k in range(angles.shape[0]):
             ux, uy = np.cos(th + angles[k]), np.sin(th + angles[k])
@@ -42,9 +51,8 @@ def _ir_kernel(poses: np.ndarray, circles: np.ndarray, self_index: np.ndarray, a
                 elif uy < 0:
                     best = min(best, (ymin - oy) / uy)
                 best = max(best, 0.0)
-            for m in range(circles.shape[0]):
-                if m == self_index[n]:
-                    continue
+            for q in range(k_near):
+                m = near[q]
                 dx, dy = ox - circles[m, 0], oy - circles[m, 1]
                 rho = circles[m, 2]
                 if abs(dx) > rng + rho or abs(dy) > rng + rho:

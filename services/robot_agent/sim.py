@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from protocol.messages import Reference, RobotCommand, Task
 from protocol.scenario import ROBOT_RADIUS, Scenario
@@ -161,18 +162,15 @@ class FleetSim:
         min_clear = math.inf
         in_contact = np.zeros((n, n), dtype=bool)
         collisions = 0
-        effort = np.zeros(n)
         errs: list[np.ndarray] = []
         herrs: list[np.ndarray] = []
         err_t: list[float] = []
         next_progress = 1.0
-        iu = np.triu_indices(n, 1)
         everyone = np.arange(n)
         while events and events[0][0] <= end_ms:
             at, _, kind, data = heapq.heappop(events)
             if at > now_ms:
                 plant.advance(at - now_ms)
-                effort += np.sum(plant.tau**2, axis=1) * (at - now_ms) * 1e-3
                 now_ms = at
             t = now_ms * 1e-3
             if kind == "telemetry":
@@ -206,11 +204,9 @@ class FleetSim:
                 herrs.append(he)
                 err_t.append(t)
                 if n > 1:
-                    d = np.linalg.norm(truth[:, None, :2] - truth[None, :, :2], axis=2)
-                    min_pair = min(min_pair, float(d[iu].min()))
-                    contact = d < 2 * ROBOT_RADIUS
-                    collisions += int(np.sum(contact[iu] & ~in_contact[iu]))
-                    in_contact = contact
+                    closest, begun = _contacts(truth, 2 * ROBOT_RADIUS, in_contact)
+                    min_pair = min(min_pair, closest)
+                    collisions += begun
                 if self.obstacles.shape[0]:
                     dob = np.linalg.norm(truth[:, None, :2] - self.obstacles[None, :, :2], axis=2)
                     clear = dob - self.obstacles[None, :, 2] - ROBOT_RADIUS
@@ -224,7 +220,7 @@ class FleetSim:
                 hl.on_poses(everyone, t_cap, cap.ids, cap.poses)
         wall = time.perf_counter() - wall0
         metrics = self._metrics(np.array(err_t), np.array(errs), np.array(herrs), min_pair, min_clear, collisions,
-                                effort, wall, duration)
+                                plant.effort.copy(), wall, duration)
         record = self.record()
         metrics["evaluation"] = evaluate(record, settle=min(10.0, duration / 2))
         for rid, ev in metrics["evaluation"]["robots"].items():
@@ -303,6 +299,25 @@ class FleetSim:
             "converge_threshold_m": CONVERGE_THRESHOLD,
             "rms_window": "second half of the run",
         }
+
+
+@njit(cache=True)
+def _contacts(poses: np.ndarray, touch: float, in_contact: np.ndarray) -> tuple[float, int]:
+    """The closest pair's distance, and how many pairs came into contact (closer than ``touch``)
+    since the last call; ``in_contact`` (N, N) is updated."""
+    closest = np.inf
+    begun = 0
+    n = poses.shape[0]
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx, dy = poses[i, 0] - poses[j, 0], poses[i, 1] - poses[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            closest = min(closest, d)
+            c = d < touch
+            if c and not in_contact[i, j]:
+                begun += 1
+            in_contact[i, j] = c
+    return closest, begun
 
 
 def _ms(seconds: float) -> int:

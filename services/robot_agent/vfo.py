@@ -152,17 +152,29 @@ CATCH_MAX = 0.5  # [-] extra reference speed at most, fraction of nominal
 def advance_reference_time(st: VFOState, s_nominal: float, dt: float, freezing: bool
                            ) -> tuple[np.ndarray, np.ndarray]:
     """Reference times and rates ds/dt (N,): frozen inside APF areas, catching up afterwards."""
-    st.s = np.where(np.isnan(st.s), s_nominal, st.s)
-    frozen = st.inside & st.can_freeze & freezing
-    st.frozen_for = np.where(frozen, st.frozen_for + dt, 0.0)
-    expired = st.frozen_for > FREEZE_MAX
-    st.can_freeze = np.where(st.inside, st.can_freeze & ~expired, True)
-    frozen &= st.can_freeze
-    lag = np.maximum(s_nominal - st.s, 0.0)
-    rate = np.where(frozen, 0.0, 1.0 + np.minimum(CATCH_RATE * lag, CATCH_MAX))
-    st.s = np.minimum(st.s + rate * dt, s_nominal)
-    rate = np.where(st.s >= s_nominal, np.minimum(rate, 1.0), rate)
+    rate = np.empty(st.s.shape[0])
+    _advance_reference_time(st.s, st.frozen_for, st.can_freeze, st.inside, float(s_nominal), float(dt),
+                            bool(freezing), rate)
     return st.s.copy(), rate
+
+
+@njit(cache=True)
+def _advance_reference_time(s: np.ndarray, frozen_for: np.ndarray, can_freeze: np.ndarray, inside: np.ndarray,
+                            s_nominal: float, dt: float, freezing: bool, rate_out: np.ndarray) -> None:
+    for i in range(s.size):
+        if np.isnan(s[i]):
+            s[i] = s_nominal
+        frozen = inside[i] and can_freeze[i] and freezing
+        frozen_for[i] = frozen_for[i] + dt if frozen else 0.0
+        if inside[i]:
+            can_freeze[i] = can_freeze[i] and not frozen_for[i] > FREEZE_MAX
+        else:
+            can_freeze[i] = True
+        frozen = frozen and can_freeze[i]
+        lag = max(s_nominal - s[i], 0.0)
+        rate = 0.0 if frozen else 1.0 + min(CATCH_RATE * lag, CATCH_MAX)
+        s[i] = min(s[i] + rate * dt, s_nominal)
+        rate_out[i] = min(rate, 1.0) if s[i] >= s_nominal else rate
 
 
 Gains = dict[str, np.ndarray]  # name -> (N,) per robot
@@ -411,7 +423,8 @@ class VFOLaw:
         p_d, dp_d, ddp_d, d3p_d = task.reference.evaluate(s_ref)
         q_d = p_d + task.offsets
         r1 = col(rate)
-        dq_d, ddq_d, d3q_d = dp_d * r1, ddp_d * r1**2, d3p_d * r1**3
+        r2 = r1 * r1
+        dq_d, ddq_d, d3q_d = dp_d * r1, ddp_d * r2, d3p_d * (r2 * r1)
         wheels = np.empty((n, 2))
         u = np.empty((n, 2))
         u_raw = np.empty((n, 2))
@@ -434,5 +447,5 @@ class VFOLaw:
         e = q_d - inp.pose[:, :2]
         frozen = (self.apf and self.freeze) & inside & (rate == 0.0)
         return ControlOutput("torque" if self.dynamic else "velocity", wheels, u, np.column_stack([q_d, theta_d]),
-                             np.linalg.norm(e, axis=1), wrap(theta_d - inp.pose[:, 2]), inside, frozen, saddle,
+                             np.hypot(e[:, 0], e[:, 1]), wrap(theta_d - inp.pose[:, 2]), inside, frozen, saddle,
                              u_raw, kick, aux[:, 3].copy())
