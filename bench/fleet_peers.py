@@ -2,13 +2,19 @@
 centre. mechalab: ``lab sim`` (the FleetSim of ``lab sim``: 1 ms wheel dynamics with motors,
 firmware, RS232 link, 50 Hz VFO + APF, 25 Hz ideal camera) with each robot's setpoint its
 antipode. IR-SIM (pip ``ir-sim``; installed on demand into ``.bench-venv``, not a dependency of
-mechalab): the same starts and goals, differential-drive robots of the same radius under its RVO
+mechalab): the same starts and goals, differential-drive robots of the same radius and top speed
+(0.3 m/s: mechalab's scenario limit, IR-SIM's vel_max) under its RVO
 behaviour at its usual 0.1 s step, the same duration. Each side runs in its own process, on one
 core, one after the other; the figure is simulated seconds per wall second (the real-time
 factor), the ratio mechalab / IR-SIM, collisions and how many robots reached their goals. Also
-64 robots (mechalab only: its real-time factor). The last line is JSON.
+64 robots (mechalab only: its real-time factor, over ``--large-duration``).  Each side runs
+``--repeat`` times, alternated (the machine's speed drifts by tens of per cent over minutes): the
+figures are the medians, and the ratio also run by run.  Every run is a fresh process;
+mechalab's is timed after a 1 s warm-up run in it (loading the compiled kernels from numba's
+cache takes ~1.6 s of a first run), as IR-SIM's clock starts after its environment is built.  The
+last line is JSON.
 
-    python bench/fleet_peers.py [--robots 16] [--duration 40] [--large 64]
+    python bench/fleet_peers.py [--robots 16] [--duration 40] [--large 64] [--large-duration 90] [--repeat 3]
 """
 
 from __future__ import annotations
@@ -43,6 +49,15 @@ def ring_radius(n: int) -> float:
 
 
 def mechalab(n: int, duration: float) -> dict[str, float | int]:
+    """One timed run in a process of its own (as IR-SIM's: neither side inherits the other's heap or
+    caches), after a 1 s warm-up run there that loads the compiled kernels from numba's cache."""
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", str(n), str(duration)], check=True,
+                         capture_output=True, text=True, cwd=ROOT)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def mechalab_here(n: int, duration: float) -> dict[str, float | int]:
+    """One run of ``lab sim``'s FleetSim in this process, timed."""
     from protocol.scenario import parse_scenario
     from services.robot_agent.sim import FleetSim
 
@@ -51,6 +66,7 @@ def mechalab(n: int, duration: float) -> dict[str, float | int]:
     lim = r + 0.6
     sc = parse_scenario({
         "name": f"swap_{n}", "duration": duration, "seed": 1, "arena": [-lim, -lim, lim, lim], "camera": "ideal",
+        "limits": {"v_max": V_MAX},  # IR-SIM's speed (mechalab's default is 0.6 m/s)
         "robots": [{"id": k + 1, "pose": list(p), "controller": "vfo_apf"} for k, p in enumerate(starts)],
         "reference": {"kind": "setpoint", "targets": {k + 1: [-p[0], -p[1]] for k, p in enumerate(starts)}}})
     sim = FleetSim(sc)
@@ -116,32 +132,66 @@ def _num(x: float, digits: int) -> float | None:
     return None if math.isnan(x) else round(x, digits)
 
 
+def _median_run(runs: list[dict[str, float | int]]) -> dict[str, float | int]:
+    """The run with the median real-time factor (its other figures with it; the same every run for
+    a deterministic sim), with every run's factor under "rtfs"."""
+    order = sorted(runs, key=lambda r: r["rtf"] if not math.isnan(r["rtf"]) else 0.0)
+    out = dict(order[len(order) // 2])
+    out["rtfs"] = [round(r["rtf"], 2) for r in runs]  # type: ignore[assignment]
+    return out
+
+
 def main() -> None:
+    if len(sys.argv) == 4 and sys.argv[1] == "--one":  # one side's run, in its own process (see mechalab)
+        sys.path.insert(0, str(ROOT))
+        n, duration = int(sys.argv[2]), float(sys.argv[3])
+        mechalab_here(n, 1.0)
+        print(json.dumps(mechalab_here(n, duration)))
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=16)
     ap.add_argument("--duration", type=float, default=40.0)
     ap.add_argument("--large", type=int, default=64, help="a second, larger fleet: mechalab's figure alone (0: none)")
+    ap.add_argument("--large-duration", type=float, default=90.0,
+                    help="its run [s] (64 robots at 0.3 m/s need ~90 s to cross a 4.4 m circle through the crowd)")
     ap.add_argument("--peer", choices=["irsim", "none"], default="irsim",
                     help="none: mechalab's side only (the suite's smoke run, where IR-SIM cannot be installed)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each side, alternated (the VM's speed drifts): the medians are compared")
     a = ap.parse_args()
-    ours = mechalab(a.robots, a.duration)
-    peer = irsim(a.robots, a.duration) if a.peer == "irsim" else {"rtf": math.nan, "collisions": -1, "converged": -1}
+    if a.repeat < 1:
+        ap.error("--repeat must be at least 1")
+    ours_runs, peer_runs = [], []
+    for _ in range(a.repeat):  # alternated, so that a slow minute of the machine hits both sides
+        ours_runs.append(mechalab(a.robots, a.duration))
+        peer_runs.append(irsim(a.robots, a.duration) if a.peer == "irsim"
+                         else {"rtf": math.nan, "collisions": -1, "converged": -1})
+    ours, peer = _median_run(ours_runs), _median_run(peer_runs)
     ratio = ours["rtf"] / peer["rtf"]
-    print(f"{a.robots} robots swapping to their antipodes, {a.duration:.0f} s simulated, one core each:")
+    # each run against its neighbour in time
+    paired = sorted(o["rtf"] / p["rtf"] for o, p in zip(ours_runs, peer_runs, strict=True))
+    print(f"{a.robots} robots swapping to their antipodes, {a.duration:.0f} s simulated, one core each, "
+          f"median of {a.repeat} alternated runs (mechalab {ours['rtfs']}, IR-SIM {peer['rtfs']}):")
     print(f"  mechalab lab sim (1 ms plant, firmware, link, VFO + APF): {ours['rtf']:.1f}x real time, "
           f"{ours['collisions']} collisions, {ours['converged']}/{a.robots} at their goals "
           f"(closest pair {ours['min_distance_m']:.3f} m)")
     print(f"  IR-SIM RVO (0.1 s step):                                  {peer['rtf']:.1f}x real time, "
           f"{peer['collisions']} collision steps, {peer['converged']}/{a.robots} at their goals")
-    print(f"  ratio mechalab / IR-SIM: {ratio:.2f}")
+    print(f"  ratio mechalab / IR-SIM: {ratio:.2f} (of the medians); run by run "
+          f"{', '.join(f'{x:.2f}' for x in paired)}")
     out = {"bench": "fleet_peers", "robots": a.robots, "duration_s": a.duration, "mechalab_rtf": round(ours["rtf"], 2),
            "irsim_rtf": _num(peer["rtf"], 2), "ratio": _num(ratio, 3), "collisions": ours["collisions"],
-           "converged": ours["converged"], "irsim_collisions": peer["collisions"], "irsim_converged": peer["converged"]}
+           "converged": ours["converged"], "irsim_collisions": peer["collisions"], "irsim_converged": peer["converged"],
+           "ratio_paired_median": _num(paired[len(paired) // 2], 3), "repeat": a.repeat,
+           "mechalab_rtfs": ours["rtfs"], "irsim_rtfs": [_num(x, 2) for x in peer["rtfs"]]}
     if a.large:
-        big = mechalab(a.large, a.duration)
-        print(f"  mechalab, {a.large} robots: {big['rtf']:.1f}x real time, {big['collisions']} collisions, "
+        big = _median_run([mechalab(a.large, a.large_duration) for _ in range(a.repeat)])
+        print(f"  mechalab, {a.large} robots, {a.large_duration:.0f} s: {big['rtf']:.1f}x real time {big['rtfs']}, "
+              f"{big['collisions']} collisions, "
               f"{big['converged']}/{a.large} at their goals")
-        out.update({f"mechalab_rtf_{a.large}": round(big["rtf"], 2), f"collisions_{a.large}": big["collisions"],
+        out.update({f"mechalab_rtf_{a.large}": round(big["rtf"], 2), f"mechalab_rtfs_{a.large}": big["rtfs"],
+                    f"duration_s_{a.large}": a.large_duration,
+                    f"collisions_{a.large}": big["collisions"],
                     f"converged_{a.large}": big["converged"]})
     print(json.dumps(out))
 
