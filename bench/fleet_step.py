@@ -25,7 +25,8 @@ from protocol.scenario import parse_scenario
 from services.robot_agent import dynamics, estimator, firmware, motor, sensors, vfo
 from services.robot_agent.sim import FleetSim
 
-KERNELS = [(dynamics, "rhs"), (dynamics, "rk4_step"), (motor, "driver_current"), (motor, "brake_current"),
+KERNELS = [(dynamics, "rates"), (dynamics, "rhs"), (dynamics, "rk4_step"), (motor, "driver_current"),
+           (motor, "brake_current"),
            (motor, "battery_voltage"), (firmware, "board_substeps"), (firmware, "rk4_step"),
            (firmware, "driver_current"), (firmware, "brake_current"), (firmware, "battery_voltage"),
            (sensors, "_ir_kernel"), (vfo, "vfo_kernel"), (vfo, "derivs"), (vfo, "_wrap"),

@@ -24,7 +24,7 @@ from numba import njit
 
 from services.robot_agent.params import RobotParams
 
-__all__ = ["NX", "WheelDynamics", "pack", "rhs", "rk4_step", "unicycle_step"]
+__all__ = ["NX", "WheelDynamics", "pack", "rates", "rhs", "rk4_step", "unicycle_step"]
 
 NX = 7
 X, Y, TH, PHL, PHR, WL, WR = range(NX)
@@ -52,18 +52,13 @@ def pack(p: RobotParams) -> np.ndarray:
 
 
 @njit(cache=True)
-def rhs(x: np.ndarray, tau_l: float, tau_r: float, P: np.ndarray, out: np.ndarray) -> None:
-    """ẋ of one robot (7 states) under wheel torques ``tau_l``, ``tau_r``; written into ``out``."""
+def rates(th: float, wl: float, wr: float, tau_l: float, tau_r: float, P: np.ndarray
+          ) -> tuple[float, float, float, float, float, float, float]:
+    """ẋ of one robot as a tuple: it depends on θ and the wheel speeds only (scalars, so that the
+    RK4 stages stay in registers)."""
     r, b = P[P_R], P[P_B]
-    wl, wr = x[WL], x[WR]
     v = r * (wl + wr) * 0.5
     w = r * (wr - wl) / (2.0 * b)
-    th = x[TH]
-    out[X] = v * np.cos(th)
-    out[Y] = v * np.sin(th)
-    out[TH] = w
-    out[PHL] = wl
-    out[PHR] = wr
     # C̄ω = Tᵀ [−m_c d θ̇², m_c d v θ̇]
     mcd = P[P_MCD]
     cf = -mcd * w * w
@@ -74,26 +69,32 @@ def rhs(x: np.ndarray, tau_l: float, tau_r: float, P: np.ndarray, out: np.ndarra
     f_r = P[P_VISC] * wr + P[P_COUL] * np.tanh(wr / P[P_COULW])
     a_l = tau_l - c_l - f_l
     a_r = tau_r - c_r - f_r
-    out[WL] = P[P_MI00] * a_l + P[P_MI01] * a_r
-    out[WR] = P[P_MI10] * a_l + P[P_MI11] * a_r
+    return (v * np.cos(th), v * np.sin(th), w, wl, wr, P[P_MI00] * a_l + P[P_MI01] * a_r,
+            P[P_MI10] * a_l + P[P_MI11] * a_r)
 
 
 @njit(cache=True)
-def rk4_step(x: np.ndarray, tau_l: float, tau_r: float, dt: float, P: np.ndarray, work: np.ndarray) -> None:
-    """One RK4 step of one robot in place, torques held over ``dt``; ``work`` is (5, 7) scratch."""
-    k1, k2, k3, k4, xs = work[0], work[1], work[2], work[3], work[4]
-    rhs(x, tau_l, tau_r, P, k1)
+def rhs(x: np.ndarray, tau_l: float, tau_r: float, P: np.ndarray, out: np.ndarray) -> None:
+    """ẋ of one robot (7 states) under wheel torques ``tau_l``, ``tau_r``; written into ``out``."""
+    k = rates(x[TH], x[WL], x[WR], tau_l, tau_r, P)
     for j in range(NX):
-        xs[j] = x[j] + 0.5 * dt * k1[j]
-    rhs(xs, tau_l, tau_r, P, k2)
+        out[j] = k[j]
+
+
+@njit(cache=True)
+def rk4_step(x: np.ndarray, tau_l: float, tau_r: float, dt: float, P: np.ndarray) -> None:
+    """One RK4 step of one robot in place, torques held over ``dt``.  The stages need only θ and
+    the wheel speeds (the right-hand side depends on nothing else); the arithmetic is the textbook
+    step's, term for term."""
+    th, wl, wr = x[TH], x[WL], x[WR]
+    k1 = rates(th, wl, wr, tau_l, tau_r, P)
+    h = 0.5 * dt
+    k2 = rates(th + h * k1[TH], wl + h * k1[WL], wr + h * k1[WR], tau_l, tau_r, P)
+    k3 = rates(th + h * k2[TH], wl + h * k2[WL], wr + h * k2[WR], tau_l, tau_r, P)
+    k4 = rates(th + dt * k3[TH], wl + dt * k3[WL], wr + dt * k3[WR], tau_l, tau_r, P)
+    c = dt / 6.0
     for j in range(NX):
-        xs[j] = x[j] + 0.5 * dt * k2[j]
-    rhs(xs, tau_l, tau_r, P, k3)
-    for j in range(NX):
-        xs[j] = x[j] + dt * k3[j]
-    rhs(xs, tau_l, tau_r, P, k4)
-    for j in range(NX):
-        x[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        x[j] += c * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
 
 @njit(cache=True)
@@ -142,9 +143,8 @@ class WheelDynamics:
     def rk4(self, x: np.ndarray, tau: np.ndarray, dt: float) -> np.ndarray:
         x = np.array(np.atleast_2d(x), dtype=float)
         tau = np.atleast_2d(tau)
-        work = np.empty((5, NX))
         for i in range(x.shape[0]):
-            rk4_step(x[i], tau[i, 0], tau[i, 1], dt, self.P, work)
+            rk4_step(x[i], tau[i, 0], tau[i, 1], dt, self.P)
         return x
 
     def kinetic_energy(self, x: np.ndarray) -> np.ndarray:

@@ -195,7 +195,8 @@ class PoseEstimator:
         odometry at a camera frame's capture instant is taken from the right sample."""
         p = self.p
         idx = np.asarray(idx, dtype=np.int64)
-        t = np.ascontiguousarray(np.broadcast_to(np.asarray(t, float), idx.shape))
+        t = np.full(idx.shape, float(t)) if np.ndim(t) == 0 else np.ascontiguousarray(np.broadcast_to(t, idx.shape),
+                                                                                       dtype=float)
         _odometry(idx, t, np.asarray(enc, dtype=np.int64),
                   np.asarray(gyro, dtype=float), np.asarray(speed, dtype=float), self.odo, self.last_enc,
                   self.have_enc, self.t_odo, self.hist, self.k, self.vel, p.wheel_radius, p.half_track,

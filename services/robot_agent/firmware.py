@@ -30,7 +30,7 @@ from enum import IntEnum, IntFlag
 import numpy as np
 from numba import njit
 
-from services.robot_agent.dynamics import NX, P_B, P_IEL, P_KT, P_R, PHL, WL, WR, pack, rk4_step, unicycle_step
+from services.robot_agent.dynamics import P_B, P_IEL, P_KT, P_R, PHL, WL, WR, pack, rk4_step, unicycle_step
 from services.robot_agent.motor import battery_voltage, brake_current, driver_current
 from services.robot_agent.params import RobotParams
 
@@ -75,7 +75,6 @@ def board_substeps(
     kp, ki, wd, cpr, tmax, ir_stop = F[0], F[1], F[2], F[3], F[4], F[5]
     n = x.shape[0]
     w = hist.shape[0] - 1
-    work = np.empty((5, NX))
     t = t0
     two_pi = 2.0 * np.pi
     for _ in range(n_sub):
@@ -153,7 +152,7 @@ def board_substeps(
             tau_out[i, 1] = tau_r
             status[i] = st
             effort[i] += (tau_l * tau_l + tau_r * tau_r) * dt
-            rk4_step(x[i], tau_l, tau_r, dt, Pi, work)
+            rk4_step(x[i], tau_l, tau_r, dt, Pi)
             used_mah[i] += cur_total * dt / 3.6
             v_bat[i] = battery_voltage(used_mah[i], cur_total, Pi)
             gyro_acc[i] += (x[i, WR] - x[i, WL]) * Pi[P_R] / (2.0 * Pi[P_B])
@@ -163,8 +162,8 @@ def board_substeps(
 
 def _as(v: np.ndarray | float, dtype: type, shape: tuple[int, ...]) -> np.ndarray:
     """``v`` as a contiguous array of ``shape`` (a scalar or a broadcastable array is spread)."""
-    if isinstance(v, np.ndarray) and v.shape == shape and v.dtype == dtype and v.flags.c_contiguous:
-        return v
+    if isinstance(v, np.ndarray) and v.shape == shape:
+        return np.ascontiguousarray(v, dtype=dtype)
     return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=dtype), shape))
 
 

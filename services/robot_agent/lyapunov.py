@@ -61,9 +61,8 @@ def lyapunov(q: np.ndarray, q_ref: np.ndarray, r: np.ndarray, R: np.ndarray, obs
     v_a = np.zeros((T, N))
     if N > 1:
         d = robot_distances(q) if d is None else d  # (T, N, N)
-        pair = potential(d, r[None, :, None], R[None, :, None])
-        pair[:, np.arange(N), np.arange(N)] = 0.0
-        v_a += pair.sum(axis=2)
+        _pair_potentials(d, np.ascontiguousarray(np.broadcast_to(r, (N,)), dtype=float),
+                         np.ascontiguousarray(np.broadcast_to(R, (N,)), dtype=float), v_a)
     obstacles = np.asarray(obstacles, float).reshape(-1, 3)
     if len(obstacles):
         dob = np.linalg.norm(q[:, :, None, :] - obstacles[None, None, :, :2], axis=3)  # (T, N, M)
@@ -81,6 +80,25 @@ def _distances(q: np.ndarray, out: np.ndarray) -> None:
             for j in range(i + 1, q.shape[1]):
                 dx, dy = q[t, i, 0] - q[t, j, 0], q[t, i, 1] - q[t, j, 1]
                 out[t, i, j] = out[t, j, i] = np.sqrt(dx * dx + dy * dy)
+
+
+@njit(cache=True)
+def _pair_potentials(d: np.ndarray, r: np.ndarray, R: np.ndarray, out: np.ndarray) -> None:
+    """out[t, i] += Σ_{j≠i} V_a(d[t, i, j]) with robot i's radii (``apf.potential``, pair by pair:
+    +inf at or inside r, 0 from R on)."""
+    for t in range(d.shape[0]):
+        for i in range(d.shape[1]):
+            acc = 0.0
+            for j in range(d.shape[2]):
+                l = d[t, i, j]
+                if j == i or not l < R[i]:
+                    continue
+                if l <= r[i]:
+                    acc = np.inf
+                    continue
+                e = np.exp((l - r[i]) / (l - R[i]))
+                acc += e / (1.0 - e)
+            out[t, i] += acc
 
 
 def robot_distances(q: np.ndarray) -> np.ndarray:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from protocol.scenario import ROBOT_RADIUS
 from services.robot_agent.lyapunov import (
@@ -103,14 +104,40 @@ def pair_distances(rec: FleetRecord) -> tuple[np.ndarray, np.ndarray]:
     T, N = q.shape[:2]
     near = np.full((T, N), np.inf)
     if N > 1:
-        d = rec.distances().copy()
-        d[:, np.arange(N), np.arange(N)] = np.inf
-        near = d.min(axis=2)
+        near = _nearest(rec.distances())
     clear = np.full((T, N), np.inf)
     if len(rec.obstacles):
         dob = np.linalg.norm(q[:, :, None, :] - rec.obstacles[None, None, :, :2], axis=3)
         clear = (dob - rec.obstacles[None, None, :, 2] - ROBOT_RADIUS).min(axis=2)
     return near, clear
+
+
+@njit(cache=True)
+def _nearest(d: np.ndarray) -> np.ndarray:
+    """(T, N) the least of d[t, i, j] over j ≠ i."""
+    out = np.full(d.shape[:2], np.inf)
+    for t in range(d.shape[0]):
+        for i in range(d.shape[1]):
+            for j in range(d.shape[2]):
+                if j != i and d[t, i, j] < out[t, i]:
+                    out[t, i] = d[t, i, j]
+    return out
+
+
+@njit(cache=True)
+def _contacts_begun(d: np.ndarray, touch: float) -> int:
+    """Pairs coming into contact (closer than ``touch``) over the samples: one per contact, however
+    many samples it lasts (touching at the first sample counts)."""
+    n = 0
+    for i in range(d.shape[1]):
+        for j in range(i + 1, d.shape[2]):
+            before = False
+            for t in range(d.shape[0]):
+                now = d[t, i, j] < touch
+                if now and not before:
+                    n += 1
+                before = now
+    return n
 
 
 def _finite(x: float) -> float | None:
@@ -169,10 +196,7 @@ def evaluate(rec: FleetRecord, settle: float = 10.0) -> dict[str, Any]:
         }
     collisions = 0
     if rec.n > 1:  # contacts begun (a pair touching for several samples counts once)
-        d = rec.distances()
-        iu = np.triu_indices(rec.n, 1)
-        touch = d[:, iu[0], iu[1]] < COLLISION
-        collisions = int(np.sum(touch[0]) + np.sum(touch[1:] & ~touch[:-1]))
+        collisions = _contacts_begun(rec.distances(), COLLISION)
     finals = [r["final_position_error_m"] for r in robots.values()]
     return {
         "scenario": rec.name,

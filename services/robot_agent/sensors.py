@@ -7,6 +7,8 @@ arena wall along the ray, or the sensor's range when nothing is within it.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numba import njit
 
@@ -88,5 +90,13 @@ def ir_ranges(
     out = np.empty((n, len(p.ir_angles)))
     own = np.full(n, -1, dtype=np.int64) if self_index is None else np.asarray(self_index, dtype=np.int64)
     _ir_kernel(np.ascontiguousarray(poses, float), np.ascontiguousarray(circles, float).reshape(-1, 3), own,
-               np.asarray(p.ir_angles, float), np.asarray(arena, float), p.body_radius, p.ir_range, out)
+               _angles(p.ir_angles), np.array(arena, float), p.body_radius, p.ir_range, out)
     return out
+
+
+@lru_cache(maxsize=8)
+def _angles(angles: tuple[float, ...]) -> np.ndarray:
+    """The sensors' directions as an array, made once per parameter set (read-only)."""
+    a = np.asarray(angles, float)
+    a.flags.writeable = False
+    return a

@@ -48,3 +48,29 @@ def test_v_l_adds_the_avoidance_terms_and_is_infinite_inside_a_collision_radius(
     assert np.isinf(va).all()
     assert epsilon_needed(np.arange(3.0), np.array([1.0, np.inf, 0.5]), 1.0) == np.inf
     assert ultimate_radius(0.01, 0.5) == pytest.approx(np.sqrt(2) * 0.02)
+
+
+def test_the_compiled_pair_figures_match_numpy_on_a_crowded_run() -> None:
+    """V_al's pair sum, the least distances and the contacts begun (compiled, pair by pair) against
+    the plain NumPy expressions over all (T, N, N) pairs — on positions that touch and come apart."""
+    from services.robot_agent.lyapunov import robot_distances
+    from services.robot_agent.record import COLLISION, _contacts_begun, _nearest
+
+    rng = np.random.default_rng(3)
+    T, N = 60, 9
+    q = np.cumsum(rng.normal(0, 0.03, (T, N, 2)), axis=0) + rng.uniform(-0.4, 0.4, (1, N, 2))
+    r, R = np.full(N, 0.12), np.full(N, 0.35)
+    d = np.linalg.norm(q[:, :, None] - q[:, None], axis=3)
+    assert np.allclose(robot_distances(q), d, rtol=0, atol=1e-15)
+    pair = potential(d, r[None, :, None], R[None, :, None])
+    pair[:, np.arange(N), np.arange(N)] = 0.0
+    _, v_a = lyapunov(q, q, r, R, np.zeros((0, 3)), r, R, 0.086, np.ones(N, bool))
+    assert np.array_equal(np.isinf(v_a), np.isinf(pair.sum(axis=2))) and np.isinf(v_a).any()
+    fin = np.isfinite(v_a)
+    assert np.allclose(v_a[fin], pair.sum(axis=2)[fin], rtol=1e-12, atol=0) and (v_a[fin] > 0).any()
+    off = d + np.where(np.eye(N, dtype=bool), np.inf, 0.0)
+    assert np.array_equal(_nearest(d), off.min(axis=2))
+    iu = np.triu_indices(N, 1)
+    touch = d[:, iu[0], iu[1]] < COLLISION
+    begun = int(np.sum(touch[0]) + np.sum(touch[1:] & ~touch[:-1]))
+    assert _contacts_begun(d, COLLISION) == begun and begun > 1

@@ -158,3 +158,37 @@ def test_battery_drains_with_use() -> None:
         pl.fw.command(0, k + 1, Mode.VELOCITY, w, -w, pl.t)
         pl.step()
     assert pl.used_mah[0] > 0 and pl.v_bat[0] < v0
+
+
+def _ray_reference(poses: np.ndarray, circles: np.ndarray, own: np.ndarray) -> np.ndarray:
+    """IR readings by brute force: every ray against every circle but its own (no walls in reach)."""
+    p = MTV3
+    out = np.full((len(poses), len(p.ir_angles)), p.ir_range)
+    for n, (x, y, th) in enumerate(poses):
+        for k, a in enumerate(p.ir_angles):
+            u = np.array([np.cos(th + a), np.sin(th + a)])
+            o = np.array([x, y]) + p.body_radius * u
+            for m, (cx, cy, rho) in enumerate(circles):
+                if m == own[n]:
+                    continue
+                d = o - (cx, cy)
+                b, c = u @ d, d @ d - rho**2
+                if c <= 0:
+                    out[n, k] = 0.0
+                elif b * b >= c and -b - np.sqrt(b * b - c) >= 0:
+                    out[n, k] = min(out[n, k], -b - np.sqrt(b * b - c))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_ir_rays_in_a_crowd_match_a_brute_force_reference(seed: int) -> None:
+    """The kernel tests only the bodies in reach of a robot: what it skips must never be seen."""
+    rng = np.random.default_rng(seed)
+    n = 24
+    poses = np.column_stack([rng.uniform(-0.8, 0.8, (n, 2)), rng.uniform(-np.pi, np.pi, n)])
+    obstacles = np.column_stack([rng.uniform(-0.8, 0.8, (4, 2)), rng.uniform(0.02, 0.3, 4)])
+    circles = np.vstack([np.column_stack([poses[:, :2], np.full(n, MTV3.body_radius)]), obstacles])
+    got = ir_ranges(poses, circles, ARENA, MTV3, np.arange(n))
+    assert np.allclose(got, _ray_reference(poses, circles, np.arange(n)), rtol=0, atol=1e-12)
+    assert (got < MTV3.ir_range).any()  # the crowd is dense enough that some rays see something
