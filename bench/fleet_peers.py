@@ -143,7 +143,6 @@ def _median_run(runs: list[dict[str, float | int]]) -> dict[str, float | int]:
 
 def main() -> None:
     if len(sys.argv) == 4 and sys.argv[1] == "--one":  # one side's run, in its own process (see mechalab)
-        sys.path.insert(0, str(ROOT))
         n, duration = int(sys.argv[2]), float(sys.argv[3])
         mechalab_here(n, 1.0)
         print(json.dumps(mechalab_here(n, duration)))

@@ -14,6 +14,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import threading
 import time
 from collections import deque
@@ -56,6 +57,43 @@ def _describe_status(code: int | None) -> str:
         except ValueError:
             return f"killed by signal {-code}"
     return f"exit status {code}"
+
+
+KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm"}  # service -> package with a ``warm`` module
+
+
+def kernel_stamp(pkg: str, services: Path | None = None) -> str:
+    """What numba's cache of ``services.<pkg>`` depends on: its sources (path, mtime, size — numba
+    invalidates an entry by its file's stamp), numba's and Python's versions."""
+    import hashlib
+    from importlib.metadata import version
+
+    root = (services or Path(__file__).resolve().parents[1]) / pkg
+    h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
+    for f in sorted(root.rglob("*.py")):
+        st = f.stat()
+        h.update(f"{f.relative_to(root)} {st.st_mtime_ns} {st.st_size}\n".encode())
+    return h.hexdigest()
+
+
+def _stamp_path(pkg: str) -> Path:
+    return Path(__file__).resolve().parents[1] / pkg / "__pycache__" / "kernels.stamp"
+
+
+def _read_stamp(pkg: str) -> str | None:
+    try:
+        return _stamp_path(pkg).read_text()
+    except OSError:
+        return None
+
+
+def _write_stamp(pkg: str, stamp: str) -> None:
+    try:
+        path = _stamp_path(pkg)
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(stamp)
+    except OSError:  # a read-only install: warmed again next time, nothing lost
+        pass
 
 
 @dataclass
@@ -188,6 +226,7 @@ class Fleet:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         prepared = self._ensure_calibration(specs)
         prepared = self._ensure_swarm_kernel(specs) or prepared
+        prepared = self._ensure_kernels(specs) or prepared
         if prepared:  # the lab clock starts with the services, not before
             self._vars = self.variables()
             specs = self.specs()
@@ -291,6 +330,41 @@ class Fleet:
         took = time.monotonic() - t0
         if took > 3.0:
             self.out(f"[lab] compiled the swarm's closed loop in {took:.0f} s (once; numba caches it)")
+        return took > 3.0
+
+    def _ensure_kernels(self, specs: list[ServiceSpec]) -> bool:
+        """Compile the robots' and the pkm's numba kernels here, in one process each and at once,
+        when their cache may be cold (a fresh checkout, changed sources: see :func:`kernel_stamp`)
+        — compiled inside the services (~12 s and ~21 s of CPU on a 2-core VM, beside the rest of
+        the fleet starting) they outlasted the wait for the services to go live."""
+        names = {s.name for s in specs}
+        todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names
+                and not (svc == "robots" and self._manipulator_ids() is not None)  # a swarm: its own kernel
+                and _read_stamp(pkg) != kernel_stamp(pkg)]
+        if not todo:
+            return False
+        t0 = time.monotonic()
+        procs = [(pkg, subprocess.Popen([sys.executable, "-m", f"services.{pkg}.warm"], stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)) for _, pkg in todo]
+        failed = []
+        try:
+            for pkg, proc in procs:
+                out, _ = proc.communicate()
+                if proc.returncode != 0:
+                    failed.append(f"services.{pkg}.warm exited {proc.returncode}: {out.strip()[-500:]}")
+                else:
+                    _write_stamp(pkg, kernel_stamp(pkg))
+        finally:  # interrupted (Ctrl-C, an error): none of them outlives the launcher
+            for _, proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        if failed:
+            raise LaunchError("; ".join(failed))
+        took = time.monotonic() - t0
+        if took > 3.0:
+            self.out(f"[lab] compiled the kernels of {', '.join(s for s, _ in todo)} in {took:.0f} s "
+                     "(once; numba caches them)")
         return took > 3.0
 
     def _live_services(self) -> set[str]:

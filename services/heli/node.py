@@ -14,11 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from protocol import keys
-from protocol.errors import ConfigError
-from protocol.messages import Ack, HeliCommand, HeliState
-from protocol.node import ServiceNode, setup_logging
-from protocol.recording import start_recording
+from protocol.messages import HeliCommand, HeliState
+from protocol.node import ServiceNode
+from protocol.rig_service import RigService, run_rig_service
 from services.heli.limits import check_reference
 from services.heli.model import DT, HeliPlant
 from services.heli.rig import HeliRig
@@ -42,24 +40,18 @@ def rerun_blueprint() -> Any:
 RERUN_EVERY = 5  # ticks per Rerun sample (10 Hz, as the robots'): Rerun's cost is the camera's on 2 cores
 
 
-class HeliService:
+class HeliService(RigService[HeliCommand, HeliState]):
+    """The heli rig on the bus (the skeleton: ``protocol/rig_service.py``)."""
+
     def __init__(self, node: ServiceNode, rig: HeliRig | None = None) -> None:
-        self.node = node
+        super().__init__(node, "heli", HeliCommand, HeliState, TICK_HZ, round(1.0 / (TICK_HZ * DT)), RERUN_EVERY,
+                         rerun_blueprint())
         self.rig = rig or HeliRig(HeliPlant())
         if rig is None:  # the rig rests on its stops, motors off, until an experiment asks for it
             self.rig.running = False
-        fleet = node.fleet
-        self.cmds = node.subscriber(keys.rig_cmd(fleet, "heli"), HeliCommand, mode="queue", order="dedupe",
-                                    name="cmd")
-        self.ack = node.publisher(keys.rig_ack(fleet, "heli"), Ack)
-        self.state = node.publisher(keys.rig_state(fleet, "heli"), HeliState, express=False)
-        self.rec = start_recording("heli", blueprint=rerun_blueprint())
-        self.executed = 0
-        self.ticks = 0
-        self.logged_rest = False  # the resting state is in the recording already
         node.add_stats_hook(lambda: {"cmd.executed": self.executed, "ctrl.singular": self.rig.ctrl.singular})
 
-    def command(self, c: HeliCommand) -> tuple[bool, str]:
+    def execute(self, c: HeliCommand) -> tuple[bool, str]:
         rig = self.rig
         if c.action == "reference":
             assert c.reference is not None
@@ -83,32 +75,24 @@ class HeliService:
             self.rig.running = False
         return True, ""
 
-    def tick(self, periods: int = 1) -> HeliState:
-        """Commands, then ``periods`` ticks of the rig (more than one when the loop skipped slots:
-        the rig keeps lab time, as a real one does), then its state."""
-        for env in self.cmds.drain():
-            ok, why = self.command(env.body)
-            self.executed += 1
-            self.ack.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=self._mode(), reason=why))
-        rig = self.rig
-        rig.step(periods * round(1.0 / (TICK_HZ * rig.dt)))
-        enc = rig.plant.encoders()
-        st = HeliState(t=rig.plant.t, mode=self._mode(), adapt=rig.adapt, angles=[float(a) for a in enc],
-                       rates=[float(r) for r in rig.rates.dq], voltages=[float(v) for v in rig.volts],
-                       reference=[float(y) for y in rig.model.output], error=[float(e) for e in rig.errors],
-                       params=[float(p) for p in rig.ctrl.p])
-        self.state.put(st)
-        self.ticks += 1
-        resting = rig._resting()
-        if self.rec is not None and self.ticks % RERUN_EVERY == 0 and not (resting and self.logged_rest):
-            self._log(st)
-            self.logged_rest = resting
-        return st
-
-    def _mode(self) -> str:
+    def mode(self) -> str:
         return "running" if self.rig.running else "stopped"
 
-    def _log(self, st: HeliState) -> None:
+    def step(self, n: int) -> None:
+        self.rig.step(n)
+
+    def snapshot(self) -> HeliState:
+        rig = self.rig
+        enc = rig.plant.encoders()
+        return HeliState(t=rig.plant.t, mode=self.mode(), adapt=rig.adapt, angles=[float(a) for a in enc],
+                         rates=[float(r) for r in rig.rates.dq], voltages=[float(v) for v in rig.volts],
+                         reference=[float(y) for y in rig.model.output], error=[float(e) for e in rig.errors],
+                         params=[float(p) for p in rig.ctrl.p])
+
+    def resting(self) -> bool:
+        return self.rig._resting()
+
+    def log(self, st: HeliState) -> None:
         import rerun as rr
 
         from protocol.rerun_log import TIMELINE
@@ -123,23 +107,7 @@ class HeliService:
         rec.log("heli/voltage", rr.Scalars(np.asarray(st.voltages)))
         rec.log("heli/params", rr.Scalars(np.asarray(st.params)))
 
-    def run(self) -> None:
-        """Ticks on lab time: a late tick steps the rig through every slot it owes (up to 0.2 s
-        at once; a stall past 2 s is written off and reported)."""
-        self.node.run_on_lab_time("tick", TICK_HZ, self.tick)
-
 
 def main(argv: list[str] | None = None) -> int:
-    setup_logging("heli")
-    try:
-        node = ServiceNode("heli", handle_signals=True, announce=False)
-    except ConfigError as exc:
-        log.error("%s", exc)
-        return 2
-    with node:  # closed on every path out, an exception's too
-        svc = HeliService(node)
-        # the line first, then live: a supervisor that sees it live and kills it finds the line in its log
-        log.info("heli up: 1 kHz rig loop in %d-period ticks at %.0f Hz", round(1 / (TICK_HZ * DT)), TICK_HZ)
-        node.announce()
-        svc.run()
-    return 0
+    return run_rig_service("heli", HeliService, f"heli up: 1 kHz rig loop in {round(1 / (TICK_HZ * DT))}-period "
+                                                f"ticks at {TICK_HZ:.0f} Hz", log)

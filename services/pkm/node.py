@@ -17,11 +17,9 @@ from typing import Any
 import cv2
 import numpy as np
 
-from protocol import keys
-from protocol.errors import ConfigError
-from protocol.messages import Ack, PkmCommand, PkmState
-from protocol.node import ServiceNode, setup_logging
-from protocol.recording import start_recording
+from protocol.messages import PkmCommand, PkmState
+from protocol.node import ServiceNode
+from protocol.rig_service import RigService, run_rig_service
 from services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, PADDLE_RADIUS, TABLE_X, TABLE_Y, TABLE_Z
 from services.pkm.estimator import ESTIMATORS
 from services.pkm.kinematics import ARM, COS_PHI, R_BASE, R_PLAT, SIN_PHI
@@ -89,44 +87,36 @@ def state_of(rig: PkmRig) -> PkmState:
                     misses=misses, guard=rig.guard, joint_hz=rig.ticks / t, visual_hz=rig.visual_ticks / t)
 
 
-class PkmService:
+class PkmService(RigService[PkmCommand, PkmState]):
+    """The pkm rig on the bus (the skeleton: ``protocol/rig_service.py``)."""
+
     def __init__(self, node: ServiceNode, rig: PkmRig | None = None) -> None:
-        self.node = node
+        super().__init__(node, "pkm", PkmCommand, PkmState, TICK_HZ, round(1.0 / (TICK_HZ * JOINT_DT)), RERUN_EVERY,
+                         rerun_blueprint())
         self.rig = rig or PkmRig(brake_when_idle=True)
-        fleet = node.fleet
-        self.cmds = node.subscriber(keys.rig_cmd(fleet, "pkm"), PkmCommand, mode="queue", order="dedupe", name="cmd")
-        self.ack = node.publisher(keys.rig_ack(fleet, "pkm"), Ack)
-        self.state = node.publisher(keys.rig_state(fleet, "pkm"), PkmState, express=False)
-        self.rec = start_recording("pkm", blueprint=rerun_blueprint())
-        self.executed = 0
         self.reported = 0
-        self.ticks = 0
-        self.logged_rest = False  # the braked state is in the recording already
         node.add_stats_hook(lambda: {"cmd.executed": self.executed, "pkm.frames": self.rig.frames,
                                      "pkm.guard": self.rig.guard, "pkm.hits": self.rig.hits})
         if self.rec is not None:
             self._log_static()
 
-    def tick(self, periods: int = 1) -> PkmState:
-        """Commands, then ``periods`` ticks of the rig (more than one when the loop skipped slots:
-        the rig keeps lab time, as a real one does), then its state."""
-        for env in self.cmds.drain():
-            try:
-                ok, why = command(self.rig, env.body)
-            except ValueError as exc:
-                ok, why = False, str(exc)[:200]
-            self.executed += 1
-            self.ack.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=self.rig.mode, reason=why))
-        self.rig.step(periods * round(1.0 / (TICK_HZ * JOINT_DT)))
+    def execute(self, c: PkmCommand) -> tuple[bool, str]:
+        return command(self.rig, c)
+
+    def mode(self) -> str:
+        return self.rig.mode
+
+    def step(self, n: int) -> None:
+        self.rig.step(n)
+
+    def snapshot(self) -> PkmState:
+        return state_of(self.rig)
+
+    def resting(self) -> bool:
+        return self.rig.braked
+
+    def after_step(self) -> None:
         self._report_hits()
-        st = state_of(self.rig)
-        self.state.put(st)
-        self.ticks += 1
-        braked = self.rig.braked
-        if self.rec is not None and self.ticks % RERUN_EVERY == 0 and not (braked and self.logged_rest):
-            self._log(st)
-            self.logged_rest = braked
-        return st
 
     def _report_hits(self) -> None:
         for r in self.rig.records[self.reported:]:
@@ -154,7 +144,7 @@ class PkmService:
         for axis in "xyz":
             rec.log(f"pkm/error/{axis}", rr.SeriesLines(names=[f"e_{axis}"]), static=True)
 
-    def _log(self, st: PkmState) -> None:
+    def log(self, st: PkmState) -> None:
         import rerun as rr
 
         from protocol.rerun_log import TIMELINE
@@ -189,25 +179,14 @@ class PkmService:
             else:
                 rec.log("pkm/camera/ball", rr.Clear(recursive=False))
 
-    def run(self) -> None:
-        """Ticks on lab time: a late tick steps the rig through every slot it owes (up to 0.2 s
-        at once; a stall past 2 s is written off and reported)."""
-        self.node.run_on_lab_time("tick", TICK_HZ, self.tick)
+
+def _make(node: ServiceNode) -> PkmService:
+    svc = PkmService(node)
+    svc.rig.step(1)  # compile (or load from numba's cache) the joint loop before the first tick
+    svc.rig.aim_launcher()  # and the launcher's flight model, solved once, before the first serve
+    return svc
 
 
 def main(argv: list[str] | None = None) -> int:
-    setup_logging("pkm")
-    try:
-        node = ServiceNode("pkm", handle_signals=True, announce=False)
-    except ConfigError as exc:
-        log.error("%s", exc)
-        return 2
-    with node:  # closed on every path out, an exception's too
-        svc = PkmService(node)
-        svc.rig.step(1)  # compile (or load from numba's cache) the joint loop before the first tick
-        svc.rig.aim_launcher()  # and the launcher's flight model, solved once, before the first serve
-        log.info("pkm up: 2 kHz joint loop and 120 Hz camera in %d-period ticks at %.0f Hz",
-                 round(1 / (TICK_HZ * JOINT_DT)), TICK_HZ)
-        node.announce()  # after the line: a supervisor that sees it live finds the line in its log
-        svc.run()
-    return 0
+    return run_rig_service("pkm", _make, f"pkm up: 2 kHz joint loop and 120 Hz camera in "
+                                         f"{round(1 / (TICK_HZ * JOINT_DT))}-period ticks at {TICK_HZ:.0f} Hz", log)

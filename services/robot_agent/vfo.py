@@ -54,7 +54,7 @@ from services.robot_agent.apf import derivs
 from services.robot_agent.params import MTV3, RobotParams
 from services.robot_agent.references import Reference
 
-__all__ = ["ControlInput", "ControlOutput", "Scene", "Task", "VFOLaw", "VFOState", "wrap"]
+__all__ = ["ControlInput", "ControlOutput", "Scene", "Task", "VFOLaw", "VFOState", "VFOTuning", "wrap"]
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
@@ -144,35 +144,32 @@ class VFOState:
         self.side[idx] = -1.0
 
 
-FREEZE_MAX = 2.5  # [s] longest freeze of a reference (then it runs until the robot leaves every APF area)
-CATCH_RATE = 0.3  # [1/s] reference-time lag -> extra reference speed
-CATCH_MAX = 0.5  # [-] extra reference speed at most, fraction of nominal
-
-
-def advance_reference_time(st: VFOState, s_nominal: float, dt: float, freezing: bool
-                           ) -> tuple[np.ndarray, np.ndarray]:
+def advance_reference_time(st: VFOState, s_nominal: float, dt: float, freezing: bool,
+                           tuning: VFOTuning | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Reference times and rates ds/dt (N,): frozen inside APF areas, catching up afterwards."""
+    tu = tuning or VFOTuning()
     rate = np.empty(st.s.shape[0])
     _advance_reference_time(st.s, st.frozen_for, st.can_freeze, st.inside, float(s_nominal), float(dt),
-                            bool(freezing), rate)
+                            bool(freezing), tu.freeze_max, tu.catch_rate, tu.catch_max, rate)
     return st.s.copy(), rate
 
 
 @njit(cache=True)
 def _advance_reference_time(s: np.ndarray, frozen_for: np.ndarray, can_freeze: np.ndarray, inside: np.ndarray,
-                            s_nominal: float, dt: float, freezing: bool, rate_out: np.ndarray) -> None:
+                            s_nominal: float, dt: float, freezing: bool, freeze_max: float, catch_rate: float,
+                            catch_max: float, rate_out: np.ndarray) -> None:
     for i in range(s.size):
         if np.isnan(s[i]):
             s[i] = s_nominal
         frozen = inside[i] and can_freeze[i] and freezing
         frozen_for[i] = frozen_for[i] + dt if frozen else 0.0
         if inside[i]:
-            can_freeze[i] = can_freeze[i] and not frozen_for[i] > FREEZE_MAX
+            can_freeze[i] = can_freeze[i] and not frozen_for[i] > freeze_max
         else:
             can_freeze[i] = True
         frozen = frozen and can_freeze[i]
         lag = max(s_nominal - s[i], 0.0)
-        rate = 0.0 if frozen else 1.0 + min(CATCH_RATE * lag, CATCH_MAX)
+        rate = 0.0 if frozen else 1.0 + min(catch_rate * lag, catch_max)
         s[i] = min(s[i] + rate * dt, s_nominal)
         rate_out[i] = min(rate, 1.0) if s[i] >= s_nominal else rate
 
@@ -185,16 +182,30 @@ def col(a: np.ndarray) -> np.ndarray:
     return a[:, None]
 
 
-H_EPS = 1e-4  # [m/s] below this |h| the direction θ_a is held
-EA_BAND = np.deg2rad(8.0)  # [rad] e_a within this of ±π/2 is perturbed (inside APF areas)
-EA_KICK = np.deg2rad(15.0)  # [rad]
-SADDLE_COS = -0.9  # repulsion this close to straight back along e: a saddle point
-SADDLE_RATIO = 0.5  # ... and at least this strong relative to |e|
-SADDLE_RELEASE_COS = 0.0  # the perturbation holds while the repulsion still opposes the goal direction
-FREEZE_ERROR = 0.05  # [m] the reference freezes inside an APF area only while the robot is this far off it
-SADDLE_HOLD = 1.5  # [s] and at least this long
-SADDLE_SIDE_TIE = 0.02  # |sin ∠(e, ΣV)| below this: the obstacle is on the line to the goal
-SADDLE_TOWARD_RATIO = 0.2  # the reference's sideways speed picks the side only above this fraction of k_p|e|
+@dataclass(frozen=True)
+class VFOTuning:
+    """The fixed rules of the VFO family (the module docstring), one frozen object per law: not
+    gains an operator sets, but what a test or a study may vary (a law built with its own)."""
+
+    h_eps: float = 1e-4  # [m/s] below this |h| the direction θ_a is held
+    ea_band: float = float(np.deg2rad(8.0))  # [rad] e_a within this of ±π/2 is perturbed (inside APF areas)
+    ea_kick: float = float(np.deg2rad(15.0))  # [rad]
+    saddle_cos: float = -0.9  # repulsion this close to straight back along e: a saddle point
+    saddle_ratio: float = 0.5  # ... and at least this strong relative to |e|
+    saddle_release_cos: float = 0.0  # the perturbation holds while the repulsion still opposes the goal direction
+    saddle_hold: float = 1.5  # [s] and at least this long
+    freeze_error: float = 0.05  # [m] the reference freezes inside an APF area only while the robot is this far off
+    saddle_side_tie: float = 0.02  # |sin ∠(e, ΣV)| below this: the obstacle is on the line to the goal
+    saddle_toward_ratio: float = 0.2  # the reference's sideways speed picks the side only above this × k_p|e|
+    freeze_max: float = 2.5  # [s] longest freeze of a reference (then it runs until the robot leaves every area)
+    catch_rate: float = 0.3  # [1/s] reference-time lag -> extra reference speed
+    catch_max: float = 0.5  # [-] extra reference speed at most, fraction of nominal
+
+    def kernel(self) -> np.ndarray:
+        """The rules of the control kernel, in its order (``vfo_kernel``'s ``tuning``)."""
+        return np.array([self.h_eps, self.ea_band, self.ea_kick, self.saddle_cos, self.saddle_ratio,
+                         self.saddle_release_cos, self.saddle_hold, self.freeze_error, self.saddle_side_tie,
+                         self.saddle_toward_ratio])
 
 
 @njit(cache=True)
@@ -219,15 +230,15 @@ def vfo_kernel(
     ``qd``..``d3qd`` the reference and its derivatives as the robot follows it (frozen: zero
     rates), ``dqd_nominal`` the reference velocity as planned (which way it is going).
     ``model`` = [body_radius, half_track, v_max, m_c d, viscous]; Tm, Tinv, M the 2x2 matrices
-    T, T⁻¹ and M̄; ``tuning`` = [H_EPS, EA_BAND, EA_KICK, SADDLE_COS, SADDLE_RATIO,
-    SADDLE_RELEASE_COS, SADDLE_HOLD, FREEZE_ERROR].  ``joint`` (N,) > 0.5: one common scale on
+    T, T⁻¹ and M̄; ``tuning`` = :meth:`VFOTuning.kernel`.  ``joint`` (N,) > 0.5: one common scale on
     (u_v, u_ω) (Joint Motion Limited), else each saturated alone.  Updates ``theta_a`` and
     ``saddle_until`` (state) and writes the outputs: ``u_raw_out`` the controls before limiting,
     ``u_out`` after; ``kick_out`` where the e_a = ±π/2 perturbation acted; ``aux_out`` (N, 4) gets
     θ_a, θ̇_a, θ̈_a (0 without dynamics), e_a (before the perturbation).
     """
     h_eps, ea_band, ea_kick, saddle_cos, saddle_ratio = tuning[0], tuning[1], tuning[2], tuning[3], tuning[4]
-    release_cos, saddle_hold, freeze_error = tuning[5], tuning[6], tuning[7]
+    release_cos, saddle_hold, freeze_error, side_tie, toward_ratio = tuning[5], tuning[6], tuning[7], tuning[8], \
+        tuning[9]
     n = pose.shape[0]
     kk = others.shape[1]
     mm = obstacles.shape[0]
@@ -290,9 +301,9 @@ def vfo_kernel(
             # for a set-point away from where the obstacle lies off the line to the goal; else right
             off = (ex * gy - ey * gx) / (ne * ng) if ne > 0.05 and ng > 1e-9 else 0.0
             toward = (-ey * dqd_nominal[i, 0] + ex * dqd_nominal[i, 1]) / ne if ne > 0.05 else 0.0
-            if abs(toward) > SADDLE_TOWARD_RATIO * kp[i] * ne:  # the reference's motion matters beside the pull
+            if abs(toward) > toward_ratio * kp[i] * ne:  # the reference's motion matters beside the pull
                 side[i] = 1.0 if toward > 0 else -1.0
-            elif abs(off) > SADDLE_SIDE_TIE:
+            elif abs(off) > side_tie:
                 side[i] = -1.0 if off > 0 else 1.0
             else:
                 side[i] = -1.0
@@ -390,8 +401,10 @@ class VFOLaw:
     """vfo (apf=False, dynamic=False), vfo_apf (apf=True), vfo_dyn (dynamic=True, APF optional)."""
 
     def __init__(self, apf: bool = False, dynamic: bool = False, model: RobotParams = MTV3,
-                 freeze: bool = True) -> None:
+                 freeze: bool = True, tuning: VFOTuning | None = None) -> None:
         self.apf = apf
+        self.tuning = tuning or VFOTuning()
+        self._tuning = self.tuning.kernel()
         self.dynamic = dynamic
         self.model = model
         self.freeze = freeze
@@ -403,12 +416,6 @@ class VFOLaw:
         self.consts = np.array([model.body_radius, model.half_track, model.v_max, model.body_mass * model.com_offset,
                                 model.viscous])
 
-    @staticmethod
-    def tuning() -> np.ndarray:
-        """The module's tuning constants, in the kernel's order (read at every step: tests may vary them)."""
-        return np.array([H_EPS, EA_BAND, EA_KICK, SADDLE_COS, SADDLE_RATIO, SADDLE_RELEASE_COS, SADDLE_HOLD,
-                         FREEZE_ERROR])
-
     def torques_rest(self, eta: np.ndarray) -> np.ndarray:
         """C̄(ω) T⁻¹ η + D T⁻¹ η: the part of the linearizing torque that does not depend on v."""
         m = self.model
@@ -419,7 +426,7 @@ class VFOLaw:
              st: VFOState) -> ControlOutput:
         """Controls of N robots; updates ``st`` (their state) in place."""
         n = inp.pose.shape[0]
-        s_ref, rate = advance_reference_time(st, inp.t - task.t0, dt, self.freeze and self.apf)
+        s_ref, rate = advance_reference_time(st, inp.t - task.t0, dt, self.freeze and self.apf, self.tuning)
         p_d, dp_d, ddp_d, d3p_d = task.reference.evaluate(s_ref)
         q_d = p_d + task.offsets
         r1 = col(rate)
@@ -440,7 +447,7 @@ class VFOLaw:
                    f(scene.obstacles, float), f(gains["kp"]), f(gains["ka"]), f(gains["k1"]), f(gains["sigma"]),
                    f(gains["r"]), f(gains["R"]), f(gains["ro"]), f(gains["Ro"]), f(limits["v_max"]),
                    f(limits["w_max"]), f(limits.get("joint", np.ones(n))), self.apf, self.dynamic, self.consts,
-                   self.T, self.T_inv, self.M, self.tuning(), st.theta_a, st.saddle_until, st.side, wheels, u, u_raw,
+                   self.T, self.T_inv, self.M, self._tuning, st.theta_a, st.saddle_until, st.side, wheels, u, u_raw,
                    inside, saddle, acting, kick, theta_d, aux)
         self.aux = aux  # θ_a, θ̇_a, θ̈_a, e_a of the last step (tests, diagnostics)
         st.inside = acting  # what freezes the reference at the next step

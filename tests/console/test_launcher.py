@@ -216,3 +216,22 @@ def test_a_missing_calibration_is_computed_before_the_services_and_the_lab_clock
                   out=lambda s: None)
     ideal._vars = ideal.variables()
     assert not ideal._ensure_calibration(ideal.specs()) and len(calls) == 1
+
+
+def test_the_kernel_stamp_follows_the_sources_numba_caches_by(tmp_path: Path) -> None:
+    """``lab up`` compiles a service's kernels before the fleet starts only when this stamp moved:
+    a changed, added or removed source moves it, nothing else does."""
+    from services.console.launcher import kernel_stamp
+
+    pkg = tmp_path / "svc"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("x = 1\n")
+    first = kernel_stamp("svc", tmp_path)
+    assert kernel_stamp("svc", tmp_path) == first
+    (pkg / "notes.txt").write_text("not a source")
+    assert kernel_stamp("svc", tmp_path) == first
+    (pkg / "a.py").write_text("x = 22\n")  # another size
+    changed = kernel_stamp("svc", tmp_path)
+    assert changed != first
+    (pkg / "b.py").write_text("")
+    assert kernel_stamp("svc", tmp_path) != changed

@@ -13,7 +13,7 @@ from protocol.gains import GAINS
 from services.robot_agent import vfo
 from services.robot_agent.params import MTV3
 from services.robot_agent.references import make_reference
-from services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState
+from services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState, VFOTuning
 
 
 def gains(n: int = 1, **kw: float) -> dict[str, np.ndarray]:
@@ -35,12 +35,8 @@ def step(law: VFOLaw, t: float, pose: np.ndarray, vel: np.ndarray, task: Task, s
     return out.u[0], law.aux[0].copy()
 
 
-@pytest.fixture(autouse=True)
-def no_perturbations(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The derivative checks need the smooth law: no ±π/2 kick, no saddle rotation, no freezing."""
-    monkeypatch.setattr(vfo, "EA_BAND", 0.0)
-    monkeypatch.setattr(vfo, "SADDLE_COS", -2.0)
-    monkeypatch.setattr(vfo, "FREEZE_ERROR", 1e9)
+# the derivative checks need the smooth law: no ±π/2 kick, no saddle rotation, no freezing
+SMOOTH = VFOTuning(ea_band=0.0, saddle_cos=-2.0, freeze_error=1e9)
 
 
 @settings(max_examples=60, deadline=None)
@@ -52,7 +48,7 @@ def test_theta_a_dot_equals_the_derivative_along_the_model(x: float, y: float, t
     d/dt θ_a along q̇ = u_v [cos θ, sin θ], the reference and the neighbour's motion."""
     ref = make_reference("circle", {"radius": 0.8, "period": 20.0})
     task = Task(ref, np.zeros((1, 2)))
-    law = VFOLaw(apf=with_apf, model=FAST)
+    law = VFOLaw(apf=with_apf, model=FAST, tuning=SMOOTH)
     g = gains(kp=1.3, ka=4.0)
     nb, nb_v = np.array([x + 0.3, y + 0.1]), np.array([0.1, -0.2])
     obstacles = np.array([[x - 0.05, y - 0.35, 0.05]])
@@ -83,7 +79,7 @@ def test_theta_a_ddot_equals_the_derivative_of_theta_a_dot(x: float, y: float, t
     measured ω (what the model predicts the robot does next)."""
     ref = make_reference("lemniscate", {"a": 1.0, "b": 0.5, "period": 30.0})
     task = Task(ref, np.zeros((1, 2)))
-    law = VFOLaw(apf=with_apf, dynamic=True, model=FAST)
+    law = VFOLaw(apf=with_apf, dynamic=True, model=FAST, tuning=SMOOTH)
     g = gains(kp=1.0, ka=3.0, k1=10.0)
     scene = Scene(np.array([[[x + 0.35, y]]]), np.zeros((1, 1, 2)), np.ones((1, 1), bool),
                   np.array([[x, y - 0.4, 0.05]]) if with_apf else np.zeros((0, 3)))
@@ -115,7 +111,7 @@ def test_theta_a_ddot_equals_the_derivative_of_theta_a_dot(x: float, y: float, t
 def test_vfo_converges_from_random_poses_on_the_unicycle(x: float, y: float, th: float) -> None:
     """The kinematic law alone (exact unicycle, 100 Hz): the error on a circle goes below 1 mm."""
     ref = make_reference("circle", {"radius": 1.0, "period": 20.0})
-    law = VFOLaw()
+    law = VFOLaw(tuning=SMOOTH)
     g = gains(kp=1.0, ka=5.0)
     lim = {"v_max": np.full(1, 1.0), "w_max": np.full(1, 8.0)}
     st_ = VFOState.new(1)
