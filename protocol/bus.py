@@ -148,7 +148,15 @@ class BusSettings:
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         conf.insert_json5("transport/shared_memory/enabled", json.dumps(self.shared_memory))
         conf.insert_json5("transport/link/tx/lease", json.dumps(self.lease_ms))
+        # a droppable message waits this long for room in a full queue before it is dropped (Zenoh's
+        # default 1 ms): a consumer stalled for a few ms on a loaded 2-core machine (the recorder's
+        # Python behind the GIL) made the router drop pose frames the recorder must keep
+        conf.insert_json5("transport/link/tx/queue/congestion_control/drop/wait_before_drop",
+                          json.dumps(DROP_WAIT_US))
         return conf
+
+
+DROP_WAIT_US = 10_000  # [µs] see BusSettings.to_config: late by 10 ms is still a frame; dropped is not
 
 
 def _endpoints(value: str, what: str) -> tuple[str, ...]:
