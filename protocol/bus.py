@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import Any, Generic, Literal, TypeVar
 
 import zenoh
+import zenoh.ext as zext
 
 from protocol.clock import Clock
 from protocol.codec import Envelope, decode, encode
@@ -157,6 +158,8 @@ class BusSettings:
 
 
 DROP_WAIT_US = 10_000  # [µs] see BusSettings.to_config: late by 10 ms is still a frame; dropped is not
+# [s] a caching publisher's heartbeat: a recovering subscriber learns of a lost last message this late
+MISS_HEARTBEAT_S = 0.5
 
 
 def _endpoints(value: str, what: str) -> tuple[str, ...]:
@@ -286,19 +289,27 @@ class Publisher(Generic[M]):
         express: bool = True,
         priority: zenoh.Priority | None = None,
         block: bool = False,
+        cache: int = 0,
     ) -> None:
+        """``cache`` > 0: keep the last ``cache`` messages for subscribers that recover what the
+        transport dropped (``Subscriber(recover=True)``; Zenoh's advanced pub/sub: numbered samples,
+        heartbeats, a queryable cache)."""
         self.key = key
         self.msg_type = msg_type
         self.sender = sender
         self.clock = clock
         self._seq = _sequence(sender, key)
         self._lock = threading.Lock()
-        self._pub = session.declare_publisher(
-            key,
-            express=express,
-            priority=priority,
-            congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
-        )
+        congestion = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        if cache > 0:
+            self._pub: zenoh.Publisher | zext.AdvancedPublisher = zext.declare_advanced_publisher(
+                session, key, express=express, priority=priority, congestion_control=congestion,
+                cache=zext.CacheConfig(max_samples=cache),
+                sample_miss_detection=zext.MissDetectionConfig(heartbeat=MISS_HEARTBEAT_S),
+                publisher_detection=True)
+        else:
+            self._pub = session.declare_publisher(key, express=express, priority=priority,
+                                                  congestion_control=congestion)
 
     def put(self, msg: M, stamp: float | None = None) -> int:
         """Publish ``msg``; returns its sequence number."""
@@ -357,7 +368,12 @@ class Subscriber(Generic[M]):
         counters: Counters | None = None,
         name: str | None = None,
         on_message: Callable[[Envelope[M]], None] | None = None,
+        recover: bool = False,
     ) -> None:
+        """``recover``: ask a caching publisher (``Publisher(cache=N)``) for the messages the
+        transport dropped on the way here (a router's full queue to a stalled consumer), so a
+        subscriber that must keep every message does; what its cache no longer holds is counted
+        as ``rx.<name>.unrecovered``."""
         self.key = key
         self.msg_type = msg_type
         self.receiver = receiver
@@ -383,7 +399,19 @@ class Subscriber(Generic[M]):
         if on_message is not None:
             self._dispatcher = threading.Thread(target=self._dispatch_loop, name=f"sub-{self.name}", daemon=True)
             self._dispatcher.start()
-        self._sub = session.declare_subscriber(key, self._on_sample)
+        self._miss_listener: Any = None
+        if recover:
+            adv = zext.declare_advanced_subscriber(session, key, self._on_sample,
+                                                   recovery=zext.RecoveryConfig(heartbeat=True),
+                                                   subscriber_detection=True)
+            self._miss_listener = adv.sample_miss_listener(self._on_miss)
+            self._sub: zenoh.Subscriber[None] | zext.AdvancedSubscriber[None] = adv
+        else:
+            self._sub = session.declare_subscriber(key, self._on_sample)
+
+    def _on_miss(self, miss: zext.Miss) -> None:
+        self.counters.inc(f"rx.{self.name}.unrecovered", int(miss.nb))
+        log.warning("%s: %d message(s) from %s lost beyond the publisher's cache", self.key, miss.nb, miss.source)
 
     # Zenoh thread: no blocking, no Zenoh calls
     def _on_sample(self, sample: zenoh.Sample) -> None:

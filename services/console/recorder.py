@@ -118,7 +118,7 @@ class Recorder:
         fleet = node.fleet
         kw: dict[str, Any] = {"mode": "queue", "order": "dedupe", "maxlen": 200_000}
         self.subs = {
-            "pose_frames": node.subscriber(keys.poses(fleet), PoseFrame, name="rec_poses", **kw),
+            "pose_frames": node.subscriber(keys.poses(fleet), PoseFrame, name="rec_poses", recover=True, **kw),
             "commands": node.subscriber(keys.robot_cmd(fleet, "*"), RobotCommand, name="rec_cmds", **kw),
             "acks": node.subscriber(keys.robot_ack(fleet, "*"), Ack, name="rec_acks", **kw),
             "telemetry": node.subscriber(keys.telemetry(fleet, "*"), Telemetry, name="rec_tel", **kw),

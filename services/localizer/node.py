@@ -43,6 +43,9 @@ __all__ = ["Localizer", "main"]
 
 log = logging.getLogger("mechalab.localizer")
 FRAME_HZ = 25.0
+# [frames] the pose publisher keeps the last 10 s for the recorder to recover what the router dropped
+# on its way there (a queue full while the recorder's process stalled): the database keeps every frame
+POSE_CACHE = 250
 RERUN_EVERY = 5  # frames
 JPEG_QUALITY = 80  # recorded camera frames: 15 kB against 328 kB raw (4 robots), the LEDs still sharp
 
@@ -81,7 +84,7 @@ class Localizer:
         fleet = node.fleet
         self.truth = node.subscriber(keys.truth(fleet), GroundTruth, mode="latest_per_key", name="truth")
         self.roster = Presence(node.session, keys.alive(fleet, "robot_agent"))
-        self.pub = node.publisher(keys.poses(fleet), PoseFrame, priority=None)
+        self.pub = node.publisher(keys.poses(fleet), PoseFrame, priority=None, cache=POSE_CACHE)
         self.misses: dict[int, int] = {}
         self.processing: deque[float] = deque(maxlen=250)
         self.latency: deque[float] = deque(maxlen=250)

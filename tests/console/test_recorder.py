@@ -13,7 +13,7 @@ import pytest
 from sqlalchemy import func, select
 
 from protocol import keys
-from protocol.bus import BusSettings, Presence, Publisher, close_session, open_session
+from protocol.bus import MISS_HEARTBEAT_S, BusSettings, Presence, Publisher, close_session, open_session
 from protocol.clock import LabClock
 from protocol.messages import (
     Ack,
@@ -28,7 +28,7 @@ from protocol.messages import (
 )
 from protocol.node import ServiceNode
 from services.console import db
-from services.console.recorder import Recorder
+from services.console.recorder import FLUSH_S, Recorder
 from tests.conftest import Procs, Router
 
 pytestmark = pytest.mark.live
@@ -183,3 +183,64 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         recorder_seen.undeclare()
         node.close()
         pub_node.close()
+
+
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("cache", [0, 2000], ids=["plain", "cached"])
+def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publishers_cache(
+        procs: Procs, router: Router, tmp_path: Path, cache: int) -> None:
+    """The recorder's process stopped (SIGSTOP: a GC pause or a descheduled process, made long)
+    while the localizer publishes: the router's queue to it fills and droppable frames are dropped
+    (``plain``: the loss this guards against, shown to happen). With the localizer's cache
+    (``cached``: its pose publisher) the recorder asks for what it missed and the database holds
+    every frame."""
+    url = f"sqlite:///{tmp_path / 'lab.db'}"
+    rec = procs.python("-m", "services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="rs"),
+                       stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
+    clock = LabClock()
+    n_stalled = 1000  # frames of ~12 kB while stopped: ~12 MB, past the socket buffers and queues
+    try:
+        presence = Presence(session, keys.alive(router.fleet, "recorder"))
+        assert presence.wait_until(bool, 20.0), "recorder not live"
+        pub = Publisher(session, keys.poses(router.fleet), PoseFrame, sender="localizer.0", clock=clock, cache=cache)
+        marker = Publisher(session, keys.events(router.fleet, "test", "0"), Event, sender="test.0", clock=clock,
+                           block=True)
+        poses = [RobotPose(id=r, x=0.01 * r, y=-0.01 * r, theta=0.001 * r) for r in range(1, 255)]
+
+        def frame(k: int) -> PoseFrame:
+            return PoseFrame(frame=k, capture_time=100.0 + 0.04 * k, period=0.04, processing_time=0.004, poses=poses)
+
+        def rows(table: str) -> int:
+            return count(db.connect(url, create=False), table) if (tmp_path / "lab.db").exists() else 0
+
+        def wait_rows(table: str, n: int, timeout: float) -> int:
+            deadline = time.monotonic() + timeout
+            while (got := rows(table)) < n and time.monotonic() < deadline:
+                time.sleep(FLUSH_S)  # polling a condition at the recorder's commit period, under a deadline
+            return got
+
+        pub.put(frame(0))
+        assert wait_rows("pose_frames", 1, 10.0) == 1  # the route to the recorder is up
+        os.kill(rec.pid, signal.SIGSTOP)
+        try:
+            for k in range(1, n_stalled + 1):
+                pub.put(frame(k))
+        finally:
+            os.kill(rec.pid, signal.SIGCONT)
+        marker.put(Event(level="info", text="after the stall"))  # blocking: it gets through
+        assert wait_rows("events", 1, 30.0) >= 1  # the recorder's backlog (1000 frames to decode and write): ~6 s
+        # recovered frames come after the marker (asked for once the gap is seen): a deadline of
+        # 40 heartbeats of the publisher (MISS_HEARTBEAT_S) for them, then the count is final
+        wait_rows("pose_frames", n_stalled + 1, 40 * MISS_HEARTBEAT_S if cache else 0.0)
+    finally:
+        close_session(session, timeout=1.0)
+    os.kill(rec.pid, signal.SIGTERM)
+    out, _ = rec.communicate(timeout=20)
+    assert rec.returncode == 0, out.decode()[-2000:]
+    got = rows("pose_frames")
+    print(f"[stalled recorder, {'cached' if cache else 'plain'}] {got} of {n_stalled + 1} frames recorded")
+    if cache:
+        assert got == n_stalled + 1, f"{n_stalled + 1 - got} frames lost with the publisher's cache"
+    else:
+        assert got < n_stalled + 1, "the stall dropped nothing: the test no longer provokes the loss"
