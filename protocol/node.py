@@ -36,7 +36,7 @@ from protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, clock_from_en
 from protocol.faults import FaultSpec, faults_from_env
 from protocol.messages import Event, LoopStats, Message, ServiceStats
 from protocol.priority import apply_priority, started
-from protocol.procstats import cpu_percent, rss_mb
+from protocol.procstats import cpu_percent, release_freed_heap, rss_mb
 
 __all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
 
@@ -316,9 +316,11 @@ def freeze_heap() -> None:
     A full collection of a robot agent's heap after warm-up walks ~125 000 objects: 80 ms with the
     GIL held on a loaded 2-core VM, every board (10 ms) and control (20 ms) tick of the process
     stalled behind it; after the freeze it walks what the loops allocate since (0.0 ms measured).
-    The frozen objects are never freed — they are the service's for its lifetime anyway."""
+    The frozen objects are never freed — they are the service's for its lifetime anyway. What the
+    build freed goes back to the system (:func:`protocol.procstats.release_freed_heap`)."""
     gc.collect()
     gc.freeze()
+    release_freed_heap()
 
 
 def sync_clock(session: Any, fleet: str, clock: LabClock, timeout: float = 1.5) -> bool:

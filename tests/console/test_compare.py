@@ -24,8 +24,9 @@ def test_offline_and_live_runs_of_a_circle_agree(tmp_path: Path) -> None:
     """circle_1 for 14 s of its reference (RMS after 7 s), ideal camera, RS232: offline tracks to
     a fraction of a millimetre, live within 5 mm — what one late 20 ms control tick at the circle's
     0.25 m/s costs (measured idle: 0.03-0.2 mm; a loaded machine's late ticks raise it) — and the
-    two bodies' paths stay within 1 cm (two ticks) of each other from the settle time on; both
-    records give the whole figure set."""
+    two bodies' paths stay within 1 cm (two ticks) of each other from the settle time on; the live
+    record gives the whole figure set (an offline one does in ``test_cli``'s ``lab sim --report``:
+    drawn here too it was ~2 s of the live lane's time for nothing new)."""
     cmp = compare(load_scenario(SCENARIOS / "circle_1.yaml"), "ideal", "rs232", 14.0, tmp_path)
     s = cmp.summary()
     r = s["robots"]["1"]
@@ -35,9 +36,8 @@ def test_offline_and_live_runs_of_a_circle_agree(tmp_path: Path) -> None:
     after = live.t >= cmp.settle
     path_off = np.column_stack([np.interp(live.t[after], off.t, off.truth[:, 0, j]) for j in range(2)])
     assert np.linalg.norm(path_off - live.truth[after, 0, :2], axis=1).max() < 1e-2
-    for rec, d in ((off, tmp_path / "off"), (live, tmp_path / "live")):
-        names = {p.name for p in write_fleet_figures(rec, d)}
-        assert {f"{n}.png" for n in FIGURES} <= names
+    names = {p.name for p in write_fleet_figures(live, tmp_path / "live")}
+    assert {f"{n}.png" for n in FIGURES} <= names
     # what lab compare prints: the table and, as its last line, this JSON
     line = json.loads(json.dumps(s))
     assert line["scenario"] == "circle_1" and {"offline_rms_m", "live_rms_m", "ratio"} <= set(line["robots"]["1"])
