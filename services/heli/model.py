@@ -16,9 +16,12 @@ external gust torque on the travel axis.  Integrated with RK4 at 1 kHz simulated
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from protocol.integrate import rk4
 
 G = 9.81
 V_MAX = 24.0  # [V] amplifier limit per motor
@@ -74,7 +77,7 @@ def hover_u1(p: np.ndarray, elevation: float = 0.0, offset: float = 0.0) -> floa
     return float(-(p[0] * np.cos(elevation) + p[1] * np.sin(elevation) + offset) / p[3])
 
 
-def _acc(p: list[float], e: float, th: float, de: float, dth: float, dph: float, u1: float, u2: float
+def _acc(p: Sequence[float], e: float, th: float, de: float, dth: float, dph: float, u1: float, u2: float
          ) -> tuple[float, float, float]:
     """[ε̈, θ̈, φ̈] of the model on plain floats (the 1 kHz plant calls it four times a period:
     NumPy's per-call cost on 3-vectors was most of the rig's time)."""
@@ -104,50 +107,67 @@ def _clip(x: float, bound: float) -> float:
     return float(min(max(x, -bound), bound))
 
 
+@dataclass(frozen=True)
+class RigParams:
+    """What the rig's right-hand side reads: the model's p1..p10 (plain floats: the 1 kHz plant's
+    arithmetic is plain Python), the unmodelled dry friction on travel and the travel inertia the
+    external torques act through."""
+
+    p: tuple[float, ...]
+    coulomb_travel: float = 0.0  # [N m]
+    J_p: float = HeliPhysics.J_p
+
+    @classmethod
+    def of(cls, physics: HeliPhysics, coulomb_travel: float = 0.0) -> RigParams:
+        return cls(tuple(physics.params().tolist()), float(coulomb_travel), physics.J_p)
+
+
+def rates(t: float, x: tuple[float, ...], u: tuple[float, float, float], rp: RigParams) -> tuple[float, ...]:
+    """ẋ of the rig, ``f(t, x, u, p)`` (:mod:`protocol.integrate`): the model's accelerations plus
+    the unmodelled travel torques. ``x = (ε, θ, φ, ε̇, θ̇, φ̇)``, ``u = (u1, u2, gust)`` with the
+    motor sums in volts (after the amplifiers) and the external travel torque in N m."""
+    _e, _th, _ph, de, dth, dph = x
+    u1, u2, gust = u
+    a1, a2, a3 = _acc(rp.p, x[0], x[1], de, dth, dph, u1, u2)
+    if rp.coulomb_travel:
+        a3 -= rp.coulomb_travel * math.tanh(dph / 0.01) / rp.J_p
+    if gust:
+        a3 += gust / rp.J_p
+    return de, dth, dph, a1, a2, a3
+
+
+def stops(s: np.ndarray) -> np.ndarray:
+    """The mechanical stops after a step, in place: inelastic (the rate into a stop is lost)."""
+    if (s[0] <= ELEV_MIN and s[3] < 0) or (s[0] >= ELEV_MAX and s[3] > 0):
+        s[3] = 0.0
+    s[0] = min(max(s[0], ELEV_MIN), ELEV_MAX)
+    if abs(s[1]) >= PITCH_STOP and s[1] * s[4] > 0:
+        s[4] = 0.0
+    s[1] = _clip(s[1], PITCH_STOP)
+    return s
+
+
 @dataclass
 class HeliPlant:
-    """The rig: true parameters, state, stops, encoders, disturbances."""
+    """The rig: true parameters, state, stops, encoders, disturbances. Its physics is
+    :func:`rates`, stepped by the one integrator (:func:`protocol.integrate.rk4`); this object
+    holds what a rig has between steps (its state, the time, the gust acting on it now)."""
 
     physics: HeliPhysics = field(default_factory=HeliPhysics)
-    coulomb_travel: float = 0.0  # [N m] unmodelled dry friction on travel (0: off)
+    coulomb_travel: float = 0.0  # [N m] unmodelled dry friction on travel (0: off), fixed at construction
     gust: float = 0.0  # [N m] external torque on the travel axis, now
     state: np.ndarray = field(default_factory=lambda: np.array([ELEV_MIN, 0.0, 0.0, 0.0, 0.0, 0.0]))
     t: float = 0.0
 
     def __post_init__(self) -> None:
         self.p = self.physics.params()
-
-    def _f(self, p: list[float], s: tuple[float, ...], u1: float, u2: float) -> tuple[float, ...]:
-        """ṡ of the rig: the model's accelerations plus the unmodelled travel torques."""
-        _e, _th, _ph, de, dth, dph = s
-        a1, a2, a3 = _acc(p, s[0], s[1], de, dth, dph, u1, u2)
-        if self.coulomb_travel:
-            a3 -= self.coulomb_travel * math.tanh(dph / 0.01) / self.physics.J_p
-        if self.gust:
-            a3 += self.gust / self.physics.J_p
-        return de, dth, dph, a1, a2, a3
+        self.rig = RigParams.of(self.physics, self.coulomb_travel)
 
     def step(self, vf: float, vb: float, dt: float = DT) -> None:
         """Advance ``dt`` with motor voltages (clipped to ±24 V), RK4, then the mechanical stops."""
         vf, vb = _clip(vf, V_MAX), _clip(vb, V_MAX)
-        u1, u2 = vf + vb, vf - vb
-        p = self.p.tolist()
-        x = tuple(self.state.tolist())
-        h = 0.5 * dt
-        k1 = self._f(p, x, u1, u2)
-        k2 = self._f(p, tuple(a + h * b for a, b in zip(x, k1, strict=True)), u1, u2)
-        k3 = self._f(p, tuple(a + h * b for a, b in zip(x, k2, strict=True)), u1, u2)
-        k4 = self._f(p, tuple(a + dt * b for a, b in zip(x, k3, strict=True)), u1, u2)
-        s = np.array([a + dt / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4,
-                                                                                            strict=True)])
-        # stops: inelastic (the rate into the stop is lost)
-        if (s[0] <= ELEV_MIN and s[3] < 0) or (s[0] >= ELEV_MAX and s[3] > 0):
-            s[3] = 0.0
-        s[0] = min(max(s[0], ELEV_MIN), ELEV_MAX)
-        if abs(s[1]) >= PITCH_STOP and s[1] * s[4] > 0:
-            s[4] = 0.0
-        s[1] = _clip(s[1], PITCH_STOP)
-        self.state = s
+        x = rk4(rates, self.t, tuple(self.state.tolist()), (vf + vb, vf - vb, self.gust), self.rig, dt)
+        self.state = stops(np.array(x))
         self.t += dt
 
     def encoders(self) -> np.ndarray:
@@ -162,5 +182,5 @@ def wrong_params(p: np.ndarray, factor: float = 0.3, seed: int = 0) -> np.ndarra
     return p * (1.0 + factor * rng.choice([-1.0, 1.0], size=p.shape))
 
 
-__all__ = ["COUNTS", "DT", "ELEV_MAX", "ELEV_MIN", "PITCH_STOP", "V_MAX", "HeliPhysics", "HeliPlant",
-           "accelerations", "hover_u1", "voltages", "wrong_params"]
+__all__ = ["COUNTS", "DT", "ELEV_MAX", "ELEV_MIN", "PITCH_STOP", "V_MAX", "HeliPhysics", "HeliPlant", "RigParams",
+           "accelerations", "hover_u1", "rates", "stops", "voltages", "wrong_params"]

@@ -61,6 +61,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from protocol import integrate
+from protocol.integrate import BarrierCrossedError, StepControlled
+
 NX = 9
 X_, Y_, T1, T2, T3, V_, W1, W2, W3 = range(NX)
 
@@ -436,13 +439,15 @@ def rk4(X: np.ndarray, p: SwarmParams, dt: float) -> np.ndarray:
     return rk4_numpy(X, p, dt)
 
 
+def closed_loop_rates(t: float, X: np.ndarray, u: None, p: SwarmParams) -> np.ndarray:
+    """The closed loop as a plant of the one convention, ``f(t, x, u, p)``: autonomous (the law is
+    inside, so no input)."""
+    return closed_loop(X, p)
+
+
 def rk4_numpy(X: np.ndarray, p: SwarmParams, dt: float) -> np.ndarray:
     """One RK4 step of the closed loop, in NumPy (any law; the reference of the compiled one)."""
-    k1 = closed_loop(X, p)
-    k2 = closed_loop(X + 0.5 * dt * k1, p)
-    k3 = closed_loop(X + 0.5 * dt * k2, p)
-    k4 = closed_loop(X + dt * k3, p)
-    return X + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return integrate.rk4(closed_loop_rates, 0.0, X, None, p, dt)
 
 
 def ghost_walls(centre: np.ndarray, heading: float, front: float, side: float, back: float) -> np.ndarray:
@@ -472,59 +477,26 @@ def margins_at(X: np.ndarray, p: SwarmParams) -> np.ndarray:
     return margins(np.ascontiguousarray(X, float), packed(p))
 
 
-class LeftDomainError(FloatingPointError):
+class LeftDomainError(BarrierCrossedError):
     """No step, however small, keeps the state in D(L): the law drives the swarm across a barrier
     (a collision, a bound). ``function`` names the avoidance function that would be crossed."""
 
     def __init__(self, t: float, function: str, value: float) -> None:
-        super().__init__(f"the state leaves D(L) at t = {t:.3f} s (+ the current step): {function} → {value:.3g}")
+        FloatingPointError.__init__(self, f"the state leaves D(L) at t = {t:.3f} s (+ the current step): "
+                                          f"{function} → {value:.3g}")
         self.t, self.function, self.value = t, function, value
 
 
-@dataclass
-class Integrator:
-    """RK4 on the closed loop with step control near the barriers.
+class Integrator(StepControlled):
+    """RK4 on the closed loop with step control near the barriers (:class:`protocol.integrate.StepControlled`).
 
     The avoidance functions are barriers of D(L): in continuous time L̇ ≤ 0 keeps the state inside,
     but the seed's barriers are weighted by F_i (e.g. a follower near its ghost target has F_i ≪ 1,
     so its velocity bound |ω3| < 1 is felt only very near the bound) and a fixed step steps
-    across them. A step is accepted only if every avoidance function stays positive and none
-    shrinks below half of its value; otherwise it is halved (and grown back by 1.25 after
-    accepted steps, up to the nominal)."""
+    across them. The margins are :data:`MARGINS`; the step is :func:`rk4` (the compiled kernel
+    under ``law: gradient``)."""
 
-    p: SwarmParams
-    dt: float
-    h: float = 0.0
-    rejected: int = 0
-    steps: int = 0
-    min_h: float = math.inf
-
-    def advance(self, X: np.ndarray, span: float | None = None) -> np.ndarray:
-        """Integrate over ``span`` (default one nominal step) in as many RK4 steps as needed;
-        :class:`LeftDomainError` if the step control cannot keep the state inside D(L)."""
-        span = self.dt if span is None else span
-        h = self.h or self.dt
-        t = 0.0
-        m0 = margins_at(X, self.p)
-        while t < span - 1e-12:
-            step = min(h, span - t)
-            Xn = rk4(X, self.p, step)
-            ok = bool(np.isfinite(Xn).all())
-            if ok:
-                m1 = margins_at(Xn, self.p)
-                ok = bool(np.all(m1 > 0.0) and np.all(m1 >= 0.5 * m0))
-            if not ok:
-                self.rejected += 1
-                h = step * 0.5
-                if h < 1e-9:
-                    m1 = margins_at(Xn, self.p) if np.isfinite(Xn).all() else np.full(len(MARGINS), -np.inf)
-                    j = int(np.argmin(m1 / np.where(m0 > 0, m0, 1.0)))
-                    raise LeftDomainError(t, MARGINS[j], float(m1[j]))
-                continue
-            X, m0, t = Xn, m1, t + step
-            self.steps += 1
-            self.min_h = min(self.min_h, step)
-            if step == h:
-                h = min(h * 1.25, self.dt)
-        self.h = h
-        return X
+    def __init__(self, p: SwarmParams, dt: float) -> None:
+        super().__init__(step=lambda X, h: rk4(X, p, h), margins=lambda X: margins_at(X, p), names=MARGINS,
+                         dt=dt, error=LeftDomainError)
+        self.p = p

@@ -136,6 +136,19 @@ def forward_dynamics(q: np.ndarray, dq: np.ndarray, tau: np.ndarray, P: np.ndarr
     return solve3(Mj, rhs, ddq)
 
 
+def joint_rates(t: float, x: np.ndarray, u: tuple[np.ndarray, np.ndarray], P: np.ndarray) -> np.ndarray:
+    """ẋ of the joint state ``x = (θ, θ̇)`` in the one convention ``f(t, x, u, p)``
+    (:mod:`protocol.integrate`): ``u = (τ, f_ext)``, the joint torques and the external force on
+    the platform, ``P`` the packed parameters; NaN where the kinematics has no solution. The rig
+    runs the compiled :func:`rk4_step`, its private back end (checked against
+    ``protocol.integrate.rk4`` on this function)."""
+    tau, f_ext = u
+    ddq = np.empty(3)
+    if not forward_dynamics(x[:3].copy(), x[3:].copy(), np.asarray(tau, float), P, np.asarray(f_ext, float), ddq):
+        return np.full(6, np.nan)
+    return np.concatenate([x[3:], ddq])
+
+
 @njit(cache=True)
 def rk4_step(x: np.ndarray, tau: np.ndarray, P: np.ndarray, f_ext: np.ndarray, dt: float) -> bool:
     """One RK4 step of the joint state x = (θ, θ̇) in place, torques held over the step."""

@@ -24,7 +24,7 @@ from numba import njit
 
 from services.robot_agent.params import RobotParams
 
-__all__ = ["NX", "WheelDynamics", "pack", "rates", "rhs", "rk4_step", "unicycle_step"]
+__all__ = ["NX", "WheelDynamics", "pack", "plant_rates", "rates", "rhs", "rk4_step", "unicycle_step"]
 
 NX = 7
 X, Y, TH, PHL, PHR, WL, WR = range(NX)
@@ -79,6 +79,16 @@ def rhs(x: np.ndarray, tau_l: float, tau_r: float, P: np.ndarray, out: np.ndarra
     k = rates(x[TH], x[WL], x[WR], tau_l, tau_r, P)
     for j in range(NX):
         out[j] = k[j]
+
+
+def plant_rates(t: float, x: np.ndarray, u: tuple[float, float], P: np.ndarray) -> np.ndarray:
+    """ẋ of one robot in the one convention ``f(t, x, u, p)`` (:mod:`protocol.integrate`): ``x`` its
+    7 states, ``u = (τ_L, τ_R)`` [N m], ``P`` the packed parameters. The 1 kHz loops run the
+    compiled :func:`rk4_step`, its private back end (checked against ``protocol.integrate.rk4`` on
+    this function)."""
+    out = np.empty(NX)
+    rhs(np.ascontiguousarray(x, float), float(u[0]), float(u[1]), P, out)
+    return out
 
 
 @njit(cache=True)
