@@ -21,7 +21,7 @@ u2 falls back to levelling the pitch (PD) and u1 to the hover value — safe, no
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -39,54 +39,87 @@ def hurwitz_gains(poles: list[float]) -> np.ndarray:
     return c[1:][::-1].copy()
 
 
-@dataclass
+@dataclass(frozen=True)
+class ModelFollowingGains:
+    """The law's frozen tuning: the imposed error dynamics' coefficients (σ1 of the 2nd-order
+    elevation error, σ2 of the 4th-order travel error) and the reference model's last rows (k_M,
+    b_M), which the travel law differentiates through."""
+
+    sigma1: tuple[float, ...] = tuple(hurwitz_gains([2.0, 2.0]).tolist())
+    sigma2: tuple[float, ...] = tuple(hurwitz_gains([1.5, 1.5, 1.5, 1.5]).tolist())
+    km: tuple[float, ...] = (0.0,) * 8
+    bm: tuple[float, ...] = (0.0, 0.0)
+
+    @classmethod
+    def for_model(cls, A: np.ndarray, B: np.ndarray, **kw: tuple[float, ...]) -> ModelFollowingGains:
+        """The gains that follow the reference model ``ẋ_M = A x_M + B u_M``."""
+        km = tuple(np.concatenate([A[3, :4], A[7, 4:]]).tolist())
+        return cls(km=km, bm=(float(B[3, 0]), float(B[7, 1])), **kw)
+
+    @property
+    def sigma(self) -> tuple[float, ...]:
+        return (*self.sigma1, *self.sigma2)
+
+
+@dataclass(frozen=True)
+class ModelFollowingState:
+    """What the law holds between periods: the parameter estimates it uses (certainty
+    equivalence: the identifier replaces them), the estimated constant accelerations, and the
+    periods spent in the safe fallback."""
+
+    p: tuple[float, ...]
+    dist: tuple[float, ...] = (0.0, 0.0, 0.0)
+    singular: int = 0
+
+    def estimates(self, p: np.ndarray, dist: np.ndarray) -> ModelFollowingState:
+        """The same state with new estimates (the identifier's)."""
+        return replace(self, p=tuple(np.asarray(p, float).tolist()), dist=tuple(np.asarray(dist, float).tolist()))
+
+
+Ref = tuple[np.ndarray, np.ndarray]  # (x_M, u_M): the reference model's state and input
+
+
+@dataclass(frozen=True)
 class ModelFollowing:
-    """The control law; parameters ``p`` may be estimates (certainty equivalence)."""
+    """The control law (:class:`protocol.control.Controller`): ``obs`` the estimated rig state
+    ``s``, ``ref`` the reference model's ``(x_M, u_M)``, the command ``(u1, u2)``."""
 
-    p: np.ndarray
-    sigma1: np.ndarray = field(default_factory=lambda: hurwitz_gains([2.0, 2.0]))
-    sigma2: np.ndarray = field(default_factory=lambda: hurwitz_gains([1.5, 1.5, 1.5, 1.5]))
-    km: np.ndarray = field(default_factory=lambda: np.zeros(8))
-    bm: np.ndarray = field(default_factory=lambda: np.zeros(2))
-    dist: np.ndarray = field(default_factory=lambda: np.zeros(3))  # estimated constant accelerations
-    singular: int = 0  # control periods spent in the safe fallback
+    gains: ModelFollowingGains = field(default_factory=ModelFollowingGains)
 
-    def __post_init__(self) -> None:
-        self.fns = FNS
+    def init(self, p: np.ndarray, dist: np.ndarray | None = None) -> ModelFollowingState:
+        """The state from the initial parameter estimates ``p`` (p1..p10)."""
+        return ModelFollowingState(p=tuple(np.asarray(p, float).tolist()),
+                                   dist=(0.0, 0.0, 0.0) if dist is None else tuple(np.asarray(dist, float).tolist()))
 
-    def set_model(self, A: np.ndarray, B: np.ndarray) -> None:
-        self.km = np.concatenate([A[3, :4], A[7, 4:]])
-        self.bm = np.array([B[3, 0], B[7, 1]])
-
-    def errors(self, s: np.ndarray, xm: np.ndarray) -> np.ndarray:
-        """[e1, ė1, e2, ė2, ë2, e2⁽³⁾] (the last two from the model, as the law sees them)."""
-        a = self._args(s, xm, np.zeros(2))
-        return np.array([xm[0] - s[0], xm[1] - s[3], xm[4] - s[2], xm[5] - s[5],
-                         self.fns["h2"](*a), self.fns["h3"](*a)])
-
-    def _args(self, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> list[Any]:
+    def _args(self, st: ModelFollowingState, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> list[Any]:
         """The generated functions' arguments, as Python floats (their arithmetic is plain Python)."""
-        return [tuple(np.asarray(s, float).tolist()), tuple(np.asarray(xm, float).tolist()),
-                (*self.p.tolist(), *self.dist.tolist()), (*self.sigma1.tolist(), *self.sigma2.tolist()),
-                tuple(self.km.tolist()), tuple(self.bm.tolist()), tuple(np.asarray(um, float).tolist())]
+        g = self.gains
+        return [tuple(np.asarray(s, float).tolist()), tuple(np.asarray(xm, float).tolist()), (*st.p, *st.dist),
+                g.sigma, g.km, g.bm, tuple(np.asarray(um, float).tolist())]
 
-    def __call__(self, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> tuple[float, float]:
-        """(u1, u2) for the state ``s`` (estimated), model state ``xm`` and model input ``um``."""
-        a = self._args(s, xm, um)
-        f = self.fns
+    def errors(self, st: ModelFollowingState, s: np.ndarray, xm: np.ndarray) -> np.ndarray:
+        """[e1, ė1, e2, ė2, ë2, e2⁽³⁾] (the last two from the model, as the law sees them)."""
+        a = self._args(st, s, xm, np.zeros(2))
+        return np.array([xm[0] - s[0], xm[1] - s[3], xm[4] - s[2], xm[5] - s[5], FNS["h2"](*a), FNS["h3"](*a)])
+
+    def step(self, st: ModelFollowingState, obs: np.ndarray, ref: Ref, dt: float
+             ) -> tuple[ModelFollowingState, tuple[float, float]]:
+        """(u1, u2) for the state ``obs`` (estimated) and the model's ``(x_M, u_M)``; the state
+        comes back as it was unless the law fell back (its counter then moves)."""
+        xm, um = ref
+        a = self._args(st, obs, xm, um)
         th = a[0][1]
         try:
-            u1 = float(f["u1"](*a)) if abs(math.cos(th)) > COS_MIN else math.nan
+            u1 = float(FNS["u1"](*a)) if abs(math.cos(th)) > COS_MIN else math.nan
             if math.isfinite(u1) and abs(u1) >= U1_MIN:
                 e2, de2 = a[1][4] - a[0][2], a[1][5] - a[0][5]
-                h2, h3 = f["h2"](*a), f["h3"](*a)
+                h2, h3 = FNS["h2"](*a), FNS["h3"](*a)
                 sg = a[3][2:]  # σ21 .. σ24
                 v2 = -sg[3] * h3 - sg[2] * h2 - sg[1] * de2 - sg[0] * e2
-                u2 = float((v2 - f["R2"](*a)) / f["D2"](*a))
+                u2 = float((v2 - FNS["R2"](*a)) / FNS["D2"](*a))
                 if math.isfinite(u2):
-                    return u1, u2
+                    return st, (u1, u2)
         except (ArithmeticError, ValueError):  # a float overflowed or divided by zero: the fallback
             pass
-        self.singular += 1
-        hover = hover_u1(self.p, float(s[0]), float(self.dist[0]))
-        return max(hover, U1_MIN), float((-8.0 * th - 2.0 * s[4]) / self.p[7])
+        hover = hover_u1(np.asarray(st.p), float(obs[0]), st.dist[0])
+        return replace(st, singular=st.singular + 1), (max(hover, U1_MIN), float((-8.0 * th - 2.0 * obs[4]) / st.p[7]))

@@ -70,7 +70,7 @@ class HeliService(RigService[HeliCommand, HeliState]):
         elif c.action == "gust":
             rig.plant.gust = float(c.gust or 0.0)
         elif c.action == "reset":
-            p_guess = rig.ctrl.p.copy()
+            p_guess = np.array(rig.ctrl.p)
             self.rig = HeliRig(HeliPlant(), p_guess=p_guess, adapt=rig.adapt)
             self.rig.running = False
         return True, ""

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from protocol.messages import HeliReference
-from services.heli.control import ModelFollowing
+from services.heli.control import ModelFollowing, ModelFollowingGains
 from services.heli.ident import Identifier
 from services.heli.model import DT, ELEV_MAX, ELEV_MIN, PITCH_STOP, HeliPlant, voltages
 from services.heli.reference import ReferenceModel, command
@@ -57,8 +57,8 @@ class HeliRig:
         self.dt = dt
         self.model = ReferenceModel(dt=dt)
         p0 = self.plant.p.copy() if p_guess is None else np.asarray(p_guess, float)
-        self.ctrl = ModelFollowing(p0.copy())
-        self.ctrl.set_model(self.model.A, self.model.B)
+        self.law = ModelFollowing(ModelFollowingGains.for_model(self.model.A, self.model.B))
+        self.ctrl = self.law.init(p0)  # the law's state: its estimates and fallback counter
         self.rates = RateEstimator()
         self.adapt = "off"
         self.ident: Identifier | None = None
@@ -79,7 +79,7 @@ class HeliRig:
         if method not in ("off", "de", "integral", "integral_dist"):
             raise ValueError(f"adapt {method!r}")
         self.adapt = method
-        start = self.ctrl.p if p0 is None else p0
+        start = np.array(self.ctrl.p) if p0 is None else p0
         kw = {} if omega_f is None else {"omega_f": omega_f}
         self._ident_seen = -1  # the identifier's update count the controller has
         self.ident = None if method == "off" else Identifier(start, "de" if method == "de" else "integral",
@@ -121,15 +121,14 @@ class HeliRig:
             s = np.concatenate([enc, self.rates.dq])
             um = command(self.reference, self.plant.t, self.t_ref, self.ref_start)
             if self.running:
-                u1, u2 = self.ctrl(s, self.model.x, um)
+                self.ctrl, (u1, u2) = self.law.step(self.ctrl, s, (self.model.x, um), self.dt)
             else:
                 u1, u2 = 0.0, 0.0
             self.volts = voltages(u1, u2)
             if self.ident is not None and self.running:
                 self.ident.feed(enc, self.rates.dq, *self.u, contact=stop_contact(enc))
                 if self.ident.updates != self._ident_seen:  # the estimates moved (every 10th period)
-                    self.ctrl.p = self.ident.p
-                    self.ctrl.dist = self.ident.disturbance
+                    self.ctrl = self.ctrl.estimates(self.ident.p, self.ident.disturbance)
                     self._ident_seen = self.ident.updates
             self.plant.step(*self.volts, self.dt)
             self.model.step(um)

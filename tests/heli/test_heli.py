@@ -9,8 +9,9 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
+from protocol.integrate import rk4
 from protocol.messages import HeliReference
-from services.heli.control import ModelFollowing, hurwitz_gains
+from services.heli.control import ModelFollowing, ModelFollowingGains, hurwitz_gains
 from services.heli.derive import derive
 from services.heli.ident import AXES, Identifier
 from services.heli.model import ELEV_MIN, PITCH_STOP, HeliPhysics, HeliPlant, accelerations, hover_u1, wrong_params
@@ -121,28 +122,24 @@ def _ideal_closed_loop(s0: np.ndarray, xm0: np.ndarray, um: np.ndarray, T: float
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """The law on the true state (no encoders, no stops), the model exact: (t, states, model
     states, control periods the law spent in its singular fallback)."""
-    ctrl = ModelFollowing(P.copy())
     model = ReferenceModel(dt=dt)
-    ctrl.set_model(model.A, model.B)
+    law = ModelFollowing(ModelFollowingGains.for_model(model.A, model.B))
+    mf = law.init(P)
     model.x = xm0.copy()
     s = s0.copy()
     ts, ss, xs = [], [], []
+
+    def f(t: float, x: np.ndarray, u: tuple[float, float], p: np.ndarray) -> np.ndarray:  # the model as the plant
+        return np.concatenate([x[3:], accelerations(p, x, *u)])
+
     for k in range(round(T / dt)):
         ts.append(k * dt)
         ss.append(s.copy())
         xs.append(model.x.copy())
-        u1, u2 = ctrl(s, model.x, um)
-
-        def f(x: np.ndarray, u1: float = u1, u2: float = u2) -> np.ndarray:
-            return np.concatenate([x[3:], accelerations(P, x, u1, u2)])
-
-        k1 = f(s)
-        k2 = f(s + dt / 2 * k1)
-        k3 = f(s + dt / 2 * k2)
-        k4 = f(s + dt * k3)
-        s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        mf, u = law.step(mf, s, (model.x, um), dt)
+        s = rk4(f, k * dt, s, u, P, dt)
         model.step(um)
-    return np.array(ts), np.array(ss), np.array(xs), ctrl.singular
+    return np.array(ts), np.array(ss), np.array(xs), mf.singular
 
 
 @settings(max_examples=12, deadline=None)
@@ -160,10 +157,10 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
     # the imposed dynamics are the regular law's; where the elevation loop asks for |u1| < U1_MIN
     # (e.g. the model 0.375 rad below the arm) the safe fallback acts instead — its own test below
     assume(singular == 0)
-    ctrl = ModelFollowing(P.copy())
     model = ReferenceModel()
-    ctrl.set_model(model.A, model.B)
-    errs = np.array([ctrl.errors(a, b) for a, b in zip(s, xm, strict=True)])
+    law = ModelFollowing(ModelFollowingGains.for_model(model.A, model.B))
+    mf = law.init(P)
+    errs = np.array([law.errors(mf, a, b) for a, b in zip(s, xm, strict=True)])
     e1, de1, e2, _de2, h2, h3 = errs.T
     k = len(t) // 2
     # finite differences of the simulated e2 against the derived expressions
@@ -171,7 +168,7 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
     fd3 = (h2[k + 1] - h2[k - 1]) / (2 * dt)
     assert fd2 == pytest.approx(h2[k], abs=1e-4 + 1e-3 * abs(h2[k]))
     assert fd3 == pytest.approx(h3[k], abs=1e-3 + 1e-3 * abs(h3[k]))
-    s1, s2 = ctrl.sigma1, ctrl.sigma2
+    s1, s2 = law.gains.sigma1, law.gains.sigma2
     dd_e1 = (de1[k + 1] - de1[k - 1]) / (2 * dt)
     assert dd_e1 + s1[1] * de1[k] + s1[0] * e1[k] == pytest.approx(0.0, abs=1e-4 + 1e-3 * abs(dd_e1))
 
@@ -186,7 +183,7 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
 
     t_c, s_c, xm_c, singular_c = _ideal_closed_loop(s0, xm0, um, 0.02, 2 * dt)
     assume(singular_c == 0)
-    errs_c = np.array([ctrl.errors(a, b) for a, b in zip(s_c, xm_c, strict=True)])
+    errs_c = np.array([law.errors(mf, a, b) for a, b in zip(s_c, xm_c, strict=True)])
     r_fine, imposed = residual(errs, k, dt)
     r_coarse, _ = residual(errs_c, len(t_c) // 2, 2 * dt)
     assert t_c[len(t_c) // 2] == pytest.approx(t[k])
@@ -310,17 +307,37 @@ def test_state_variable_filters_make_the_de_regression_exact() -> None:
     assert old > 30 * new, (old, new)
 
 
-def test_singular_cases_fall_back_safely() -> None:
-    ctrl = ModelFollowing(P.copy())
+def test_the_law_is_a_controller_of_the_protocol_and_keeps_nothing_itself() -> None:
+    """``protocol.control.Controller``: the same state and inputs give the same command, however
+    often asked, and the law object cannot be changed (its gains are frozen)."""
+    import dataclasses
+
+    from protocol.control import Controller
+
     model = ReferenceModel()
-    ctrl.set_model(model.A, model.B)
+    law = ModelFollowing(ModelFollowingGains.for_model(model.A, model.B))
+    assert isinstance(law, Controller)
+    mf = law.init(P)
+    s, xm = np.array([0.05, 0.1, 0.2, 0.0, 0.3, -0.1]), np.r_[0.1, np.zeros(3), 0.5, np.zeros(3)]
+    first = law.step(mf, s, (xm, np.array([0.1, 0.5])), 1e-3)
+    again = law.step(mf, s, (xm, np.array([0.1, 0.5])), 1e-3)
+    assert first == again and first[0] is mf  # regular: the state comes back unchanged
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        law.gains = ModelFollowingGains()  # type: ignore[misc]
+
+
+def test_singular_cases_fall_back_safely() -> None:
+    model = ReferenceModel()
+    law = ModelFollowing(ModelFollowingGains.for_model(model.A, model.B))
+    mf0 = law.init(P)
     xm = np.zeros(8)
-    xm[0] = P[0] / ctrl.sigma1[0] + 0.01  # r1 - v1 ≈ 0: the elevation loop asks for u1 ≈ 0 (D2 ≈ 0)
-    u1, u2 = ctrl(np.array([0.0, 0.2, 0.0, 0.0, 0.1, 0.0]), xm, np.zeros(2))
+    xm[0] = P[0] / law.gains.sigma1[0] + 0.01  # r1 - v1 ≈ 0: the elevation loop asks for u1 ≈ 0 (D2 ≈ 0)
+    mf, (u1, u2) = law.step(mf0, np.array([0.0, 0.2, 0.0, 0.0, 0.1, 0.0]), (xm, np.zeros(2)), 1e-3)
     assert np.isfinite([u1, u2]).all() and u1 > 0 and u2 < 0  # hover thrust, levelling the pitch
-    u1, u2 = ctrl(np.array([0.0, np.deg2rad(89.0), 0.0, 0.0, 0.0, 0.0]), np.zeros(8), np.zeros(2))
+    mf, (u1, u2) = law.step(mf, np.array([0.0, np.deg2rad(89.0), 0.0, 0.0, 0.0, 0.0]), (np.zeros(8), np.zeros(2)),
+                            1e-3)
     assert np.isfinite([u1, u2]).all() and u2 < 0
-    assert ctrl.singular == 2
+    assert mf.singular == 2 and mf0.singular == 0  # the count is the state's: the start state is unchanged
 
 
 def test_a_stopped_rig_at_rest_skips_its_steps_exactly_and_starts_bumplessly() -> None:
