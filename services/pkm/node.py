@@ -10,6 +10,7 @@ with its detection, the visual error, the condition index and the joint torques.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from typing import Any
@@ -63,7 +64,7 @@ def command(rig: PkmRig, c: PkmCommand) -> tuple[bool, str]:
             rig.serve(int(p.get("count", 1)), float(p.get("interval", 2.2)), float(p.get("spread", 0.08)))
     elif c.action == "track":
         if "n" in p:
-            rig.ctrl.n = float(p["n"])
+            rig.ctrl = dataclasses.replace(rig.ctrl, n=float(p["n"]))
         rig.set_mode("track", target=np.asarray(c.target) if c.target is not None else None)
     elif c.action == "hit":
         rig.set_mode("hit", dp_hit=np.asarray(c.velocity) if c.velocity is not None else None)

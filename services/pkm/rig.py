@@ -413,7 +413,7 @@ class PkmRig:
 
     def _law(self, t: float, p_c: np.ndarray, p_b: np.ndarray, v_b: np.ndarray, p_star: np.ndarray,
              dp_star: np.ndarray, J: np.ndarray) -> np.ndarray:
-        cmd = self.ctrl.law(p_c, p_b, v_b, p_star, dp_star, J)
+        _, cmd = self.ctrl.step(None, (p_c, p_b, v_b, J), (p_star, dp_star), self.ctrl.T)
         self.lam, self.error = cmd.lam, cmd.error
         self.limited += int(cmd.limited)
         if self.ball.mode != "off":

@@ -34,8 +34,16 @@ class Command:
     error: np.ndarray  # e = p* − p̂_cb, camera frame
 
 
-@dataclass
+Obs = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # p_c, p̂_b, v̂_b (world), J at p_c
+Ref = tuple[np.ndarray, np.ndarray]  # p*, ṗ* (camera frame)
+
+
+@dataclass(frozen=True)
 class VisualController:
+    """The law (:class:`protocol.control.Controller`), stateless: its state is ``None``; the
+    observation ``(p_c, p̂_b, v̂_b, J)``, the reference ``(p*, ṗ*)``, the command a
+    :class:`Command`. The tuning is frozen: a new ``n`` is a new law (``dataclasses.replace``)."""
+
     T: float = 1.0 / 120.0  # [s] visual period
     n: float = 4.0  # periods for the error to vanish
     dq_max: float = 15.0  # [rad/s]
@@ -45,8 +53,16 @@ class VisualController:
     def lam0(self) -> float:
         return 1.0 / (self.n * self.T)
 
-    def law(self, p_c: np.ndarray, p_b: np.ndarray, v_b: np.ndarray, p_star: np.ndarray, dp_star: np.ndarray,
-            J: np.ndarray) -> Command:
+    def init(self, p: None = None) -> None:
+        return None
+
+    def step(self, state: None, obs: Obs, ref: Ref, dt: float) -> tuple[None, Command]:
+        p_c, p_b, v_b, J = obs
+        p_star, dp_star = ref
+        return None, self._command(p_c, p_b, v_b, p_star, dp_star, J)
+
+    def _command(self, p_c: np.ndarray, p_b: np.ndarray, v_b: np.ndarray, p_star: np.ndarray, dp_star: np.ndarray,
+                 J: np.ndarray) -> Command:
         e = np.asarray(p_star, float) - R_CW @ (p_b - p_c)
         v_ff = v_b - R_CW.T @ dp_star
         d = -R_CW.T @ e

@@ -16,7 +16,7 @@ from services.pkm.camera import Camera, detect, to_camera
 from services.pkm.estimator import BallFilter
 from services.pkm.kinematics import HOME, ik, jacobian
 from services.pkm.planner import MAS, MJS, MVS, Planner
-from services.pkm.visual import VisualController
+from services.pkm.visual import Command, VisualController
 
 T = 1.0 / 120.0
 vec = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array)
@@ -139,6 +139,14 @@ def test_ball_bounces_like_the_ittf_drop() -> None:
     assert 0.215 < top < 0.236
 
 
+def _law(ctrl: VisualController, p_c: np.ndarray, p_b: np.ndarray, v_b: np.ndarray, p_star: np.ndarray,
+         dp_star: np.ndarray, J: np.ndarray) -> Command:
+    """The law's command for one visual period (its state is ``None``: it has none)."""
+    state, cmd = ctrl.step(ctrl.init(), (p_c, p_b, v_b, J), (p_star, dp_star), ctrl.T)
+    assert state is None
+    return cmd
+
+
 def test_visual_law_gain_and_joint_velocity_limit() -> None:
     q = np.empty(3)
     ik(HOME, q)
@@ -150,17 +158,17 @@ def test_visual_law_gain_and_joint_velocity_limit() -> None:
     p_b = HOME + np.array([0.0, 0.0, -0.35])
     target = to_camera(p_b, HOME)
     # small error: full gain, v_c = v_b − λ Rᵀ e
-    cmd = ctrl.law(HOME, p_b + np.array([0.01, 0.0, 0.0]), np.array([0.3, 0, 0]), target, np.zeros(3), J)
+    cmd = _law(ctrl, HOME, p_b + np.array([0.01, 0.0, 0.0]), np.array([0.3, 0, 0]), target, np.zeros(3), J)
     assert cmd.lam == pytest.approx(ctrl.lam0) and not cmd.limited
     assert np.allclose(cmd.v, [0.3 + ctrl.lam0 * 0.01, 0, 0])
     # large error: λ lowered so that no joint exceeds its velocity limit
-    cmd = ctrl.law(HOME, p_b + np.array([0.4, 0.3, 0.0]), np.zeros(3), target, np.zeros(3), J)
+    cmd = _law(ctrl, HOME, p_b + np.array([0.4, 0.3, 0.0]), np.zeros(3), target, np.zeros(3), J)
     dq = np.linalg.solve(J, cmd.v)
     assert cmd.limited and cmd.lam < ctrl.lam0 and np.abs(dq).max() <= ctrl.margin * ctrl.dq_max + 1e-9
     # a kinematic closed loop with the full gain: the error falls as e^{−λt}
     p_c, e0 = HOME.copy(), None
     for _ in range(12):
-        c = ctrl.law(p_c, p_b, np.zeros(3), target + np.array([0.02, 0.0, 0.0]), np.zeros(3), J)
+        c = _law(ctrl, p_c, p_b, np.zeros(3), target + np.array([0.02, 0.0, 0.0]), np.zeros(3), J)
         e0 = e0 if e0 is not None else np.linalg.norm(c.error)
         p_c = p_c + c.v * T
     ratio = np.linalg.norm(c.error) / e0
