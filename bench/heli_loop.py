@@ -15,11 +15,11 @@ import json
 import statistics
 import time
 
-from protocol.messages import HeliReference
 from services.heli.model import HeliPlant, hover_u1
+from services.heli.reference import Reference
 from services.heli.rig import HeliRig
 
-SINE = HeliReference(kind="sine", elevation=0.1, travel=0.0, amplitude=[0.1, 0.6], period=12.0)
+SINE = Reference(kind="sine", elevation=0.1, travel=0.0, amplitude=(0.1, 0.6), period=12.0)
 
 
 def time_rig(adapt: str, steps: int) -> float:

@@ -585,8 +585,9 @@ def heli(
         raise fail(f"bad heli command: {exc}") from None
     if ref is not None:
         from services.heli.limits import check_reference
+        from services.heli.reference import Reference
 
-        why = check_reference(ref)
+        why = check_reference(Reference.of(ref))
         if why is not None:
             raise fail(f"heli reference: {why}")
     got, env = _rig_command(_client_settings(router, fleet), "heli rig", cmd, HeliState)

@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from protocol.messages import HeliReference
 from services.heli.model import ELEV_MAX, ELEV_MIN, PITCH_STOP, HeliPhysics, hover_u1
+from services.heli.reference import Reference
 
 __all__ = ["ELEV_MARGIN", "check_reference", "travel_acceleration_max"]
 
@@ -30,7 +30,7 @@ def travel_acceleration_max(p: np.ndarray | None = None) -> float:
     return float(abs(p[9]) * math.sin(PITCH_STOP) * hover_u1(p))
 
 
-def check_reference(ref: HeliReference) -> str | None:
+def check_reference(ref: Reference) -> str | None:
     """Why the rig cannot follow ``ref`` (None: it can)."""
     lo, hi = ELEV_MIN + ELEV_MARGIN, ELEV_MAX - ELEV_MARGIN
     rng = f"[{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°] = [{lo:.3f}, {hi:.3f}] rad"

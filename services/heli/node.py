@@ -19,6 +19,7 @@ from protocol.node import ServiceNode
 from protocol.rig_service import RigService, run_rig_service
 from services.heli.limits import check_reference
 from services.heli.model import DT, HeliPlant
+from services.heli.reference import Reference
 from services.heli.rig import HeliRig
 
 log = logging.getLogger("mechalab.heli")
@@ -55,11 +56,12 @@ class HeliService(RigService[HeliCommand, HeliState]):
         rig = self.rig
         if c.action == "reference":
             assert c.reference is not None
-            why = check_reference(c.reference)
+            ref = Reference.of(c.reference)  # the wire's reference, as the core takes it
+            why = check_reference(ref)
             if why is not None:
                 return False, why  # refused: the rig keeps its reference
             rig.start()  # a reference is an experiment: motors on
-            rig.set_reference(c.reference)
+            rig.set_reference(ref)
         elif c.action == "start":
             rig.start()
         elif c.action == "stop":

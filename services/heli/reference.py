@@ -10,11 +10,32 @@ travel error dynamics needs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Literal
 
 import numpy as np
 from scipy.linalg import expm
 
-from protocol.messages import HeliReference
+Kind = Literal["setpoint", "step", "ramp", "sine"]
+
+
+@dataclass(frozen=True)
+class Reference:
+    """What the rig is asked to follow, as the core takes it (the wire's ``HeliReference`` is
+    translated by :meth:`of` at the edge: the node and the console)."""
+
+    kind: Kind
+    elevation: float = 0.0  # [rad]
+    travel: float = 0.0  # [rad]
+    amplitude: tuple[float, float] = (0.0, 0.0)  # [rad] elevation, travel (sine)
+    period: float = 20.0  # [s] (sine)
+    rate: tuple[float, float] = (0.0, 0.0)  # [rad/s] elevation, travel (ramp)
+
+    @classmethod
+    def of(cls, m: Any) -> Reference:  # m: a wire HeliReference, read by its fields
+        """The core reference from a wire one (any object with the same fields)."""
+        return cls(kind=m.kind, elevation=float(m.elevation), travel=float(m.travel),
+                   amplitude=(float(m.amplitude[0]), float(m.amplitude[1])), period=float(m.period),
+                   rate=(float(m.rate[0]), float(m.rate[1])))
 
 
 def chain(omega: float) -> tuple[np.ndarray, np.ndarray]:
@@ -58,7 +79,7 @@ class ReferenceModel:
         return self.x[[0, 4]]
 
 
-def command(ref: HeliReference, t: float, t0: float, start: tuple[float, float]) -> np.ndarray:
+def command(ref: Reference, t: float, t0: float, start: tuple[float, float]) -> np.ndarray:
     """u_M at time ``t`` for a console reference given at ``t0`` (``start``: outputs then)."""
     tau = max(0.0, t - t0)
     if ref.kind in ("setpoint", "step"):

@@ -10,11 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from protocol.messages import HeliReference
 from services.heli.control import ModelFollowing, ModelFollowingGains
 from services.heli.ident import Identifier
 from services.heli.model import DT, ELEV_MAX, ELEV_MIN, PITCH_STOP, HeliPlant, voltages
-from services.heli.reference import ReferenceModel, command
+from services.heli.reference import Reference, ReferenceModel, command
 
 RATE_FILTER = 120.0  # [rad/s] bandwidth of the encoder rate estimator
 STOP_MARGIN = np.deg2rad(0.5)  # an encoder angle this close to a stop counts as touching it
@@ -63,7 +62,7 @@ class HeliRig:
         self.adapt = "off"
         self.ident: Identifier | None = None
         self.set_adapt(adapt, p0)
-        self.reference = HeliReference(kind="setpoint", elevation=0.0, travel=0.0)
+        self.reference = Reference(kind="setpoint")
         self.t_ref = 0.0
         self.ref_start = (0.0, 0.0)
         self.running = True
@@ -85,7 +84,7 @@ class HeliRig:
         self.ident = None if method == "off" else Identifier(start, "de" if method == "de" else "integral",
                                                              extended=method == "integral_dist", dt=self.dt, **kw)
 
-    def set_reference(self, ref: HeliReference, t: float | None = None) -> None:
+    def set_reference(self, ref: Reference, t: float | None = None) -> None:
         self.reference = ref
         self.t_ref = self.plant.t if t is None else t
         self.ref_start = (float(self.model.output[0]), float(self.model.output[1]))

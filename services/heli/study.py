@@ -17,16 +17,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.messages import HeliReference
 from services.heli.model import HeliPlant
+from services.heli.reference import Reference
 from services.heli.rig import HeliRig
 
 REFERENCES = ("step", "sine", "ramp")
 RAMP_AFTER = 8.0  # [s]
-SINE = HeliReference(kind="sine", elevation=0.1, travel=0.0, amplitude=[0.1, 0.6], period=12.0)
-STEP = HeliReference(kind="step", elevation=0.15, travel=1.0)
-HOVER = HeliReference(kind="setpoint", elevation=0.1, travel=0.0)
-RAMP = HeliReference(kind="ramp", elevation=0.1, rate=[0.0, 0.3])
+SINE = Reference(kind="sine", elevation=0.1, travel=0.0, amplitude=(0.1, 0.6), period=12.0)
+STEP = Reference(kind="step", elevation=0.15, travel=1.0)
+HOVER = Reference(kind="setpoint", elevation=0.1, travel=0.0)
+RAMP = Reference(kind="ramp", elevation=0.1, rate=(0.0, 0.3))
 DIVERGED = 1.0  # [rad] an error RMS above this is a lost rig (it sits on a stop or spins)
 
 

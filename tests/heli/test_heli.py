@@ -10,16 +10,15 @@ from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
 from protocol.integrate import rk4
-from protocol.messages import HeliReference
 from services.heli.control import ModelFollowing, ModelFollowingGains, hurwitz_gains
 from services.heli.derive import derive
 from services.heli.ident import AXES, Identifier
 from services.heli.model import ELEV_MIN, PITCH_STOP, HeliPhysics, HeliPlant, accelerations, hover_u1, wrong_params
-from services.heli.reference import ReferenceModel
+from services.heli.reference import Reference, ReferenceModel
 from services.heli.rig import HeliRig
 
 P = HeliPhysics().params()
-SINE = HeliReference(kind="sine", elevation=0.1, travel=0.0, amplitude=[0.1, 0.6], period=12.0)
+SINE = Reference(kind="sine", elevation=0.1, travel=0.0, amplitude=(0.1, 0.6), period=12.0)
 
 
 def test_parameters_and_hover_voltage_by_hand() -> None:
@@ -190,7 +189,7 @@ def test_h2_h3_are_the_derivatives_of_e2_and_the_errors_obey_the_imposed_dynamic
     assert 2 * r_fine - r_coarse == pytest.approx(0.0, abs=1e-4 + 2e-4 * abs(imposed)), (r_fine, r_coarse)
 
 
-def _run(adapt: str, guess: np.ndarray | None, ref: HeliReference, T: float, **plant_kw: float
+def _run(adapt: str, guess: np.ndarray | None, ref: Reference, T: float, **plant_kw: float
          ) -> tuple[np.ndarray, HeliRig]:
     rig = HeliRig(HeliPlant(**plant_kw), p_guess=guess, adapt=adapt)
     rig.set_reference(ref)
@@ -208,7 +207,7 @@ def _rms(e: np.ndarray, after: float) -> np.ndarray:
 
 
 def test_true_parameters_track_steps_to_zero_error() -> None:
-    e, rig = _run("off", None, HeliReference(kind="step", elevation=0.15, travel=1.0), 30.0)
+    e, rig = _run("off", None, Reference(kind="step", elevation=0.15, travel=1.0), 30.0)
     assert np.abs(e[-200:, 1:]).max() < 3 * np.pi / 4096  # within a few encoder counts at the end
     assert abs(rig.plant.state[0] - 0.15) < 0.005 and abs(rig.plant.state[2] - 1.0) < 0.01
 
@@ -361,6 +360,6 @@ def test_a_stopped_rig_at_rest_skips_its_steps_exactly_and_starts_bumplessly() -
     fast.plant.gust = 0.0
     fast.start()
     assert fast.running and fast.model.output[0] == pytest.approx(fast.plant.encoders()[0])
-    fast.set_reference(HeliReference(kind="setpoint", elevation=0.1, travel=0.0))
+    fast.set_reference(Reference(kind="setpoint", elevation=0.1, travel=0.0))
     fast.step(8000)
     assert abs(fast.plant.encoders()[0] - 0.1) < 0.01
