@@ -124,7 +124,19 @@ def _wait_camera(session: Any, fleet: str, clock: Any, ids: list[int], timeout: 
 
 
 def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
+    """A formation run on a live fleet, in three parts: the fleet it needs (:func:`_fleet_for`),
+    the run observed — start, task, live table and actions, e-stop, stop (:func:`_observe`) — and
+    the run summarized from the recorder's database (:func:`_summarize`)."""
+    say: Callable[[str], None] = lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
     sc = load_scenario(opts.scenario)
+    fleet = _fleet_for(opts, sc, say)
+    result = DemoResult(code=1, run_id=fleet.run_id)
+    _observe(opts, sc, fleet, out, say, result)
+    return _summarize(opts, fleet, out, result)
+
+
+def _fleet_for(opts: DemoOptions, sc: Any, say: Callable[[str], None]) -> Fleet:
+    """The fleet of the run, configured (not started): every option checked first."""
     ids = [r.id for r in sc.robots]
     env = dict(opts.extra_env)
     if opts.faults:
@@ -134,27 +146,33 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
                         ("LAB_ROBOTS_PER_PROCESS", None if opts.per_process is None else str(opts.per_process))):
         if value is not None:
             env[name] = value
-    lopts = LaunchOptions(robots=opts.robots or format_id_ranges(ids), scenario=opts.scenario, port=opts.port,
-                          rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env,
-                          secure=opts.secure, only=opts.only)
-    say: Callable[[str], None] = lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
-    fleet = Fleet(lopts, out=say)
-    result = DemoResult(code=1, run_id=fleet.run_id)
-    con: Console | None = None
     if opts.port_listen:
         if not opts.port:
             raise ConfigError("extra router endpoints need a fixed --port")
         env["LAB_ROUTER_LISTEN"] = ",".join((f"tcp/127.0.0.1:{opts.port}", *opts.port_listen))
+    lopts = LaunchOptions(robots=opts.robots or format_id_ranges(ids), scenario=opts.scenario, port=opts.port,
+                          rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env,
+                          secure=opts.secure, only=opts.only)
+    return Fleet(lopts, out=say)
+
+
+def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Callable[[str], None],
+             result: DemoResult) -> None:
+    """Start the fleet, send the task, run the live table and the actions for the run's
+    duration, e-stop, stop the fleet; what happened goes into ``result``."""
+    ids = [r.id for r in sc.robots]
+    fleet_name = fleet.opts.fleet
+    con: Console | None = None
     try:
         fleet.start()
         if opts.after_start is not None:
             opts.after_start(fleet)
-        settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=lopts.fleet)
+        settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=fleet_name)
         if opts.secure:
             settings = settings.with_identity("console")
         con = Console(settings, sender="demo", faults=faults_from_env({"LAB_FAULTS": opts.faults}))
-        mon = StatusMonitor(con.session, lopts.fleet, con.clock)
-        frame = _wait_camera(con.session, lopts.fleet, con.clock, ids, timeout=15.0)
+        mon = StatusMonitor(con.session, fleet_name, con.clock)
+        frame = _wait_camera(con.session, fleet_name, con.clock, ids, timeout=15.0)
         if frame is None:
             raise LaunchError(f"the camera did not see every robot {ids} within 15 s")
         say(f"[demo] camera sees robots {sorted(p.id for p in frame.poses)} (frame {frame.frame}); "
@@ -204,6 +222,12 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
             con.close()
         fleet.stop()
         result.crashed = dict(fleet.crashed)
+
+
+def _summarize(opts: DemoOptions, fleet: Fleet, out: RichConsole, result: DemoResult) -> DemoResult:
+    """The run from the recorder's database: the summary tables, ``summary.json``, the figures,
+    and the exit code (task and e-stop acked, nothing crashed, no pose frame lost)."""
+    lopts = fleet.opts
     rs = RecordingSettings(lopts.rerun if lopts.rerun in ("save", "connect", "spawn", "off") else "off",  # type: ignore[arg-type]
                            fleet.run_id, opts.recordings)
     result.db_url = resolve_url(None, rs, {**os.environ, **opts.extra_env})

@@ -1,0 +1,82 @@
+"""The examples a user copies keep working: ``examples/raw_client.py`` decodes the lab's poses with
+plain Zenoh and msgpack, so the wire contract the README states is guarded by a test."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from protocol import keys
+from protocol.bus import BusSettings, Publisher, close_session, open_session
+from protocol.clock import LabClock
+from protocol.messages import PoseFrame, RobotPose
+from services.localizer.node import POSE_CACHE
+from tests.conftest import Procs, Router
+
+REPO = Path(__file__).resolve().parents[1]
+FRAMES = 5
+
+
+def _frame(k: int) -> PoseFrame:
+    poses = [RobotPose(id=i, x=0.1 * i + 0.001 * k, y=-0.2 * i, theta=math.remainder(0.3 * i + 0.01 * k, 2 * math.pi))
+             for i in range(1, 5)]
+    return PoseFrame(frame=k, capture_time=0.04 * k, period=0.04, processing_time=0.01, poses=poses)
+
+
+@pytest.mark.live
+@pytest.mark.timeout(120)
+def test_the_raw_client_decodes_the_localizers_pose_frames_and_skips_corrupt_ones(procs: Procs, router: Router
+                                                                                  ) -> None:
+    """The localizer's publisher as it is configured (advanced, with its cache) sends frames at
+    50 Hz, a corrupted copy (one payload bit flipped: the CRC fails) before each; the raw client
+    prints FRAMES frames, each equal to one sent, consecutive, none of the corrupted ones."""
+    client = procs.python(str(REPO / "examples" / "raw_client.py"), "--router", router.endpoint, "--fleet",
+                          router.fleet, "--frames", str(FRAMES), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
+    sent: dict[int, PoseFrame] = {}
+    stop = threading.Event()
+    try:
+        pub = Publisher(session, keys.poses(router.fleet), PoseFrame, sender="localizer", clock=LabClock(),
+                        cache=POSE_CACHE)
+        raw_pub = session.declare_publisher(keys.poses(router.fleet))
+
+        def publish() -> None:
+            k = 0
+            while not stop.wait(0.02):  # 50 Hz until the client has what it asked for
+                msg = _frame(k)
+                good = bytearray(_encoded(msg))
+                good[len(good) // 2] ^= 0x10  # one bit of the body: decodes, but the CRC fails
+                raw_pub.put(bytes(good))
+                sent[k] = msg
+                pub.put(msg)
+                k += 1
+
+        t = threading.Thread(target=publish, daemon=True)
+        t.start()
+        out, err = client.communicate(timeout=60)
+        stop.set()
+        t.join()
+    finally:
+        stop.set()
+        close_session(session)
+    assert client.returncode == 0, err.decode()[-2000:]
+    lines = [json.loads(ln) for ln in out.decode().splitlines() if ln.strip()]
+    assert len(lines) == FRAMES, lines
+    numbers = [ln["frame"] for ln in lines]
+    assert numbers == list(range(numbers[0], numbers[0] + FRAMES)), numbers  # consecutive: nothing lost or doubled
+    for ln in lines:
+        msg = sent[ln["frame"]]
+        assert ln["t"] == msg.capture_time
+        assert ln["poses"] == [[p.id, round(p.x, 4), round(p.y, 4), round(p.theta, 4)] for p in msg.poses]
+
+
+def _encoded(msg: PoseFrame) -> bytes:
+    from protocol.codec import encode
+
+    return encode(msg, sender="localizer", seq=0, stamp=time.time())
