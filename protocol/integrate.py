@@ -54,9 +54,13 @@ class BarrierCrossedError(FloatingPointError):
     one (``function`` names it) at ``t`` within the span being integrated."""
 
     def __init__(self, t: float, function: str, value: float) -> None:
-        super().__init__(f"the state crosses the barrier {function} at t = {t:.3f} s (+ the current step): "
-                         f"→ {value:.3g}")
+        super().__init__(self.describe(t, function, value))
         self.t, self.function, self.value = t, function, value
+
+    @staticmethod
+    def describe(t: float, function: str, value: float) -> str:
+        """The message (a subclass names its domain in its own words)."""
+        return f"the state crosses the barrier {function} at t = {t:.3f} s (+ the current step): → {value:.3g}"
 
 
 @dataclass

@@ -86,10 +86,9 @@ class ModelFollowing:
 
     gains: ModelFollowingGains = field(default_factory=ModelFollowingGains)
 
-    def init(self, p: np.ndarray, dist: np.ndarray | None = None) -> ModelFollowingState:
-        """The state from the initial parameter estimates ``p`` (p1..p10)."""
-        return ModelFollowingState(p=tuple(np.asarray(p, float).tolist()),
-                                   dist=(0.0, 0.0, 0.0) if dist is None else tuple(np.asarray(dist, float).tolist()))
+    def init(self, p: np.ndarray) -> ModelFollowingState:
+        """The state from the initial parameter estimates ``p`` (p1..p10), no disturbance estimated."""
+        return ModelFollowingState(p=tuple(np.asarray(p, float).tolist()))
 
     def _args(self, st: ModelFollowingState, s: np.ndarray, xm: np.ndarray, um: np.ndarray) -> list[Any]:
         """The generated functions' arguments, as Python floats (their arithmetic is plain Python)."""

@@ -160,8 +160,8 @@ class HeliPlant:
     t: float = 0.0
 
     def __post_init__(self) -> None:
-        self.p = self.physics.params()
         self.rig = RigParams.of(self.physics, self.coulomb_travel)
+        self.p = np.array(self.rig.p)
 
     def step(self, vf: float, vb: float, dt: float = DT) -> None:
         """Advance ``dt`` with motor voltages (clipped to ±24 V), RK4, then the mechanical stops."""

@@ -481,10 +481,9 @@ class LeftDomainError(BarrierCrossedError):
     """No step, however small, keeps the state in D(L): the law drives the swarm across a barrier
     (a collision, a bound). ``function`` names the avoidance function that would be crossed."""
 
-    def __init__(self, t: float, function: str, value: float) -> None:
-        FloatingPointError.__init__(self, f"the state leaves D(L) at t = {t:.3f} s (+ the current step): "
-                                          f"{function} → {value:.3g}")
-        self.t, self.function, self.value = t, function, value
+    @staticmethod
+    def describe(t: float, function: str, value: float) -> str:
+        return f"the state leaves D(L) at t = {t:.3f} s (+ the current step): {function} → {value:.3g}"
 
 
 class Integrator(StepControlled):

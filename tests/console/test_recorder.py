@@ -212,7 +212,13 @@ def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publi
             return PoseFrame(frame=k, capture_time=100.0 + 0.04 * k, period=0.04, processing_time=0.004, poses=poses)
 
         def rows(table: str) -> int:
-            return count(db.connect(url, create=False), table) if (tmp_path / "lab.db").exists() else 0
+            if not (tmp_path / "lab.db").exists():
+                return 0
+            engine = db.connect(url, create=False)
+            try:
+                return count(engine, table)
+            finally:
+                engine.dispose()  # a poll leaves no connection open on the recorder's file
 
         def wait_rows(table: str, n: int, timeout: float) -> int:
             deadline = time.monotonic() + timeout
