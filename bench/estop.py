@@ -19,14 +19,12 @@ import tempfile
 import threading
 from pathlib import Path
 
-from protocol.bus import BusSettings
+import mechalab
 from services.console.cmdload import CommandLoad
-from services.console.commands import Console
-from services.console.demo import _wait_camera
 from services.console.launcher import Fleet, LaunchOptions
 
 
-def pairs(con: Console, n: int, period: float) -> tuple[list[float], list[tuple[float, int]]]:
+def pairs(lab: mechalab.Lab, n: int, period: float) -> tuple[list[float], list[tuple[float, int]]]:
     """n e-stop/release pairs, one every ``period`` s of wall time (a pace, so the load's commands
     fall among them): every robot's worst ack latency per e-stop [s], and the slowest (latency,
     last robot)."""
@@ -35,15 +33,11 @@ def pairs(con: Console, n: int, period: float) -> tuple[list[float], list[tuple[
     pace = threading.Event()
     for _ in range(n):
         pace.wait(period)
-        res = con.estop()
-        if res.missing:
-            raise SystemExit(f"e-stop not acked by {res.missing}")
+        res = lab.estop()  # LabError unless every robot acked
         last = max(res.latency, key=lambda r: res.latency[r])
         worst.append(res.latency[last])
         slow.append((res.latency[last], last))
-        rel = con.estop(release=True)
-        if rel.missing:
-            raise SystemExit(f"release not acked by {rel.missing}")
+        lab.estop(release=True)
     return worst, sorted(slow, reverse=True)[:5]
 
 
@@ -64,21 +58,16 @@ def main() -> None:
                                     fleet=f"e{os.getpid()}"), out=lambda s: None)
         fleet.start()
         endpoint = f"tcp/127.0.0.1:{fleet.port}"
-        con = None
         load: CommandLoad | None = None
         try:
-            con = Console(BusSettings(mode="client", connect=(endpoint,), fleet=fleet.opts.fleet), "bench")
-            ids = list(range(1, a.robots + 1))
-            if _wait_camera(con.session, fleet.opts.fleet, con.clock, ids, timeout=60.0) is None:
-                raise SystemExit("the camera never saw every robot")
-            quiet, _ = pairs(con, max(20, a.pairs // 5), a.period)
-            load = CommandLoad(endpoint, fleet.opts.fleet, a.every).start()
-            loaded, slow = pairs(con, a.pairs, a.period)
+            with mechalab.connect(endpoint, fleet.opts.fleet, sender="bench") as lab:
+                lab.poses(timeout=60.0, robots=range(1, a.robots + 1))  # the camera sees every robot
+                quiet, _ = pairs(lab, max(20, a.pairs // 5), a.period)
+                load = CommandLoad(endpoint, fleet.opts.fleet, a.every).start()
+                loaded, slow = pairs(lab, a.pairs, a.period)
         finally:
             if load is not None:
                 load.stop()
-            if con is not None:
-                con.close()
             fleet.stop()
     ms = [x * 1e3 for x in loaded]
     q = [x * 1e3 for x in quiet]

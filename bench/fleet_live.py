@@ -21,12 +21,11 @@ import tempfile
 import time
 from pathlib import Path
 
+import mechalab
 from protocol import keys
-from protocol.bus import BusSettings, Subscriber
+from protocol.bus import Subscriber
 from protocol.messages import Event, PoseFrame, ServiceStats
 from services.console.cmdload import CommandLoad
-from services.console.commands import Console
-from services.console.demo import _wait_camera
 from services.console.launcher import Fleet, LaunchOptions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,15 +51,15 @@ def main() -> None:
                                     without=tuple(w for w in a.without.split(",") if w)), out=lambda s: None)
         fleet.start()
         endpoint = f"tcp/127.0.0.1:{fleet.port}"
-        con = load = None
+        lab = load = None
         frames: list[tuple[int, float, float, float]] = []  # frame, capture, period, published
         stale: list[str] = []
         try:
-            con = Console(BusSettings(mode="client", connect=(endpoint,), fleet=fleet.opts.fleet), "bench")
+            lab = mechalab.connect(endpoint, fleet.opts.fleet, sender="bench")
+            con = lab.console
             name = fleet.opts.fleet
-            ids = con.wait_for_robots(None, timeout=30.0)
-            if _wait_camera(con.session, name, con.clock, ids, timeout=60.0) is None:
-                raise SystemExit("the camera never saw every robot")
+            ids = lab.wait_for(timeout=30.0)
+            lab.poses(timeout=60.0, robots=ids)  # the camera sees every robot
             poses = Subscriber(con.session, keys.poses(name), PoseFrame, receiver="bench", clock=con.clock,
                                mode="queue", order="all", maxlen=100_000)
             events = Subscriber(con.session, keys.events(name), Event, receiver="bench", clock=con.clock,
@@ -94,8 +93,8 @@ def main() -> None:
         finally:
             if load is not None:
                 load.stop()
-            if con is not None:
-                con.close()
+            if lab is not None:
+                lab.close()
             fleet.stop()
         rrd = {p.stem: p.stat().st_size for p in rec.rglob("*.rrd")}
     nums = [f[0] for f in frames]

@@ -13,7 +13,6 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
@@ -22,19 +21,12 @@ from rich.console import Console as RichConsole
 from rich.markup import escape
 
 from protocol import keys
-from protocol.bus import BusSettings, credentials
+from protocol.bus import credentials
 from protocol.errors import ConfigError, ScenarioError
 from protocol.gains import GAINS, LIMITS, validate_limits
-from protocol.messages import RobotCommand, Task
 from protocol.references import validate_reference_params
-from services.console.commands import (
-    AckCollector,
-    Console,
-    SendResult,
-    formation_offsets,
-    send_until_acked,
-    task_command,
-)
+from services.console.client import Lab, LabError, RigAck, check_task, heli_command, pkm_command, settings_for
+from services.console.commands import SendResult
 from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.status import collect_status
 from services.console.views import (
@@ -57,6 +49,8 @@ SimCamera = Literal["ideal", "noisy", "rendered"]  # lab sim's camera models
 LiveCamera = Literal["rendered", "ideal"]  # the live localizer has no noisy model: it renders or passes the truth
 Link = Literal["rs232", "cc2500"]
 Law = Literal["gradient", "printed"]
+ControllerName = Literal["vfo", "vfo_apf", "vfo_dyn", "do"]  # protocol.gains.CONTROLLER_GAINS
+Shape = Literal["square", "line", "column", "wedge"]
 
 
 def fail(msg: str, code: int = 2) -> typer.Exit:
@@ -198,15 +192,6 @@ RobotsOpt = Annotated[str | None, typer.Option("--robots", "-r", help="robot ids
                                                                        "broadcast)")]
 
 
-def _client_settings(router: str | None, fleet: str | None) -> BusSettings:
-    s = replace(BusSettings.from_env(), mode="client")
-    if router:
-        s = replace(s, connect=(router,))
-    if fleet:
-        s = replace(s, fleet=fleet)
-    return s
-
-
 def parse_assignments(items: list[str] | None, what: str) -> dict[str, float]:
     """``["kp=1.5", "v_max=0.4"]`` -> ``{"kp": 1.5, "v_max": 0.4}``."""
     out: dict[str, float] = {}
@@ -256,44 +241,31 @@ def parse_per_robot(items: list[str] | None, what: str) -> tuple[tuple[float, fl
 
 
 @contextmanager
-def open_console(router: str | None, fleet: str | None) -> Iterator[Console]:
+def open_lab(router: str | None, fleet: str | None) -> Iterator[Lab]:
+    """The client of the fleet (``services.console.client``), closed on every path; its refusals
+    of bad input exit 2, a command refused or not acked exits 1 (after its acks are shown)."""
     try:
-        con = Console(_client_settings(router, fleet))
+        lab = Lab(settings_for(router, fleet), sender="console")
     except ConfigError as exc:
         raise fail(str(exc)) from None
     try:
-        yield con
+        yield lab
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+    except LabError as exc:
+        if isinstance(exc.result, SendResult):
+            console.print(ack_table(exc.result, str(exc).split(":")[0]))
+        raise fail(str(exc), 1) from None
     finally:
-        con.close()
+        lab.close()
 
 
-def resolve_targets(con: Console, robots: str | None, need_one: bool = False) -> list[int] | None:
-    """Chosen robots (all must be live), or None for a broadcast to every live robot."""
-    live = con.wait_for_robots(keys.parse_id_ranges(robots) if robots else None, timeout=3.0)
-    if robots is None:
-        if not live:
-            raise fail(f"no robots live on fleet {con.fleet!r}", 1)
-        if need_one:
-            raise fail("choose the robot: --robots ID")
-        return None
-    ids = keys.parse_id_ranges(robots)
-    gone = [r for r in ids if r not in live]
-    if gone:
-        raise fail(f"robot(s) {', '.join(map(str, gone))} not live (live: {', '.join(map(str, live)) or 'none'})", 1)
-    if need_one and len(ids) != 1:
-        raise fail(f"--robots {robots}: choose exactly one robot")
-    return ids
-
-
-def report_send(res: SendResult, what: str) -> None:
-    console.print(ack_table(res, what))
-    if res.missing:
-        raise fail(f"{what}: no ack from robot(s) {', '.join(map(str, res.missing))} after {res.attempts} attempt(s)",
-                   1)
-    if res.refused:
-        raise fail(f"{what}: refused by " + "; ".join(f"robot {r}: {why}" for r, why in res.refused.items()), 1)
-    if not res.expected:
-        raise fail(f"{what}: no robot to send to", 1)
+def robot_ids(robots: str | None) -> list[int] | None:
+    """``--robots 1-4,7`` as ids (None: every live robot)."""
+    try:
+        return keys.parse_id_ranges(robots) if robots else None
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
 
 
 # --- lab status -------------------------------------------------------------------------------
@@ -305,7 +277,7 @@ def status(
 ) -> None:
     """Live table of services and robots: liveliness, rates, pose age, mode, link statistics."""
     try:
-        settings = _client_settings(router, fleet)
+        settings = settings_for(router, fleet)
         if not watch:
             st = collect_status(settings)
             if not st.services:
@@ -341,29 +313,21 @@ app.add_typer(task_app, name="task")
 KindOpt = Annotated[str, typer.Option(help="reference kind: circle | lemniscate | sinusoid | line")]
 ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="reference parameter NAME=VALUE "
                                                                           "(repeat); see 'lab params list'")]
-ControllerOpt = Annotated[str | None, typer.Option(help="vfo | vfo_apf | vfo_dyn | do (default: the robot's)")]
+ControllerOpt = Annotated[ControllerName | None, typer.Option(help="the law (default: the robot's)")]
 StartOpt = Annotated[float, typer.Option(help="the reference starts (s = 0) this many seconds from now")]
 RetriesOpt = Annotated[int, typer.Option(help="re-sends to robots that did not ack")]
 
 
-def _send_task(router: str | None, fleet: str | None, robots: str | None, what: str, build: Callable[..., object],
-               retries: int) -> None:
-    with open_console(router, fleet) as con:
-        try:
-            targets = resolve_targets(con, robots)
-            # one roster for what the command says (a formation's offsets) and whose acks are due
-            ids = targets if targets is not None else con.wait_for_robots(None, timeout=3.0)
-            res = con.send(lambda cid: build(con, cid, ids), targets, retries=retries, roster=ids)
-        except ConfigError as exc:
-            raise fail(str(exc)) from None
-        report_send(res, what)
+def _send_task(router: str | None, fleet: str | None, what: str, send: Callable[[Lab], SendResult]) -> None:
+    with open_lab(router, fleet) as lab:
+        console.print(ack_table(send(lab), what))
 
 
 @task_app.command("formation")
 def task_formation(
     kind: KindOpt = "lemniscate",
     param: ParamOpt = None,
-    shape: Annotated[str | None, typer.Option(help="square | line | column | wedge (default square)")] = None,
+    shape: Annotated[Shape | None, typer.Option(help="formation shape (default square)")] = None,
     spacing: Annotated[float | None, typer.Option(help="distance between neighbours [m] (default 0.7)")] = None,
     offset: Annotated[list[str] | None, typer.Option(help="explicit offsets ID=X,Y per robot (instead of "
                                                           "--shape)")] = None,
@@ -383,22 +347,13 @@ def task_formation(
         if per and (shape is not None or spacing is not None):
             raise ConfigError(f"{'--shape' if shape is not None else '--spacing'}: does not apply with explicit "
                               "--offset ID=X,Y (the offsets are the formation)")
-        shape, spacing = shape or "square", 0.7 if spacing is None else spacing
-        formation_offsets(shape, [1], spacing)  # validate the shape before touching the bus
+        check_task("formation", kind=kind, params=params, shape=shape, spacing=spacing, offsets=per or None,
+                   controller=controller, start_in=start_in, retries=retries)
     except ConfigError as exc:
         raise fail(str(exc)) from None
-
-    def build(con: Console, cid: int, ids: list[int]) -> object:
-        if per:
-            missing = sorted(set(ids) - set(per))
-            if missing:
-                raise ConfigError(f"--offset: no offset for robot(s) {missing}")
-            offs = {r: per[r] for r in ids}
-        else:
-            offs = formation_offsets(shape or "square", ids, 0.7 if spacing is None else spacing)
-        return task_command(cid, "formation", controller, con.reference(kind, params, start_in), offs, ids)
-
-    _send_task(router, fleet, robots, f"formation ({kind})", build, retries)
+    _send_task(router, fleet, f"formation ({kind})", lambda lab: lab.task(
+        "formation", kind=kind, params=params, shape=shape, spacing=spacing, offsets=per or None,
+        controller=controller, start_in=start_in, robots=robot_ids(robots), retries=retries))
 
 
 @task_app.command("trajectory")
@@ -417,14 +372,21 @@ def task_trajectory(
     try:
         params = parse_assignments(param, "--param")
         common, per = parse_per_robot(offset, "--offset")
+        check_task("trajectory", kind=kind, params=params, controller=controller, start_in=start_in,
+                   retries=retries)
     except ConfigError as exc:
         raise fail(str(exc)) from None
 
-    def build(con: Console, cid: int, ids: list[int]) -> object:
-        offs = {r: per.get(r, common or (0.0, 0.0)) for r in ids}
-        return task_command(cid, "trajectory", controller, con.reference(kind, params, start_in), offs, ids)
+    def send(lab: Lab) -> SendResult:
+        if per:  # the robots named get theirs, every other one the common offset (or none)
+            ids = robot_ids(robots) or lab.wait_for()
+            offsets: Any = {r: per.get(r, common or (0.0, 0.0)) for r in ids}
+        else:
+            offsets = common
+        return lab.task("trajectory", kind=kind, params=params, offsets=offsets, controller=controller,
+                        start_in=start_in, robots=robot_ids(robots), retries=retries)
 
-    _send_task(router, fleet, robots, f"trajectory ({kind})", build, retries)
+    _send_task(router, fleet, f"trajectory ({kind})", send)
 
 
 @task_app.command("setpoint")
@@ -442,35 +404,26 @@ def task_setpoint(
                    "vfo_apf or vfo_dyn")
     try:
         common, per = parse_per_robot(target, "--target")
+        targets: Any = common if common is not None else per
+        check_task("setpoint", targets=targets, controller=controller, retries=retries)
     except ConfigError as exc:
         raise fail(str(exc)) from None
-
-    def build(con: Console, cid: int, ids: list[int]) -> object:
-        if common is not None and len(ids) > 1:
-            raise ConfigError("--target X,Y is for one robot: give ID=X,Y per robot")
-        missing = sorted(set(ids) - set(per)) if common is None else []
-        if missing:
-            raise ConfigError(f"--target: no target for robot(s) {missing}")
-        targets = {r: common if common is not None else per[r] for r in ids}
-        return task_command(cid, "setpoint", controller, con.reference("setpoint", {}, 0.0), targets, ids)
-
-    _send_task(router, fleet, robots, "setpoint", build, retries)
+    _send_task(router, fleet, "setpoint", lambda lab: lab.task(
+        "setpoint", targets=targets, controller=controller, robots=robot_ids(robots), retries=retries))
 
 
 @task_app.command("joystick")
 def task_joystick(robots: RobotsOpt = None, retries: RetriesOpt = 3, router: RouterOpt = None,
                   fleet: FleetOpt = None) -> None:
     """Joystick mode: the robot follows velocity commands (lab joystick), stopping without them."""
-    _send_task(router, fleet, robots, "joystick", lambda con, cid, ids: RobotCommand(
-        cmd_id=cid, action="task", targets=ids, task=Task(mode="joystick")), retries)
+    _send_task(router, fleet, "joystick", lambda lab: lab.task("joystick", robots=robot_ids(robots), retries=retries))
 
 
 @task_app.command("idle")
 def task_idle(robots: RobotsOpt = None, retries: RetriesOpt = 3, router: RouterOpt = None,
               fleet: FleetOpt = None) -> None:
     """Stop the task: the robot brakes and waits."""
-    _send_task(router, fleet, robots, "idle", lambda con, cid, ids: RobotCommand(
-        cmd_id=cid, action="task", targets=ids, task=Task(mode="idle")), retries)
+    _send_task(router, fleet, "idle", lambda lab: lab.task("idle", robots=robot_ids(robots), retries=retries))
 
 
 # --- lab params ---------------------------------------------------------------------------------
@@ -491,17 +444,11 @@ def params_vehicle(set_: SetOpt, robots: RobotsOpt = None, retries: RetriesOpt =
         if unknown:
             raise ConfigError(f"--set: unknown parameter(s) {', '.join(unknown)}; gains: {', '.join(GAINS)}; "
                               f"limits: {', '.join(LIMITS)}")
-        gains = {k: v for k, v in values.items() if k in GAINS}
-        limits = {k: v for k, v in values.items() if k in LIMITS}
-        validate_limits(limits, "--set")
+        validate_limits({k: v for k, v in values.items() if k in LIMITS}, "--set")
     except ConfigError as exc:
         raise fail(str(exc)) from None
-
-    def build(con: Console, cid: int, ids: list[int]) -> object:
-        con.check_gains(ids, gains, limits)
-        return RobotCommand(cmd_id=cid, action="params", targets=ids, gains=gains or None, limits=limits or None)
-
-    _send_task(router, fleet, robots, "vehicle parameters", build, retries)
+    _send_task(router, fleet, "vehicle parameters", lambda lab: lab.params(values, robots=robot_ids(robots),
+                                                                           retries=retries))
 
 
 @params_app.command("reference")
@@ -515,11 +462,8 @@ def params_reference(kind: KindOpt, param: ParamOpt = None, start_in: StartOpt =
         validate_reference_params(kind, params, "--param")
     except ConfigError as exc:
         raise fail(str(exc)) from None
-
-    def build(con: Console, cid: int, ids: list[int]) -> object:
-        return RobotCommand(cmd_id=cid, action="params", targets=ids, reference=con.reference(kind, params, start_in))
-
-    _send_task(router, fleet, robots, f"reference ({kind})", build, retries)
+    _send_task(router, fleet, f"reference ({kind})", lambda lab: lab.reference(
+        kind, params, start_in=start_in, robots=robot_ids(robots), retries=retries))
 
 
 @params_app.command("list")
@@ -561,9 +505,6 @@ def heli(
     fleet: FleetOpt = None,
 ) -> None:
     """Command the helicopter rig and print its acknowledgement and state."""
-    from protocol.messages import HeliCommand, HeliReference, HeliState
-    from services.console.commands import new_cmd_id
-
     options_apply(action, {"--kind": (kind, ("reference",)), "--elevation": (elevation, ("reference",)),
                            "--travel": (travel, ("reference",)), "--amplitude": (amplitude, ("reference",)),
                            "--period": (period, ("reference",)), "--rate": (rate, ("reference",)),
@@ -574,26 +515,16 @@ def heli(
                                   ("--rate", rate, ("ramp",))):
             if value is not None and kind not in kinds:
                 raise fail(f"{opt}: does not apply to --kind {kind} (it is for: {', '.join(kinds)})")
-    try:
-        ref = HeliReference(kind=kind, elevation=elevation or 0.0, travel=travel or 0.0,  # type: ignore[arg-type]
-                            amplitude=list(amplitude or (0.0, 0.0)), period=20.0 if period is None else period,
-                            rate=list(rate or (0.0, 0.0))) if action == "reference" else None
-        cmd = HeliCommand(cmd_id=new_cmd_id(), action=action, reference=ref,  # type: ignore[arg-type]
-                          adapt=(method or "integral") if action == "adapt" else None,  # type: ignore[arg-type]
-                          gust=(torque or 0.0) if action == "gust" else None)
-    except ValueError as exc:
-        raise fail(f"bad heli command: {exc}") from None
-    if ref is not None:
-        from services.heli.limits import check_reference
-        from services.heli.reference import Reference
 
-        why = check_reference(Reference.of(ref))
-        if why is not None:
-            raise fail(f"heli reference: {why}")
-    got, env = _rig_command(_client_settings(router, fleet), "heli rig", cmd, HeliState)
-    typer.echo(f"heli: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
-    if env is not None:
-        b = env.body
+    try:
+        cmd = heli_command(action, kind=kind, elevation=elevation or 0.0, travel=travel or 0.0, amplitude=amplitude,
+                           period=period, rate=rate, method=method or "integral", torque=torque or 0.0)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    got = _rig_command(router, fleet, "heli", action, lambda lab: lab.heli.send(cmd))
+    if got.latest is not None:
+        b = got.latest
         typer.echo(f"  t {b.t:.2f} s  elevation {b.angles[0]:+.4f}  pitch {b.angles[1]:+.4f}  travel "
                    f"{b.angles[2]:+.4f} rad  errors {b.error[0]:+.4f} {b.error[1]:+.4f} rad  voltages "
                    f"{b.voltages[0]:+.2f} {b.voltages[1]:+.2f} V  adapt {b.adapt}")
@@ -601,48 +532,24 @@ def heli(
         raise typer.Exit(1)
 
 
-def _rig_command(settings: Any, rig: str, cmd: Any, state_type: type) -> tuple[Any, Any]:
-    """Send ``cmd`` to a rig until acknowledged (3 tries of 0.6 s); the ack and the latest state."""
-    name = rig.split()[0]
-    return _command_until_acked(settings, rig, cmd, keys.rig_cmd(settings.fleet, name),  # type: ignore[arg-type]
-                                keys.rig_ack(settings.fleet, name), keys.rig_state(settings.fleet, name),  # type: ignore[arg-type]
-                                state_type)
-
-
-def _command_until_acked(settings: Any, who: str, cmd: Any, cmd_key: str, ack_key: str, state_key: str | None = None,
-                         state_type: type | None = None) -> tuple[Any, Any]:
-    """Send ``cmd`` on ``cmd_key`` until an ack of it comes on ``ack_key`` (3 tries of 0.6 s: the
-    console's one retry loop, ``send_until_acked``); the ack and, with ``state_key``, the latest state."""
-    from protocol.bus import Publisher, Subscriber, close_session, open_session
-    from protocol.clock import clock_from_env
-    from protocol.messages import Ack
-    from protocol.node import sync_clock
-
-    try:
-        session = open_session(settings)
-    except ConfigError as exc:
-        raise fail(f"{exc} (is the fleet up? lab up)", 1) from None
-    try:
-        clock = clock_from_env()
-        sync_clock(session, settings.fleet, clock, timeout=2.0)
-        acks = Subscriber(session, ack_key, Ack, receiver="lab", clock=clock, mode="queue", order="all")
-        states = None if state_key is None else Subscriber(session, state_key, state_type, receiver="lab",
-                                                           clock=clock, mode="latest")
-        pub = Publisher(session, cmd_key, type(cmd), sender="lab", clock=clock)
-        acks_of = AckCollector(acks, cmd.cmd_id, [who], lambda a: who)  # one responder: any ack of the command
-        send_until_acked(lambda _: pub.put(cmd), acks_of, timeout=0.6, retries=2)
-        got = acks_of.got.get(who)
-        if got is None:
-            raise fail(f"no acknowledgement from the {who} (is it running? lab status)", 1)
-        if states is None:
-            return got, None
-        return got, states.latest() or states.wait_latest(lambda e: True, 0.5)  # one state (50 Hz) after the ack
-    finally:
-        close_session(session)
+def _rig_command(router: str | None, fleet: str | None, rig: str, action: str,
+                 command: Callable[[Lab], RigAck[Any]]) -> RigAck[Any]:
+    """``command`` on a client, its ack printed and returned, a refusal too (the caller shows the
+    state, then exits 1); bad input exits 2, no ack 1 (``open_lab``)."""
+    with open_lab(router, fleet) as lab:
+        try:
+            got = command(lab)
+        except LabError as exc:
+            if not isinstance(exc.result, RigAck):
+                raise
+            got = exc.result
+    typer.echo(f"{rig}: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
+    return got
 
 
 PkmAction = Literal["serve", "track", "hit", "stop", "home"]
 PkmAxis = Literal["circle", "x", "y"]
+PkmEstimator = Literal["kalman", "linear"]  # services.pkm.estimator.ESTIMATORS
 
 
 @app.command()
@@ -662,24 +569,17 @@ def pkm(
                  ] = None,
     velocity: Annotated[tuple[float, float, float] | None, typer.Option(
         help="hit: [m/s] relative ball velocity wanted at impact, camera frame")] = None,
-    estimator: Annotated[str | None, typer.Option(
-        help="track, hit: ball estimator, kalman (default) | linear (the seed's eq. 74 prediction)")] = None,
+    estimator: Annotated[PkmEstimator | None, typer.Option(
+        help="track, hit: ball estimator (default kalman; linear: the seed's eq. 74 prediction)")] = None,
     router: RouterOpt = None,
     fleet: FleetOpt = None,
 ) -> None:
     """Command the parallel robot rig (Robotenis) and print its acknowledgement and state."""
-    from protocol.messages import PkmCommand, PkmState
-    from services.console.commands import new_cmd_id
-
     options_apply(action, {"--count": (count, ("serve",)), "--interval": (interval, ("serve",)),
                            "--spread": (spread, ("serve",)), "--path": (path or None, ("serve",)),
                            "--speed": (speed, ("serve",)), "--radius": (radius, ("serve",)),
                            "--axis": (axis, ("serve",)), "--target": (target, ("track",)), "--n": (n, ("track",)),
                            "--velocity": (velocity, ("hit",)), "--estimator": (estimator, ("track", "hit"))})
-    from services.pkm.estimator import ESTIMATORS
-
-    if estimator is not None and estimator not in ESTIMATORS:
-        raise fail(f"--estimator {estimator!r}: one of {', '.join(ESTIMATORS)}")
     if action == "serve":
         launcher = {"--count": count, "--interval": interval, "--spread": spread}
         carried = {"--speed": speed, "--radius": radius, "--axis": axis}
@@ -687,32 +587,18 @@ def pkm(
         if wrong:
             raise fail(f"{wrong[0]}: does not apply to 'serve{' --path' if path else ''}' (it is for: serve"
                        f"{'' if path else ' --path'})")
-    axes = {"circle": 0.0, "x": 1.0, "y": 2.0}
-    params: dict[str, float] = {}
-    if action == "serve":
-        params = ({"path": 1.0, "speed": 0.5 if speed is None else speed, "radius": 0.15 if radius is None else radius,
-                   "axis": axes[axis or "circle"]} if path else
-                  {"count": float(1 if count is None else count), "interval": 2.2 if interval is None else interval,
-                   "spread": 0.08 if spread is None else spread})
-    elif action == "track":
-        params = {"n": 4.0 if n is None else n}
-    if estimator is not None:
-        params["estimator"] = float(ESTIMATORS.index(estimator))
-    try:
-        cmd = PkmCommand(cmd_id=new_cmd_id(), action=action, params=params,  # type: ignore[arg-type]
-                         target=list(target) if target is not None else None,
-                         velocity=list(velocity) if velocity is not None else None)
-    except ValueError as exc:
-        raise fail(f"bad pkm command: {exc}") from None
-    from services.pkm.limits import check_command
 
-    why = check_command(cmd)
-    if why is not None:
-        raise fail(f"pkm {action}: {why}")
-    got, env = _rig_command(_client_settings(router, fleet), "pkm rig", cmd, PkmState)
-    typer.echo(f"pkm: {action} {'ok' if got.ok else 'refused: ' + got.reason} (state {got.state})")
-    if env is not None:
-        b = env.body
+    try:
+        cmd = pkm_command(action, count=1 if count is None else count, interval=2.2 if interval is None else interval,
+                          spread=0.08 if spread is None else spread, path=path, speed=0.5 if speed is None else speed,
+                          radius=0.15 if radius is None else radius, axis=axis or "circle", target=target,
+                          n=4.0 if n is None else n, velocity=velocity, estimator=estimator)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+    got = _rig_command(router, fleet, "pkm", action, lambda lab: lab.pkm.send(cmd))
+    if got.latest is not None:
+        b = got.latest
         e = [1e3 * x for x in b.error]
         ball = "none" if b.ball is None else " ".join(f"{x:+.3f}" for x in b.ball)
         typer.echo(f"  t {b.t:.2f} s  mode {b.mode}  ee {b.ee[0]:+.3f} {b.ee[1]:+.3f} {b.ee[2]:+.3f} m  ball (camera) "
@@ -734,13 +620,11 @@ def stop(
     """E-stop every robot: broadcast until every live robot has acked (or --release it)."""
     if not 0 < timeout <= 60:
         raise fail(f"--timeout {timeout}: must be in (0, 60] s")
-    with open_console(router, fleet) as con:
-        con.wait_for_robots(None, timeout=2.0)
-        res = con.estop(timeout=timeout, release=release)
-        what = "release" if release else "e-stop"
-        if res.latency and not res.missing:
-            console.print(f"{what}: all {len(res.acks)} robots acked within {max(res.latency.values()) * 1e3:.1f} ms")
-        report_send(res, what)
+    what = "release" if release else "e-stop"
+    with open_lab(router, fleet) as lab:
+        res = lab.estop(release=release, timeout=timeout)
+        console.print(f"{what}: all {len(res.acks)} robots acked within {max(res.latency.values()) * 1e3:.1f} ms")
+        console.print(ack_table(res, what))
 
 
 @app.command()
@@ -761,9 +645,10 @@ def joystick(
         raise fail(f"--option {option}: 1 (v, ω) or 2 (speed, heading)")
     if for_ is not None and not 0 < for_ <= 3600:
         raise fail(f"--for {for_}: must be in (0, 3600] s")
-    with open_console(router, fleet) as con:
-        resolve_targets(con, str(robot), need_one=True)
-        raise typer.Exit(run_joystick(con, robot, duration=for_, mode=MODES[option]))
+    with open_lab(router, fleet) as lab:
+        lab.wait_for([robot], timeout=3.0)
+        code = run_joystick(lab, robot, duration=for_, mode=MODES[option])
+    raise typer.Exit(code)
 
 
 # --- lab record / export / report / replay ------------------------------------------------------
@@ -830,7 +715,7 @@ def record(
         url = resolve_url(_db_url(db_url) if db_url else None, rs, env)
         engine = db.connect(url)
         stop_ev = StopEvent()
-        node = ServiceNode("recorder", f"cli-{os.getpid()}", settings=_client_settings(router, fleet),
+        node = ServiceNode("recorder", f"cli-{os.getpid()}", settings=settings_for(router, fleet),
                            stop_event=stop_ev, announce=False)
     except ConfigError as exc:
         raise fail(str(exc)) from None
@@ -866,17 +751,10 @@ def write_to_file(
     """The original's "Write To File" switch, live: the running recorder appends every row it
     records to the text files of lab export (robot_<id>.csv, truth_<id>.csv, poses.csv, …) from now
     on, until --off."""
-    from protocol.messages import RecorderCommand
-    from services.console.commands import new_cmd_id
-
     if off == (directory is not None):
         raise fail("give a DIRECTORY to switch it on, or --off (not both)")
-    cmd = RecorderCommand(cmd_id=new_cmd_id(), action="text_off" if off else "text_on",
-                          directory=None if directory is None else str(directory.resolve()))
-    s = _client_settings(router, fleet)
-    got, _ = _command_until_acked(s, "recorder", cmd, keys.recorder_cmd(s.fleet), keys.recorder_ack(s.fleet))
-    if not got.ok:
-        raise fail(f"recorder refused: {got.reason}", 1)
+    with open_lab(router, fleet) as lab:
+        got = lab.write_to_file(None if directory is None else str(directory.resolve()))
     typer.echo(got.reason)
 
 

@@ -94,12 +94,14 @@ R = TypeVar("R", bound=Hashable)
 
 class AckCollector(Generic[R]):
     """The acks of one command from the responders expected, read off a queue subscriber of acks
-    (acks of other commands, of responders not expected, and repeats are skipped)."""
+    (acks of other commands and repeats are skipped; so are responders not expected, unless
+    ``grow``: then a responder that acks a broadcast joins the expected — it heard it, so it is
+    live, whatever the liveliness answer that made the roster missed)."""
 
     def __init__(self, acks: Subscriber[Ack], cmd_id: int, expected: list[R], responder: Callable[[Ack], R | None],
-                 on_ack: Callable[[R, Envelope[Ack]], None] | None = None) -> None:
+                 on_ack: Callable[[R, Envelope[Ack]], None] | None = None, grow: bool = False) -> None:
         self.acks, self.cmd_id, self.expected = acks, cmd_id, list(expected)
-        self.responder, self.on_ack = responder, on_ack
+        self.responder, self.on_ack, self.grow = responder, on_ack, grow
         self.got: dict[R, Ack] = {}
 
     @property
@@ -117,6 +119,8 @@ class AckCollector(Generic[R]):
                 return
             a = env.body
             r = self.responder(a) if a.cmd_id == self.cmd_id else None
+            if r is not None and self.grow and r not in self.expected:
+                self.expected.append(r)
             if r is not None and r in self.expected and r not in self.got:
                 self.got[r] = a
                 if self.on_ack is not None:
@@ -234,9 +238,9 @@ class Console:
                     self.publisher_for(r).put(cmd)
 
         acks = AckCollector(self.acks, cmd_id, expected, lambda a: a.robot,
-                            on_ack=lambda r, env: self._latency(res, r, env.stamp, sent))
+                            on_ack=lambda r, env: self._latency(res, r, env.stamp, sent), grow=targets is None)
         res.attempts = send_until_acked(put, acks, timeout, retries)
-        res.acks = acks.got
+        res.acks, res.expected = acks.got, sorted(acks.expected)
         return res
 
     def _latency(self, res: SendResult, robot: int, stamp: float, sent_at: float) -> None:
@@ -253,14 +257,20 @@ class Console:
         self.publisher_for("all").put(cmd)  # first, before anything that can wait
         res = SendResult(cmd_id, self.wait_for_robots(None, timeout=min(timeout, 1.5)))
         acks = AckCollector(self.acks, cmd_id, res.expected, lambda a: a.robot,
-                            on_ack=lambda r, env: self._latency(res, r, env.stamp, sent))
+                            on_ack=lambda r, env: self._latency(res, r, env.stamp, sent), grow=True)
         while time.monotonic() - t0 < timeout:
             acks.collect(time.monotonic() + interval)
             if not acks.missing:
-                break
+                # every robot of the roster acked; one more query, since an answer can come back
+                # with only some of the tokens (measured: 1 query in 5 on a fresh session)
+                late = sorted(set(self.live_robots()) - set(acks.expected))
+                if not late:
+                    break
+                acks.expected.extend(late)
+                continue
             res.attempts += 1
             self.publisher_for("all").put(cmd)
-        res.acks = acks.got
+        res.acks, res.expected = acks.got, sorted(acks.expected)
         return res
 
     # --- what to send -------------------------------------------------------------------------------

@@ -22,17 +22,16 @@ from rich.console import Console as RichConsole
 from rich.console import Group
 from rich.live import Live
 
-from protocol.bus import BusSettings, Subscriber
+from protocol.bus import BusSettings
 from protocol.errors import ConfigError
 from protocol.faults import faults_from_env
 from protocol.keys import format_id_ranges
-from protocol.keys import poses as poses_key
-from protocol.messages import PoseFrame
 from protocol.recording import RecordingSettings
 from protocol.scenario import load_scenario
 from services.console import db
 from services.console.analysis import load_run
-from services.console.commands import Console, SendResult, scenario_task
+from services.console.client import Lab, LabError
+from services.console.commands import Console, SendResult
 from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.recorder import resolve_url
 from services.console.status import StatusMonitor
@@ -112,17 +111,6 @@ class DemoResult:
     t_task: float = 0.0
 
 
-def _wait_camera(session: Any, fleet: str, clock: Any, ids: list[int], timeout: float) -> PoseFrame | None:
-    """The first pose frame in which the localizer found every robot of ``ids``."""
-    sub: Subscriber[PoseFrame] = Subscriber(session, poses_key(fleet), PoseFrame, receiver="demo", clock=clock,
-                                            mode="latest")
-    try:
-        env = sub.wait_latest(lambda e: set(ids) <= {p.id for p in e.body.poses}, timeout)
-        return None if env is None else env.body
-    finally:
-        sub.undeclare()
-
-
 def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
     """A formation run on a live fleet, in three parts: the fleet it needs (:func:`_fleet_for`),
     the run observed — start, task, live table and actions, e-stop, stop (:func:`_observe`) — and
@@ -162,7 +150,7 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
     duration, e-stop, stop the fleet; what happened goes into ``result``."""
     ids = [r.id for r in sc.robots]
     fleet_name = fleet.opts.fleet
-    con: Console | None = None
+    lab: Lab | None = None
     try:
         fleet.start()
         if opts.after_start is not None:
@@ -170,11 +158,14 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
         settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=fleet_name)
         if opts.secure:
             settings = settings.with_identity("console")
-        con = Console(settings, sender="demo", faults=faults_from_env({"LAB_FAULTS": opts.faults}))
+        faults = faults_from_env({"LAB_FAULTS": opts.faults})  # the console's own receive side (ack loss)
+        lab = Lab(settings, console=Console(settings, sender="demo", faults=faults))
+        con = lab.console
         mon = StatusMonitor(con.session, fleet_name, con.clock)
-        frame = _wait_camera(con.session, fleet_name, con.clock, ids, timeout=15.0)
-        if frame is None:
-            raise LaunchError(f"the camera did not see every robot {ids} within 15 s")
+        try:
+            frame = lab.poses(timeout=15.0, robots=ids)
+        except LabError:
+            raise LaunchError(f"the camera did not see every robot {ids} within 15 s") from None
         say(f"[demo] camera sees robots {sorted(p.id for p in frame.poses)} (frame {frame.frame}); "
             f"sending the formation task of {sc.name}")
         con.wait_for_robots(ids, timeout=5.0)
@@ -183,11 +174,14 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
         # the task must get through: under the fault runs' 30 % command + 30 % ack loss one attempt
         # fails 51 % of the time, so 4 attempts (the console's default) leave a robot unacked in
         # 0.51^4 = 7 % of runs per robot; 11 attempts (6.6 s at most) in 0.06 %
-        result.task = con.send(lambda cid: scenario_task(cid, sc, t0), None, retries=TASK_RETRIES)
-        out.print(ack_table(result.task, f"formation ({sc.reference.kind})"))
-        if not result.task.ok:
-            raise LaunchError(f"task not acked by every robot: missing {result.task.missing}, "
-                              f"refused {result.task.refused}")
+        try:
+            result.task = lab.scenario_task(sc, t0, retries=TASK_RETRIES)
+        except LabError as exc:
+            result.task = exc.result if isinstance(exc.result, SendResult) else None
+            raise LaunchError(f"task not acked by every robot: {exc}") from None
+        finally:
+            if result.task is not None:
+                out.print(ack_table(result.task, f"formation ({sc.reference.kind})"))
         ctx = LiveContext(fleet, con, mon, result.t_task, result.log, sc, t0)
         pending = sorted(opts.actions, key=lambda a: a.at)
         t_start = time.monotonic()
@@ -212,14 +206,19 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
                     step = min(step, max(0.0, t_start + pending[0].at - time.monotonic()))
                 time.sleep(step)  # the table's refresh period, or until the next action is due
         if opts.estop_at_end:
-            result.estop = con.estop()
-            out.print(ack_table(result.estop, "e-stop"))
+            try:
+                result.estop = lab.estop()
+            except LabError as exc:
+                result.estop = exc.result if isinstance(exc.result, SendResult) else None
+                say(f"[demo] {exc}")
+            if result.estop is not None:
+                out.print(ack_table(result.estop, "e-stop"))
         mon.close()
     except (LaunchError, ConfigError) as exc:
         say(f"[demo] {exc}")
     finally:
-        if con is not None:
-            con.close()
+        if lab is not None:
+            lab.close()
         fleet.stop()
         result.crashed = dict(fleet.crashed)
 

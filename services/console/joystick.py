@@ -24,8 +24,7 @@ import time
 import tty
 from collections.abc import Callable
 
-from protocol.messages import RobotCommand, Task
-from services.console.commands import Console, new_cmd_id
+from services.console.client import Lab, LabError
 
 __all__ = ["KEYS", "MODES", "Teleop", "run_joystick"]
 
@@ -84,7 +83,7 @@ class Teleop:
                     return
 
 
-def run_joystick(console: Console, robot: int, fd: int | None = None, out: Callable[[str], None] | None = None,
+def run_joystick(lab: Lab, robot: int, fd: int | None = None, out: Callable[[str], None] | None = None,
                  duration: float | None = None, mode: str = "velocity") -> int:
     """Teleoperate ``robot`` from the terminal on ``fd`` until ``q`` (or ``duration`` seconds);
     ``mode`` "velocity" (Option 1) or "heading" (Option 2)."""
@@ -93,15 +92,15 @@ def run_joystick(console: Console, robot: int, fd: int | None = None, out: Calla
     old = termios.tcgetattr(fd) if os.isatty(fd) else None
     if old is not None:
         tty.setcbreak(fd, termios.TCSANOW)  # keys typed ahead are kept
-    res = console.send(lambda cid: RobotCommand(cmd_id=cid, action="task", task=Task(mode="joystick")), [robot])
-    if not res.ok:
+    try:
+        lab.task("joystick", robots=[robot])
+    except LabError as exc:
         if old is not None:
             termios.tcsetattr(fd, termios.TCSADRAIN, old)
-        out(f"robot {robot} did not accept joystick mode: {res.refused or 'no ack'}\r\n")
+        out(f"robot {robot} did not accept joystick mode: {exc}\r\n")
         return 1
-    tel = console.telemetry_of(robot, timeout=1.0)
+    tel = lab.console.telemetry_of(robot, timeout=1.0)
     pad = Teleop(mode=mode, heading=tel.pose[2] if tel is not None else 0.0)
-    pub = console.publisher_for(robot)
     out(("arrows: v / ω" if mode == "velocity" else "arrows: speed / heading") + "   space: stop   q: quit\r\n")
     t_end = None if duration is None else time.monotonic() + duration
     try:
@@ -114,9 +113,8 @@ def run_joystick(console: Console, robot: int, fd: int | None = None, out: Calla
                     break
                 pad.feed(data)
             if time.monotonic() >= next_send:
-                pub.put(RobotCommand(cmd_id=new_cmd_id(), action="joystick", targets=[robot],
-                                     joystick=pad.command, joystick_mode=mode))  # type: ignore[arg-type]
-                latest = console.telemetry.latest_per_key()
+                lab.drive(robot, *pad.command, mode=mode)  # type: ignore[arg-type]
+                latest = lab.console.telemetry.latest_per_key()
                 state = next((e.body.state for e in latest.values() if e.body.robot == robot), "?")
                 what = (f"v {pad.v:+.2f} m/s  ω {pad.w:+.2f} rad/s" if mode == "velocity" else
                         f"speed {pad.v:.2f} m/s  heading {math.degrees(pad.heading):+4.0f}°")
@@ -125,6 +123,9 @@ def run_joystick(console: Console, robot: int, fd: int | None = None, out: Calla
     finally:
         if old is not None:
             termios.tcsetattr(fd, termios.TCSADRAIN, old)
-        console.send(lambda cid: RobotCommand(cmd_id=cid, action="task", task=Task(mode="idle")), [robot])
-        out("\r\nstopped\r\n")
+        try:
+            lab.task("idle", robots=[robot])
+            out("\r\nstopped\r\n")
+        except LabError as exc:  # it stops by itself (its deadman); say why it is not idle
+            out(f"\r\nstopped; robot {robot} not left idle: {exc}\r\n")
     return 0

@@ -6,6 +6,7 @@ import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 from protocol import keys
 from protocol.bus import BusSettings, Presence, Subscriber, close_session, open_session
@@ -91,22 +92,28 @@ class StatusMonitor:
 
 
 def collect_status(settings: BusSettings, window: float = 2.5) -> FleetStatus:
-    """One snapshot: live services (liveliness) and their latest heartbeat, waiting up to ``window``
-    seconds for every live service to have sent one; robots' telemetry and the camera meanwhile."""
+    """One snapshot (:func:`snapshot`) on a session of its own."""
     session = open_session(settings)
     try:
         clock = clock_from_env()
         if "LAB_EPOCH" not in os.environ:
             sync_clock(session, settings.fleet, clock)
-        mon = StatusMonitor(session, settings.fleet, clock)
+        return snapshot(session, settings.fleet, clock, window)
+    finally:
+        close_session(session, timeout=1.0)
+
+
+def snapshot(session: Any, fleet: str, clock: LabClock, window: float = 2.5) -> FleetStatus:
+    """Live services (liveliness) and their latest heartbeat, waiting up to ``window`` seconds for
+    every live service to have sent one; robots' telemetry and the camera meanwhile."""
+    mon = StatusMonitor(session, fleet, clock)
+    try:
         t0 = time.monotonic()
         mon.wait_heartbeats(window)
         # a rate needs frames: give the camera (25 Hz) a moment if the heartbeats came quickly
         if mon.live() and time.monotonic() - t0 < 0.5:
             mon.frames.wait_newer(0, 0.5)
             time.sleep(max(0.0, 0.5 - (time.monotonic() - t0)))  # measure the rate over a fixed window
-        out = mon.snapshot()
-        mon.close()
-        return out
+        return mon.snapshot()
     finally:
-        close_session(session, timeout=1.0)
+        mon.close()

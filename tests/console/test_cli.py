@@ -68,7 +68,8 @@ def test_params_list_shows_every_name_with_its_range() -> None:
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["task", "formation", "--shape", "hexagon"], "formation shape 'hexagon' unknown"),
+        (["task", "formation", "--shape", "hexagon"], "'hexagon' is not one of 'square', 'line', 'column', 'wedge'"),
+        (["task", "formation", "--controller", "pid"], "'pid' is not one of 'vfo', 'vfo_apf', 'vfo_dyn', 'do'"),
         (["task", "formation", "--spacing", "9"], "spacing 9.0 m outside [0.2, 3.0]"),
         (["task", "formation", "--param", "a"], "expected NAME=VALUE"),
         (["task", "formation", "--param", "a=x"], "'x' is not a number"),
@@ -107,7 +108,7 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["pkm", "track", "--velocity", "0", "0", "1"], "--velocity: does not apply to 'track' (it is for: hit)"),
         (["pkm", "hit", "--target", "0", "0", "0.3"], "--target: does not apply to 'hit' (it is for: track)"),
         (["pkm", "serve", "--estimator", "linear"], "--estimator: does not apply to 'serve' (it is for: track, hit)"),
-        (["pkm", "track", "--estimator", "ekf"], "--estimator 'ekf': one of kalman, linear"),
+        (["pkm", "track", "--estimator", "ekf"], "'ekf' is not one of 'kalman', 'linear'"),
         (["task", "formation", "--offset", "1=0,0", "--offset", "2=0.7,0", "--shape", "line"],
          "--shape: does not apply with explicit --offset"),
         (["task", "setpoint", "--target", "0.5,0.5", "--controller", "do"], "needs a moving reference"),

@@ -25,6 +25,7 @@ from protocol import keys
 from protocol.bus import BusSettings, close_session, declare_token, open_session
 from services.console import db
 from services.console.cli import app
+from services.console.client import Lab
 from services.console.commands import Console
 from services.console.fleet_figures import FIGURES
 from services.console.joystick import run_joystick
@@ -42,7 +43,9 @@ class LiveFleet:
         self.fleet = fleet
         self.endpoint = f"tcp/127.0.0.1:{fleet.port}"
         self.name = fleet.opts.fleet
-        self.console = Console(BusSettings(mode="client", connect=(self.endpoint,), fleet=self.name), "test")
+        settings = BusSettings(mode="client", connect=(self.endpoint,), fleet=self.name)
+        self.console = Console(settings, "test")
+        self.client = Lab(settings, console=self.console)  # the client on the same session (closed with it)
 
     def lab(self, *args: str) -> tuple[int, str]:
         res = runner.invoke(app, [*args, "--router", self.endpoint, "--fleet", self.name])
@@ -72,9 +75,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveFleet]:
     try:
         # live is not enough: the first frame with every robot in it comes after the localizer's
         # first renders, later on a loaded machine (the tests below need the robots out of STALE)
-        from services.console.demo import _wait_camera
-
-        assert _wait_camera(lf.console.session, lf.name, lf.console.clock, IDS, timeout=30.0) is not None
+        assert set(IDS) <= {p.id for p in lf.client.poses(timeout=30.0, robots=IDS).poses}
         yield lf
     finally:
         lf.console.close()
@@ -163,6 +164,42 @@ def test_parameters_are_validated_by_console_and_robot(live: LiveFleet) -> None:
         in out, out
 
 
+def test_the_python_client_drives_the_fleet_and_returns_what_came_back(live: LiveFleet) -> None:
+    """``mechalab.connect``: the same actions as the CLI above, as values; a robot's refusal and an
+    absent robot are one typed error (LabError) carrying the acks, bad input a ConfigError raised
+    before anything is sent."""
+    import mechalab
+
+    with mechalab.connect(live.endpoint, live.name, sender="script") as lab:
+        assert set(IDS) <= set(lab.wait_for(robots=IDS, timeout=10.0)) == set(lab.robots())
+        frame = lab.poses(robots=IDS)
+        assert set(IDS) <= {p.id for p in frame.poses}
+        numbers = [f.frame for f in lab.pose_frames(count=5)]
+        assert len(numbers) == 5 and numbers == sorted(set(numbers)) and numbers[0] >= frame.frame, numbers
+        res = lab.task("formation", kind="circle", params={"radius": 0.6, "period": 40}, shape="line", spacing=0.8)
+        assert res.ok and sorted(res.acks) == IDS and all(a.ok for a in res.acks.values()), res
+        tel = lab.telemetry(2)
+        assert tel.robot == 2
+        res = lab.params(kp=1.4, robots=[1])
+        assert list(res.acks) == [1] and res.acks[1].ok
+        with pytest.raises(mechalab.ConfigError, match=r"kp=200.0 outside \[0, 20\]"):
+            lab.params(kp=200)
+        with pytest.raises(mechalab.ConfigError, match="does not apply to a idle task"):
+            lab.task("idle", kind="circle")
+        with pytest.raises(mechalab.LabError, match=r"robot\(s\) 9 not live"):
+            lab.task("idle", robots=[9])
+        assert lab.task("idle", robots=[3]).ok
+        with pytest.raises(mechalab.LabError, match="runs no trajectory or formation task") as refused:
+            lab.reference("circle", robots=[3])
+        res = refused.value.result
+        assert isinstance(res, mechalab.SendResult) and not res.acks[3].ok and res.acks[3].state, res
+        stop = lab.estop()
+        assert stop.ok and {a.state for a in stop.acks.values()} == {"ESTOP"} and sorted(stop.acks) == IDS
+        assert lab.estop(release=True).ok
+        st = lab.status(window=5.0)
+        assert {"localizer", "robot_agent", "recorder"} <= {s.service for s in st.services}, st.services
+
+
 def test_a_robot_that_never_acks_is_retried_then_reported(live: LiveFleet) -> None:
     # a robot that is live on the bus (its token, from another session) but deaf to commands
     ghost = open_session(BusSettings(mode="client", connect=(live.endpoint,), fleet=live.name))
@@ -226,7 +263,7 @@ def test_joystick_drives_a_robot_from_the_keyboard(live: LiveFleet) -> None:
     th = threading.Thread(target=keys_then_quit)
     try:
         th.start()
-        code = run_joystick(live.console, 1, fd=slave, out=output.append, duration=10.0)
+        code = run_joystick(live.client, 1, fd=slave, out=output.append, duration=10.0)
         th.join()
     finally:
         os.close(master)
@@ -260,7 +297,7 @@ def test_joystick_option_2_holds_a_heading_on_the_robots_own_estimate(live: Live
     th = threading.Thread(target=keys_then_quit)
     try:
         th.start()
-        code = run_joystick(live.console, 2, fd=slave, out=output.append, duration=12.0, mode="heading")
+        code = run_joystick(live.client, 2, fd=slave, out=output.append, duration=12.0, mode="heading")
         th.join()
     finally:
         os.close(master)
