@@ -1,10 +1,12 @@
 """The examples a user copies keep working: ``examples/raw_client.py`` decodes the lab's poses with
-plain Zenoh and msgpack, so the wire contract the README states is guarded by a test."""
+plain Zenoh and msgpack, so the wire contract the README states is guarded by a test; the client
+examples (a script, a notebook) drive a live fleet through ``mechalab.connect``."""
 
 from __future__ import annotations
 
 import json
 import math
+import os
 import subprocess
 import threading
 import time
@@ -16,6 +18,7 @@ from protocol import keys
 from protocol.bus import BusSettings, Publisher, close_session, open_session
 from protocol.clock import LabClock
 from protocol.messages import PoseFrame, RobotPose
+from services.console.launcher import Fleet, LaunchOptions
 from services.localizer.node import POSE_CACHE
 from tests.conftest import Procs, Router
 
@@ -80,3 +83,33 @@ def _encoded(msg: PoseFrame) -> bytes:
     from protocol.codec import encode
 
     return encode(msg, sender="localizer", seq=0, stamp=time.time())
+
+
+@pytest.mark.live
+@pytest.mark.timeout(180)
+def test_the_client_examples_drive_a_live_fleet(procs: Procs, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+                                                ) -> None:
+    """``examples/formation_script.py`` (task, poses, e-stop) and ``examples/poses_notebook.py``
+    (poses into an array, a plot) against two robots seen by the ideal camera."""
+    monkeypatch.setenv("LAB_CAMERA", "ideal")  # what the camera renders is not what this tests
+    fleet = Fleet(LaunchOptions(port=0, robots="1-2", rerun="off", recordings=tmp_path, echo_logs=False,
+                                fleet=f"x{os.getpid()}", only=("localizer", "robots")), out=lambda s: None)
+    fleet.start()
+    try:
+        router = ["--router", f"tcp/127.0.0.1:{fleet.port}", "--fleet", fleet.opts.fleet]
+        script = procs.python(str(REPO / "examples" / "formation_script.py"), *router, "--for", "4",
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        out, err = script.communicate(timeout=120)
+        assert script.returncode == 0, err.decode()[-3000:]
+        figures = json.loads(out.decode().splitlines()[-1])
+        assert figures["robots"] == [1, 2] and figures["frames"] >= 0.9 * 4 * 25, figures
+        assert all(p > 0.01 for p in figures["path_length_m"]), figures  # the formation moved them
+        assert figures["estop_ms"] >= 0.0
+        png = tmp_path / "poses.png"
+        note = procs.python(str(REPO / "examples" / "poses_notebook.py"), *router, "--for", "2", "--out", str(png),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        out, err = note.communicate(timeout=120)
+        assert note.returncode == 0, err.decode()[-3000:]
+        assert "poses of robots [1, 2]" in out.decode() and png.stat().st_size > 1000, out.decode()
+    finally:
+        fleet.stop()

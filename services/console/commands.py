@@ -109,22 +109,26 @@ class AckCollector(Generic[R]):
         return [r for r in self.expected if r not in self.got]
 
     def collect(self, until: float) -> None:
-        """Take acks until every expected responder acked or ``until`` (monotonic)."""
-        while self.missing:
-            left = until - time.monotonic()
-            if left <= 0:
+        """Take acks until every expected responder acked or ``until`` (monotonic); growing, also
+        the acks already queued then (they name responders the roster may lack)."""
+        while self.missing or self.grow:
+            left = until - time.monotonic() if self.missing else 0.0
+            if self.missing and left <= 0:
                 return
             env = self.acks.get(timeout=left)
             if env is None:
                 return
-            a = env.body
-            r = self.responder(a) if a.cmd_id == self.cmd_id else None
-            if r is not None and self.grow and r not in self.expected:
-                self.expected.append(r)
-            if r is not None and r in self.expected and r not in self.got:
-                self.got[r] = a
-                if self.on_ack is not None:
-                    self.on_ack(r, env)
+            self._take(env)
+
+    def _take(self, env: Envelope[Ack]) -> None:
+        a = env.body
+        r = self.responder(a) if a.cmd_id == self.cmd_id else None
+        if r is not None and self.grow and r not in self.expected:
+            self.expected.append(r)
+        if r is not None and r in self.expected and r not in self.got:
+            self.got[r] = a
+            if self.on_ack is not None:
+                self.on_ack(r, env)
 
 
 def send_until_acked(send: Callable[[list[R]], None], acks: AckCollector[R], timeout: float, retries: int) -> int:

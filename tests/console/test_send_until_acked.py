@@ -64,3 +64,18 @@ def test_nothing_expected_is_sent_once_and_done() -> None:
     link = FakeLink(lose={})
     acks = AckCollector(link, link.cmd_id, [], lambda a: a.robot)  # type: ignore[arg-type]
     assert send_until_acked(link.send, acks, timeout=0.5, retries=3) == 1 and link.heard == [[]]
+
+
+def test_a_broadcast_roster_grows_by_the_responders_that_ack_it() -> None:
+    """A liveliness answer can list fewer robots than are live; with ``grow`` a robot that acks
+    the broadcast joins the roster (its ack counted, nobody else's command mistaken for it)."""
+    link = FakeLink(lose={})
+    strict = AckCollector(link, link.cmd_id, [1], lambda a: a.robot)  # type: ignore[arg-type]
+    link.send([1, 2])
+    strict.collect(until=float("inf"))
+    assert sorted(strict.got) == [1] and strict.expected == [1]
+    link = FakeLink(lose={})
+    grown = AckCollector(link, link.cmd_id, [1], lambda a: a.robot, grow=True)  # type: ignore[arg-type]
+    link.send([1, 2, 3])
+    grown.collect(until=float("inf"))
+    assert sorted(grown.got) == [1, 2, 3] and sorted(grown.expected) == [1, 2, 3] and not grown.missing
