@@ -18,6 +18,7 @@ from typing import Annotated, Any, Literal, get_args
 
 import typer
 from rich.console import Console as RichConsole
+from rich.console import Group
 from rich.markup import escape
 
 from protocol import keys
@@ -32,7 +33,9 @@ from services.console.status import collect_status
 from services.console.views import (
     ack_table,
     compare_table,
+    fit,
     params_tables,
+    show,
     sim_tables,
     status_view,
     summary_tables,
@@ -254,7 +257,7 @@ def open_lab(router: str | None, fleet: str | None) -> Iterator[Lab]:
         raise fail(str(exc)) from None
     except LabError as exc:
         if isinstance(exc.result, SendResult):
-            console.print(ack_table(exc.result, str(exc).split(":")[0]))
+            show(console, ack_table(exc.result, str(exc).split(":")[0]))
         raise fail(str(exc), 1) from None
     finally:
         lab.close()
@@ -282,7 +285,7 @@ def status(
             st = collect_status(settings)
             if not st.services:
                 raise fail(f"no live services on fleet {settings.fleet!r} via {', '.join(settings.connect)}", 1)
-            console.print(status_view(st))
+            show(console, status_view(st))
             return
         from rich.live import Live
 
@@ -293,10 +296,11 @@ def status(
         session = open_session(settings)
         mon = StatusMonitor(session, settings.fleet, clock_from_env())
         try:
-            with Live(status_view(mon.snapshot()), console=console, refresh_per_second=2) as live:
+            with Live(Group(*fit([status_view(mon.snapshot())], console.width)), console=console,
+                      refresh_per_second=2) as live:
                 while True:
                     time.sleep(1.0)  # the refresh period of a human-read table
-                    live.update(status_view(mon.snapshot()))
+                    live.update(Group(*fit([status_view(mon.snapshot())], console.width)))
         finally:
             mon.close()
             close_session(session, timeout=1.0)
@@ -320,7 +324,7 @@ RetriesOpt = Annotated[int, typer.Option(help="re-sends to robots that did not a
 
 def _send_task(router: str | None, fleet: str | None, what: str, send: Callable[[Lab], SendResult]) -> None:
     with open_lab(router, fleet) as lab:
-        console.print(ack_table(send(lab), what))
+        show(console, ack_table(send(lab), what))
 
 
 @task_app.command("formation")
@@ -469,8 +473,7 @@ def params_reference(kind: KindOpt, param: ParamOpt = None, start_in: StartOpt =
 @params_app.command("list")
 def params_list() -> None:
     """Every parameter: name, range, default, unit, meaning."""
-    for t in params_tables():
-        console.print(t)
+    show(console, *params_tables())
 
 
 # --- lab heli ------------------------------------------------------------------------------------
@@ -624,7 +627,7 @@ def stop(
     with open_lab(router, fleet) as lab:
         res = lab.estop(release=release, timeout=timeout)
         console.print(f"{what}: all {len(res.acks)} robots acked within {max(res.latency.values()) * 1e3:.1f} ms")
-        console.print(ack_table(res, what))
+        show(console, ack_table(res, what))
 
 
 @app.command()
@@ -814,8 +817,7 @@ def report(
     except ConfigError as exc:
         raise fail(str(exc), 1) from None
     files = write_fleet_figures(rec, out or recordings / data.run / "report")
-    for t in summary_tables(summarize(engine, data)):
-        console.print(t)
+    show(console, *summary_tables(summarize(engine, data)))
     for f in files:
         console.print(str(f), highlight=False)
 
@@ -882,8 +884,7 @@ def sim(
     with Progress(console=err_console, disable=quiet, transient=True) as prog:
         task = prog.add_task(f"simulating {sc.name}", total=total)
         result = run_scenario(sc, seed, duration, camera, progress=lambda t: prog.update(task, completed=t))
-    for table in sim_tables(result.metrics):
-        console.print(table)
+    show(console, *sim_tables(result.metrics))
     if json_out:
         write_json(result, json_out)
         console.print(f"metrics: {json_out}")
@@ -932,8 +933,7 @@ def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: P
     with Progress(console=err_console, disable=quiet, transient=True) as prog:
         task = prog.add_task(f"simulating {sc.name}", total=total)
         run = run_swarm(sc, duration, progress=lambda t: prog.update(task, completed=t))
-    for table in swarm_table(run.metrics()):
-        console.print(table)
+    show(console, *swarm_table(run.metrics()))
     if json_out:
         write_json(run, json_out)
         console.print(f"metrics: {json_out}")
@@ -1048,7 +1048,7 @@ def compare(
     except ConfigError as exc:
         raise fail(str(exc), 1) from None
     summary = cmp.summary()
-    console.print(compare_table(summary))
+    show(console, compare_table(summary))
     if json_out is not None:
         json_out.write_text(json.dumps(summary, indent=1) + "\n")
     typer.echo(json.dumps(summary))

@@ -36,7 +36,7 @@ from services.console.launcher import Fleet, LaunchError, LaunchOptions
 from services.console.recorder import resolve_url
 from services.console.status import StatusMonitor
 from services.console.summary import summarize
-from services.console.views import ack_table, robots_table, services_table, summary_tables
+from services.console.views import ack_table, fit, robots_table, services_table, show, summary_tables
 
 __all__ = ["DEMO_SCENARIO", "Action", "DemoOptions", "DemoResult", "LiveContext", "run_demo"]
 
@@ -181,7 +181,7 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
             raise LaunchError(f"task not acked by every robot: {exc}") from None
         finally:
             if result.task is not None:
-                out.print(ack_table(result.task, f"formation ({sc.reference.kind})"))
+                show(out, ack_table(result.task, f"formation ({sc.reference.kind})"))
         ctx = LiveContext(fleet, con, mon, result.t_task, result.log, sc, t0)
         pending = sorted(opts.actions, key=lambda a: a.at)
         t_start = time.monotonic()
@@ -200,7 +200,8 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
                 if opts.live:
                     rate = "-" if st.pose_rate is None else f"{st.pose_rate:.1f}"
                     live.update(Group(f"run {fleet.run_id} — {remaining:4.0f} s left — camera {rate} Hz",
-                                      robots_table(st), services_table(st.services)), refresh=True)
+                                      *fit([robots_table(st), services_table(st.services)], out.width)),
+                                refresh=True)
                 step = min(0.5, max(0.0, remaining))
                 if pending:
                     step = min(step, max(0.0, t_start + pending[0].at - time.monotonic()))
@@ -212,7 +213,7 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
                 result.estop = exc.result if isinstance(exc.result, SendResult) else None
                 say(f"[demo] {exc}")
             if result.estop is not None:
-                out.print(ack_table(result.estop, "e-stop"))
+                show(out, ack_table(result.estop, "e-stop"))
         mon.close()
     except (LaunchError, ConfigError) as exc:
         say(f"[demo] {exc}")
@@ -239,8 +240,7 @@ def _summarize(opts: DemoOptions, fleet: Fleet, out: RichConsole, result: DemoRe
         summary["estop_ms"] = max(result.estop.latency.values()) * 1e3
     summary["task_ack_ms"] = {str(r): v * 1e3 for r, v in result.task.latency.items()}
     result.summary = summary
-    for table in summary_tables(summary):
-        out.print(table)
+    show(out, *summary_tables(summary))
     run_dir = opts.recordings / fleet.run_id
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
     out.print(f"recording: {run_dir}/  (open with: rerun {run_dir}/)", highlight=False)

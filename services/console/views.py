@@ -6,15 +6,29 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from rich.console import Group
+from rich.console import Console, Group, RenderableType
 from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from services.console.commands import SendResult
 from services.console.status import FleetStatus, ServiceRow
 
-__all__ = ["ack_table", "compare_table", "params_tables", "robots_table", "services_table", "sim_tables", "status_view",
-           "summary_tables", "swarm_table"]
+__all__ = [
+    "ack_table",
+    "compare_table",
+    "fit",
+    "params_tables",
+    "robots_table",
+    "services_table",
+    "show",
+    "sim_tables",
+    "split_columns",
+    "status_view",
+    "summary_tables",
+    "swarm_table",
+]
+WRAP = 30  # [columns] a text column wider than this (and its longest word) wraps rather than splits the table
 
 _STATE_STYLE = {"RUN": "green", "IDLE": "cyan", "ESTOP": "bold red", "WATCHDOG": "red", "STALE": "yellow",
                 "PROXIMITY": "magenta"}
@@ -266,3 +280,75 @@ def compare_table(summary: dict[str, Any]) -> Table:
         t.add_row(rid, mm(r["offline_rms_m"]), mm(r["live_rms_m"]), "-" if r["ratio"] is None else f"{r['ratio']:.2f}",
                   m3(r["offline_min_distance_m"]), m3(r["live_min_distance_m"]))
     return t
+
+
+# --- fitting a terminal's width --------------------------------------------------------------------
+def _cell_widths(cell: RenderableType) -> tuple[int, int]:
+    """(its widest line, its longest word) in terminal cells."""
+    text = Text.from_markup(cell) if isinstance(cell, str) else cell if isinstance(cell, Text) else None
+    if text is None:
+        return 8, 8
+    lines = text.plain.splitlines() or [""]
+    widest = max(Text(line).cell_len for line in lines)
+    word = max((Text(w).cell_len for line in lines for w in line.split()), default=0)
+    return widest, word
+
+
+def _needed(table: Table) -> list[int]:
+    """Each column's width with padding and its border: its natural width, but a wide text column
+    only as wide as its longest word or WRAP (there it wraps between words, never cut to '…')."""
+    out = []
+    for col in table.columns:
+        cells = [col.header, *col._cells] if table.show_header else list(col._cells)
+        widest, word = (max(w) for w in zip(*(_cell_widths(c) for c in cells), strict=True)) if cells else (1, 1)
+        out.append(min(widest, max(word, WRAP)) + 2 * table.padding[1] + 1)
+    return out
+
+
+def split_columns(table: Table, width: int, keep: int = 1) -> list[Table]:
+    """``table`` as it is if it fits ``width``, else as several tables of its columns, each
+    repeating the first ``keep`` (what names the row) and titled "(1/n)", "(2/n)"…, so that at 80
+    columns a 14-column table is two or three readable ones instead of 14 columns of '…'."""
+    need = _needed(table)
+    if 1 + sum(need) <= width or len(table.columns) <= keep + 1:
+        return [table]
+    head, budget = list(range(keep)), width - 1 - sum(need[:keep])
+    parts: list[list[int]] = [[]]
+    used = 0
+    for i in range(keep, len(table.columns)):
+        if parts[-1] and used + need[i] > budget:
+            parts.append([])
+            used = 0
+        parts[-1].append(i)
+        used += need[i]
+    out = []
+    for k, cols in enumerate(parts, 1):
+        title = table.title if isinstance(table.title, str) or table.title is None else str(table.title)
+        t = Table(title=f"{title} ({k}/{len(parts)})" if title else None, title_justify=table.title_justify,
+                  show_header=table.show_header, box=table.box, padding=table.padding)
+        for i in head + cols:
+            c = table.columns[i]
+            t.add_column(c.header, justify=c.justify, style=c.style, no_wrap=c.no_wrap)
+        for r in range(table.row_count):
+            t.add_row(*(table.columns[i]._cells[r] for i in head + cols))
+        out.append(t)
+    return out
+
+
+def fit(renderables: list[RenderableType] | tuple[RenderableType, ...], width: int) -> list[RenderableType]:
+    """Every table among ``renderables`` (and inside their groups) split to ``width``."""
+    out: list[RenderableType] = []
+    for r in renderables:
+        if isinstance(r, Table):
+            out.extend(split_columns(r, width))
+        elif isinstance(r, Group):
+            out.append(Group(*fit(list(r.renderables), width)))
+        else:
+            out.append(r)
+    return out
+
+
+def show(console: Console, *renderables: RenderableType) -> None:
+    """Print ``renderables`` fitted to the console's width (``COLUMNS``, the terminal's)."""
+    for r in fit(renderables, console.width):
+        console.print(r)
