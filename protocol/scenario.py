@@ -7,6 +7,7 @@
     camera: ideal           # ideal | noisy | rendered
     robots:
       - {id: 1, pose: [-1.5, 0.0, 0.0], controller: vfo_apf, gains: {kp: 1.0}}
+      - {id: 2, pose: [1.5, 0.0, 3.14], controller: {use: "my_laws:GoToGoal", params: {k: 2.0}}}
     reference:
       kind: setpoint        # setpoint | circle | lemniscate | sinusoid | line
       targets: {1: [1.5, 0.0]}      # setpoint only
@@ -22,7 +23,12 @@ joint), ``link`` (rs232 | cc2500 | ideal, the high/low-level link of every robot
 ``plant`` (``dynamic``: the wheel-level dynamics with motors, the default; ``kinematic``: the
 seed's unicycle, controls applied as velocities — torque-level controllers refused), and per
 robot ``payload`` [kg] (carried on the axle: the true body differs from the model the controllers
-use).  Unknown keys and bad values raise :class:`ScenarioError` naming the key.
+use).  A robot's ``controller`` is a built-in (vfo, vfo_apf, vfo_dyn, do; tuned by ``gains``), a
+name registered in the ``mechalab.controllers`` entry-point group, or ``{use: "module:Class",
+params: {...}}`` — the module found on the import path or next to the scenario file
+(``protocol/robot_control.py``).  Unknown keys and bad values raise :class:`ScenarioError` naming
+the key; so does a controller that does not import, lacks the protocol's methods, or is given a
+parameter it does not declare.
 """
 
 from __future__ import annotations
@@ -34,12 +40,22 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from protocol.errors import ConfigError, ScenarioError
 from protocol.faults import FaultSpec
 from protocol.gains import validate_gains, validate_limits
 from protocol.references import validate_reference_params
+from protocol.robot_control import BUILTIN_CONTROLLERS, controller_class, make_law, validate_params
 
 __all__ = ["ROBOT_RADIUS", "SCENARIO_KINDS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "ScenarioKind",
            "load_scenario", "scenario_kind"]
@@ -55,20 +71,69 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+class ControllerUse(_Strict):
+    """A controller that is not a built-in: ``use`` ("module:Class" or a registered name) and the
+    ``params`` it declares."""
+
+    use: Annotated[str, Field(min_length=1, max_length=200)]
+    params: dict[str, float] = {}
+
+
 class RobotSpec(_Strict):
     id: Annotated[int, Field(ge=0, le=254, strict=True)]
     pose: Annotated[list[float], Field(min_length=3, max_length=3)]
-    controller: Literal["vfo", "vfo_apf", "vfo_dyn", "do"] = "vfo"
+    controller: Annotated[str, Field(min_length=1, max_length=200)] | ControllerUse = "vfo"
     gains: dict[str, float] = {}
     payload: Annotated[float, Field(ge=0.0, le=5.0)] = 0.0  # [kg] carried on the wheel axle
+
+    @field_validator("controller")
+    @classmethod
+    def _controller(cls, c: str | ControllerUse, info: ValidationInfo) -> str | ControllerUse:
+        """A controller that is not a built-in is found now (importing a user's module) and its
+        params checked against what its class declares."""
+        if isinstance(c, str) and c in BUILTIN_CONTROLLERS:
+            return c
+        use, params = (c, {}) if isinstance(c, str) else (c.use, c.params)
+        try:
+            validate_params(controller_class(use, (info.context or {}).get("base"), "controller"), params, "params")
+        except ConfigError as exc:
+            raise ValueError(str(exc).removeprefix("controller: ")) from None
+        return c
 
     @model_validator(mode="after")
     def _gains(self) -> RobotSpec:
         try:
-            validate_gains(self.controller, self.gains, f"robot {self.id} gains")
+            if self.builtin:
+                validate_gains(self.controller_name, self.gains, f"robot {self.id} gains")
+            elif self.gains:
+                raise ConfigError(f"robot {self.id}: 'gains' tune the built-in controllers; {self.use} takes "
+                                  "'params'")
         except ConfigError as exc:
             raise ValueError(str(exc)) from None
         return self
+
+    @property
+    def builtin(self) -> bool:
+        return isinstance(self.controller, str) and self.controller in BUILTIN_CONTROLLERS
+
+    @property
+    def use(self) -> str:
+        return self.controller if isinstance(self.controller, str) else self.controller.use
+
+    @property
+    def params(self) -> dict[str, float]:
+        return {} if isinstance(self.controller, str) else dict(self.controller.params)
+
+    @property
+    def controller_name(self) -> str:
+        """What telemetry and tables call it: the built-in's or registered name, else the class's."""
+        return self.use.rpartition(":")[2].rpartition(".")[2] if ":" in self.use else self.use
+
+    def law(self, base: Path | None = None) -> Any:
+        """The controller to run: a built-in's name (the high level runs those vectorized), else
+        an instance of the user's class with its params."""
+        return self.controller_name if self.builtin else make_law(self.use, self.params, base,
+                                                                    f"robot {self.id} controller")
 
 
 class ObstacleSpec(_Strict):
@@ -116,6 +181,15 @@ class Scenario(_Strict):
     pose_noise: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.002, 0.005]
     start_time: float = 0.0
     plant: Literal["dynamic", "kinematic"] = "dynamic"
+    _base: Path | None = PrivateAttr(default=None)  # the file's directory: where its own controllers may be
+
+    def laws(self) -> list[Any]:
+        """Each robot's controller to run (``RobotSpec.law``), found as the file named them."""
+        return [r.law(self._base) for r in self.robots]
+
+    def law(self, robot: int) -> Any:
+        """Robot ``robot``'s controller to run (a process hosting some of the robots builds only theirs)."""
+        return next(r for r in self.robots if r.id == robot).law(self._base)
 
     @model_validator(mode="after")
     def _consistent(self) -> Scenario:
@@ -126,7 +200,7 @@ class Scenario(_Strict):
         if len(set(ids)) != len(ids):
             raise ValueError(f"robots: ids must be unique, got {ids}")
         for r in self.robots:
-            if self.plant == "kinematic" and r.controller in TORQUE_CONTROLLERS:
+            if self.plant == "kinematic" and r.builtin and r.controller in TORQUE_CONTROLLERS:
                 raise ValueError(f"robot {r.id}: controller {r.controller} commands wheel torques, which a kinematic "
                                  f"body has no input for (plant: kinematic); use vfo or vfo_apf, or plant: dynamic")
             x, y, th = r.pose
@@ -181,12 +255,13 @@ def describe_validation_error(exc: ValidationError, where: str) -> str:
     return "; ".join(parts)
 
 
-def validate_mapping(model: type[M], data: Any, where: str) -> M:
-    """``data`` (a scenario's YAML) validated as ``model``; one :class:`ScenarioError` naming the keys."""
+def validate_mapping(model: type[M], data: Any, where: str, base: Path | None = None) -> M:
+    """``data`` (a scenario's YAML) validated as ``model``; one :class:`ScenarioError` naming the
+    keys. ``base``: the file's directory (where a scenario's own controller module may be)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: a scenario is a mapping, got {type(data).__name__}")
     try:
-        return model.model_validate(data)
+        return model.model_validate(data, context={"base": base})
     except ValidationError as exc:
         raise ScenarioError(describe_validation_error(exc, where)) from None
 
@@ -204,13 +279,15 @@ def read_yaml(path: str | Path) -> Any:
         raise ScenarioError(f"{p}: not valid YAML ({exc})") from None
 
 
-def parse_scenario(data: Any, where: str = "scenario") -> Scenario:
-    return validate_mapping(Scenario, data, where)
+def parse_scenario(data: Any, where: str = "scenario", base: Path | None = None) -> Scenario:
+    sc = validate_mapping(Scenario, data, where, base)
+    sc._base = base
+    return sc
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
-    return parse_scenario(read_yaml(path), str(path))
+    return parse_scenario(read_yaml(path), str(path), Path(path).resolve().parent)
 
 
 def scenario_with(path: Path, out: Path, **keys: Any) -> Path:

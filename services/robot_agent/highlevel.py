@@ -18,7 +18,11 @@ Commands are executed once (by ``cmd_id``; a repeated command is acknowledged ag
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -28,6 +32,7 @@ from protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults, validate_g
 from protocol.messages import PoseFrame, RobotCommand, RobotPose
 from protocol.messages import Reference as WireReference
 from protocol.messages import Task as WireTask
+from protocol.robot_control import Observation, Target, Torques, Velocity, Wheels, check_command, validate_params
 from services.robot_agent.do import DoLaw, DoState
 from services.robot_agent.estimator import NeighborViews, PoseEstimator
 from services.robot_agent.firmware import Status
@@ -74,14 +79,18 @@ class HighLevel:
     def __init__(
         self,
         ids: list[int],
-        controllers: list[str] | None = None,
+        controllers: list[str | Any] | None = None,
         gains: list[dict[str, float]] | None = None,
         limits: dict[str, float] | None = None,
         obstacles: np.ndarray | None = None,
         model: RobotParams = MTV3,
         stale_after: float = 0.18,
         torque: bool = True,
+        period: float = 0.02,
     ) -> None:
+        """``controllers``: per robot a built-in's name, or a user's law (an instance of a class of
+        the controller protocol, ``protocol/robot_control.py``), stepped once per ``period`` [s] of
+        control and stopped if one step uses more CPU time than that."""
         self.ids = list(ids)
         self.torque_ok = torque  # False: the low level drives kinematic bodies (no torque mode)
         self.n = n = len(ids)
@@ -89,15 +98,25 @@ class HighLevel:
         self._id_array = np.asarray(ids, dtype=np.int64)
         self.model = model
         self.obstacles = np.zeros((0, 3)) if obstacles is None else np.atleast_2d(np.asarray(obstacles, float))
-        self.controller = list(controllers or ["vfo"] * n)
-        for c in self.controller:
-            if c not in KINDS:
+        given = list(controllers or ["vfo"] * n)
+        # a user's law per robot (None: a built-in), its state, and why it was stopped
+        self.law_of: list[Any] = [None if isinstance(c, str) else c for c in given]
+        self.law_state: list[Any] = [None] * n
+        self.law_faults: list[tuple[int, str]] = []  # (robot id, why) not yet reported: the node drains it
+        self.period = period
+        self.user = np.array([law is not None for law in self.law_of], dtype=bool)
+        self.controller = [c if isinstance(c, str) else type(c).__name__ for c in given]
+        for c, law in zip(self.controller, self.law_of, strict=True):
+            if law is None and c not in KINDS:
                 raise ConfigError(f"controller {c!r} unknown; one of {KINDS}")
-            self._check_plant(c)
-        self.gains = {k: np.array([defaults(c).get(k, GAINS[k].default) for c in self.controller]) for k in GAINS}
+            if law is None:
+                self._check_plant(c)
+        self.gains = {k: np.array([defaults(c).get(k, GAINS[k].default) if law is None else GAINS[k].default
+                                   for c, law in zip(self.controller, self.law_of, strict=True)]) for k in GAINS}
         for i, g in enumerate(gains or [{}] * n):
-            for k, v in validate_gains(self.controller[i], g, f"robot {ids[i]} gains").items():
-                self.gains[k][i] = v
+            if self.law_of[i] is None:
+                for k, v in validate_gains(self.controller[i], g, f"robot {ids[i]} gains").items():
+                    self.gains[k][i] = v
         lim = {k: s.default for k, s in LIMITS.items()}
         lim.update(validate_limits(limits or {}))
         self.limits = {k: np.full(n, v) for k, v in lim.items()}
@@ -219,7 +238,11 @@ class HighLevel:
             self.estop[i] = False
             return ""
         if cmd.action == "params":
-            if cmd.gains:
+            law = self.law_of[i]
+            if cmd.gains and law is not None:  # a user's law: its declared params, a new frozen law
+                checked = validate_params(type(law), cmd.gains, f"robot {rid} ({self.controller[i]}) params")
+                self.law_of[i] = dataclasses.replace(law, **checked)
+            elif cmd.gains:
                 for k, v in validate_gains(self.controller[i], cmd.gains, f"robot {rid} gains").items():
                     self.gains[k][i] = v
             if cmd.limits:
@@ -249,13 +272,16 @@ class HighLevel:
         ctl = task.controller or self.controller[i]
         ref = task.reference
         assert ref is not None
-        if ctl == "do" and ref.kind == "setpoint":
+        user = self.law_of[i] is not None and task.controller is None
+        if ctl == "do" and ref.kind == "setpoint" and not user:
             raise ConfigError("controller 'do' needs a moving reference (Do's method assumes u_d > 0), "
                               "not a set-point")
         if ref.kind == "setpoint" and ref.target is None and not (cmd.offsets and str(rid) in cmd.offsets):
             raise ConfigError(f"set-point task for robot {rid} has no target")
         trajectory = make_reference(ref.kind, dict(ref.params))
-        if ctl != self.controller[i]:
+        if user:  # the law starts afresh with every task
+            self.law_state[i] = self._init_law(i)
+        elif ctl != self.controller[i] or self.law_of[i] is not None:
             self._switch_controller(i, ctl)
         offset = ref.offset
         if cmd.offsets and str(rid) in cmd.offsets:
@@ -288,8 +314,8 @@ class HighLevel:
         """Every robot runs the same controller on the same reference (equal: frozen dataclasses)
         from the same start (the usual formation): one call for all.  Cached until the next command."""
         if self._uniform is None:
-            self._uniform = (len(set(self.controller)) == 1 and all(r == self.refs[0] for r in self.refs)
-                             and bool(np.all(self.t0 == self.t0[0])))
+            self._uniform = (len(set(self.controller)) == 1 and not self.user.any()
+                             and all(r == self.refs[0] for r in self.refs) and bool(np.all(self.t0 == self.t0[0])))
         return self._uniform
 
     def _check_plant(self, ctl: str) -> None:
@@ -297,11 +323,22 @@ class HighLevel:
             raise ConfigError(f"controller {ctl!r} commands wheel torques; these robots are kinematic bodies "
                               f"(plant: kinematic) — use {' or '.join(k for k in KINDS if k not in TORQUE_LAWS)}")
 
+    def _init_law(self, i: int) -> Any:
+        """A user's law's state at the start of a task; its ``init`` raising refuses the task."""
+        law = self.law_of[i]
+        try:
+            return law.init(self.model)
+        except Exception as exc:  # the user's code: whatever it raises is the reason
+            raise ConfigError(f"{self.controller[i]}.init raised {type(exc).__name__}: {exc}") from None
+
     def _switch_controller(self, i: int, ctl: str) -> None:
         if ctl not in KINDS:
             raise ConfigError(f"controller {ctl!r} unknown; one of {KINDS}")
         self._check_plant(ctl)
         self.controller[i] = ctl
+        self.law_of[i] = None  # a built-in from now on
+        self.user[i] = False
+        self._uniform = None
         for k, v in defaults(ctl).items():
             if k in CONTROLLER_GAINS[ctl]:
                 self.gains[k][i] = v
@@ -349,7 +386,9 @@ class HighLevel:
         mode = np.full(n, 1, dtype=np.int64)  # velocity
         wheels = np.zeros((n, 2))
         running = codes == 5
-        active = running & self.tracking()
+        tracking = running & self.tracking()
+        users = tracking & self.user if self.user.any() else None
+        active = tracking & ~self.user if users is not None else tracking
         others, others_vel, mask = self.views.scene_arrays(t)
         groups: dict[tuple[str, Reference | None, float], list[int]] = {}
         if active.all() and self._one_group():
@@ -388,6 +427,11 @@ class HighLevel:
             self.saddle[idx] = out.saddle
             self.kick[idx] = False if out.kick is None else out.kick
             self.e_a[idx] = 0.0 if out.e_a is None else out.e_a
+        if users is not None:
+            for i in np.flatnonzero(users):
+                m, w = self._step_law(int(i), t, dt, pose[i], vel[i], others[i][mask[i]], others_vel[i][mask[i]])
+                mode[i], wheels[i] = m, w
+            active = active | users
         for i in np.flatnonzero(~active) if not active.all() else ():
             u = np.zeros(2)
             if running[i] and self.mode[i] == "joystick" and t <= self.joystick_until[i]:
@@ -404,3 +448,69 @@ class HighLevel:
             self.e_heading[i] = 0.0
         self.last_states = states
         return HighLevelOutput(mode, wheels, states.tolist())
+
+    # --- a user's law ------------------------------------------------------------------------------
+    def _target(self, i: int, t: float) -> Target:
+        ref = self.refs[i]
+        assert ref is not None
+        s = t - float(self.t0[i])
+        p, dp, ddp, _ = ref.evaluate(np.array([s]))
+        off = self.offsets[i]
+        speed = math.hypot(dp[0, 0], dp[0, 1])
+        return Target(str(self.mode[i]), (float(p[0, 0] + off[0]), float(p[0, 1] + off[1])),
+                      (float(dp[0, 0]), float(dp[0, 1])), (float(ddp[0, 0]), float(ddp[0, 1])),
+                      math.atan2(dp[0, 1], dp[0, 0]) if speed > 1e-9 else None, s, ref,
+                      (float(off[0]), float(off[1])), float(self.t0[i]))
+
+    def _step_law(self, i: int, t: float, dt: float, pose: np.ndarray, vel: np.ndarray, nb: np.ndarray,
+                  nb_vel: np.ndarray) -> tuple[int, np.ndarray]:
+        """One period of robot ``i``'s own law, guarded: (firmware mode, wheel set-points or torques)."""
+        law, name = self.law_of[i], self.controller[i]
+        target = self._target(i, t)
+        obs = Observation(self.ids[i], t, (float(pose[0]), float(pose[1]), float(pose[2])),
+                          (float(vel[0]), float(vel[1])), float(t - self.est.t_cam[i]), nb.copy(), nb_vel.copy(),
+                          self.obstacles, float(self.ir_min[i]))
+        why = cmd = None
+        c0 = time.thread_time()
+        try:
+            state, cmd = law.step(self.law_state[i], obs, target, dt)
+        except Exception as exc:  # the user's code: whatever it raises stops its robot, not the process
+            why = f"{name}.step raised {type(exc).__name__}: {exc}"
+        used = time.thread_time() - c0
+        why = why or check_command(cmd)
+        if why is None and used > self.period:
+            why = f"{name}.step used {used * 1e3:.1f} ms of CPU, more than its {self.period * 1e3:.0f} ms period"
+        if why is None and isinstance(cmd, Torques) and not self.torque_ok:
+            why = f"{name} commands wheel torques; these robots are kinematic bodies (plant: kinematic)"
+        if why is not None:
+            self._stop_law(i, why, pose)
+            return 1, np.zeros(2)
+        self.law_state[i] = state
+        self.ref[i] = (*target.point, pose[2] if target.heading is None else target.heading)
+        self.e_pos[i] = math.hypot(target.point[0] - pose[0], target.point[1] - pose[1])
+        self.e_heading[i] = 0.0 if target.heading is None else float(np.angle(np.exp(1j * (target.heading - pose[2]))))
+        self.inside[i] = self.frozen[i] = self.saddle[i] = self.kick[i] = False
+        self.e_a[i] = 0.0
+        if isinstance(cmd, Torques):
+            self.u[i] = self.u_raw[i] = vel
+            return 2, np.array([cmd.left, cmd.right])
+        u = np.array(cmd) if isinstance(cmd, Velocity) else self.model.T() @ np.array([cmd.left, cmd.right])
+        assert isinstance(cmd, Velocity | Wheels)
+        self.u_raw[i] = u
+        lim = np.array([self.limits["v_max"][i], self.limits["w_max"][i]])
+        if self.limits["joint"][i] >= 0.5:  # Joint Motion Limited: one scale keeps the curvature
+            u = u / max(1.0, float(np.max(np.abs(u) / np.maximum(lim, 1e-9))))
+        else:
+            u = np.clip(u, -lim, lim)
+        self.u[i] = u
+        return 1, self._t_inv @ u
+
+    def _stop_law(self, i: int, why: str, pose: np.ndarray) -> None:
+        """The robot's law misbehaved: the robot idles (zero command) until its next task; why goes to
+        ``law_faults`` (the node reports it as an event, ``lab sim`` in its metrics)."""
+        self.mode[i] = "idle"
+        self._tracking = self._idle = None
+        self.law_faults.append((self.ids[i], why))
+        self.u[i] = self.u_raw[i] = 0.0
+        self.ref[i] = pose
+        self.e_pos[i] = self.e_heading[i] = 0.0

@@ -127,9 +127,9 @@ class RobotHost:
         kinematic = sc is not None and sc.plant == "kinematic"
         self.plant = FleetPlant(poses, arena, obstacles, seed=seed, kinematic=kinematic,  # type: ignore[arg-type]
                                 payload=[spec[i].payload if i in spec else 0.0 for i in ids])
-        self.hl = HighLevel(ids, [spec[i].controller if i in spec else "vfo" for i in ids],
-                            [dict(spec[i].gains) if i in spec else {} for i in ids],
-                            dict(sc.limits) if sc else None, obstacles, torque=not kinematic)
+        laws = [sc.law(i) if i in spec else "vfo" for i in ids] if sc else None  # type: ignore[union-attr]
+        self.hl = HighLevel(ids, laws, [dict(spec[i].gains) if i in spec else {} for i in ids],
+                            dict(sc.limits) if sc else None, obstacles, torque=not kinematic, period=1.0 / CONTROL_HZ)
         self.link_kind = link
         self.agents: list[Agent] = []
         self._hl_lock = threading.Lock()  # the high level: the control tick or an urgent command
@@ -333,6 +333,11 @@ class RobotHost:
             poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
             hl.on_poses(np.array(egos), frame.capture_time, ids, poses)
         out = hl.step(t, dt)
+        while hl.law_faults:  # a user's law stopped: its robot idles, everyone hears why
+            rid, why = hl.law_faults.pop(0)
+            agent = next(a for a in self.agents if a.rid == rid)
+            log.error("robot %d: controller stopped: %s", rid, why)
+            agent.node.event("error", f"robot {rid}: controller stopped: {why}", robot=rid, t=t)
         for a in self.agents:
             st = str(out.state[a.index])
             if st != a.last_state:  # every transition is an event (recorded, timed to the tick)

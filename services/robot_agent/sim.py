@@ -93,8 +93,8 @@ class FleetSim:
         kinematic = scenario.plant == "kinematic"
         self.plant = FleetPlant(poses, tuple(scenario.arena), obstacles, seed=self.seed,  # type: ignore[arg-type]
                                 kinematic=kinematic, payload=[r.payload for r in scenario.robots])
-        self.hl = HighLevel(self.ids, [r.controller for r in scenario.robots], [dict(r.gains) for r in scenario.robots],
-                            dict(scenario.limits), obstacles, torque=not kinematic)
+        self.hl = HighLevel(self.ids, scenario.laws(), [dict(r.gains) for r in scenario.robots],
+                            dict(scenario.limits), obstacles, torque=not kinematic, period=CONTROL_PERIOD_MS * 1e-3)
         if camera is None:
             sx, sth = scenario.pose_noise
             camera = NoisyCamera(sx, sth, seed=self.seed) if scenario.camera == "noisy" else IdealCamera()
@@ -123,7 +123,8 @@ class FleetSim:
             mode = "setpoint" if sc.reference.kind == "setpoint" else ("formation" if len(self.ids) > 1
                                                                         else "trajectory")
             cmd = RobotCommand(cmd_id=1, action="task", targets=[rid],
-                               task=Task(mode=mode, controller=spec.controller, reference=ref))
+                               task=Task(mode=mode, controller=spec.controller_name if spec.builtin else None,
+                                         reference=ref))
             ok, reason = self.hl.on_command(i, cmd, t)
             if not ok:
                 raise ValueError(f"robot {rid} refused the scenario's task: {reason}")
@@ -225,6 +226,7 @@ class FleetSim:
         metrics["evaluation"] = evaluate(record, settle=min(10.0, duration / 2))
         for rid, ev in metrics["evaluation"]["robots"].items():
             metrics["robots"][rid]["apf_active_s"] = ev["apf_active_s"]
+        metrics["controller_stopped"] = {str(rid): why for rid, why in hl.law_faults}  # a user's law that misbehaved
         return SimResult(metrics, self.trace, self.ids, record)
 
     def record(self) -> FleetRecord:
