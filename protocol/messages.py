@@ -212,7 +212,7 @@ class Telemetry(Message):
     robot: RobotId
     state: RobotState
     mode: TaskMode
-    controller: ControllerName
+    controller: Name  # a built-in's name, or a user's law's (its class name)
     pose: Vec3  # what the controller believes: camera pose + dead reckoning
     pose_age: Real  # [s] since the last camera pose used; -1 if none yet
     reference: Vec3  # [m, m, rad]

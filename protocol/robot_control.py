@@ -157,20 +157,20 @@ def validate_params(cls: type, params: Mapping[str, Any], what: str) -> dict[str
 
 # --- finding a controller -----------------------------------------------------------------------------
 @contextmanager
-def _importable_from(base: Path | None) -> Iterator[None]:
-    """``base`` (a scenario's directory) on the import path while a controller is imported: a
-    scenario can name the module next to it."""
-    if base is None or str(base) in sys.path:
-        yield
-        return
-    sys.path.insert(0, str(base))
+def _importable_from(base: Path | list[Path] | None) -> Iterator[None]:
+    """``base`` (a scenario's directory and its ``import_path``) on the import path while a
+    controller is imported: a scenario can name the module next to it."""
+    dirs = [] if base is None else [base] if isinstance(base, Path) else list(base)
+    added = [str(d) for d in dirs if str(d) not in sys.path]
+    sys.path[:0] = added
     try:
         yield
     finally:
-        sys.path.remove(str(base))
+        for d in added:
+            sys.path.remove(d)
 
 
-def controller_class(name: str, base: Path | None = None, what: str = "controller") -> type:
+def controller_class(name: str, base: Path | list[Path] | None = None, what: str = "controller") -> type:
     """The class ``name`` refers to — ``"module:Class"``, or a name registered in the
     ``mechalab.controllers`` entry-point group — checked to have the protocol's methods."""
     if ":" in name:
@@ -205,7 +205,8 @@ def controller_class(name: str, base: Path | None = None, what: str = "controlle
     return obj
 
 
-def make_law(name: str, params: Mapping[str, Any], base: Path | None = None, what: str = "controller") -> Any:
+def make_law(name: str, params: Mapping[str, Any], base: Path | list[Path] | None = None,
+             what: str = "controller") -> Any:
     """An instance of the controller ``name`` with ``params`` (checked)."""
     cls = controller_class(name, base, what)
     checked = validate_params(cls, params, what)

@@ -58,7 +58,7 @@ from protocol.references import validate_reference_params
 from protocol.robot_control import BUILTIN_CONTROLLERS, controller_class, make_law, validate_params
 
 __all__ = ["ROBOT_RADIUS", "SCENARIO_KINDS", "ObstacleSpec", "ReferenceSpec", "RobotSpec", "Scenario", "ScenarioKind",
-           "load_scenario", "scenario_kind"]
+           "dump_scenario", "load_scenario", "scenario_kind"]
 
 ROBOT_RADIUS = 0.085  # [m] MTV3 body, Ø170 mm
 TORQUE_CONTROLLERS = ("vfo_dyn", "do")  # command wheel torques
@@ -129,7 +129,7 @@ class RobotSpec(_Strict):
         """What telemetry and tables call it: the built-in's or registered name, else the class's."""
         return self.use.rpartition(":")[2].rpartition(".")[2] if ":" in self.use else self.use
 
-    def law(self, base: Path | None = None) -> Any:
+    def law(self, base: Path | list[Path] | None = None) -> Any:
         """The controller to run: a built-in's name (the high level runs those vectorized), else
         an instance of the user's class with its params."""
         return self.controller_name if self.builtin else make_law(self.use, self.params, base,
@@ -181,7 +181,8 @@ class Scenario(_Strict):
     pose_noise: Annotated[list[float], Field(min_length=2, max_length=2)] = [0.002, 0.005]
     start_time: float = 0.0
     plant: Literal["dynamic", "kinematic"] = "dynamic"
-    _base: Path | None = PrivateAttr(default=None)  # the file's directory: where its own controllers may be
+    import_path: list[str] = []  # directories (relative to the file) its controllers' modules are found in
+    _base: list[Path] | None = PrivateAttr(default=None)  # the file's directory and import_path, resolved
 
     def laws(self) -> list[Any]:
         """Each robot's controller to run (``RobotSpec.law``), found as the file named them."""
@@ -255,9 +256,10 @@ def describe_validation_error(exc: ValidationError, where: str) -> str:
     return "; ".join(parts)
 
 
-def validate_mapping(model: type[M], data: Any, where: str, base: Path | None = None) -> M:
+def validate_mapping(model: type[M], data: Any, where: str, base: list[Path] | None = None) -> M:
     """``data`` (a scenario's YAML) validated as ``model``; one :class:`ScenarioError` naming the
-    keys. ``base``: the file's directory (where a scenario's own controller module may be)."""
+    keys. ``base``: where a scenario's own controller modules are found (its directory, its
+    ``import_path``)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}: a scenario is a mapping, got {type(data).__name__}")
     try:
@@ -280,14 +282,28 @@ def read_yaml(path: str | Path) -> Any:
 
 
 def parse_scenario(data: Any, where: str = "scenario", base: Path | None = None) -> Scenario:
-    sc = validate_mapping(Scenario, data, where, base)
-    sc._base = base
+    """``data`` validated; ``base``: the directory it was read from (its ``import_path`` is relative to it)."""
+    dirs = [] if base is None else [base]
+    extra = data.get("import_path", []) if isinstance(data, dict) else []
+    if isinstance(extra, list):
+        dirs += [((base or Path.cwd()) / str(d)).resolve() for d in extra]
+    sc = validate_mapping(Scenario, data, where, dirs)
+    sc._base = dirs
     return sc
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file."""
     return parse_scenario(read_yaml(path), str(path), Path(path).resolve().parent)
+
+
+def dump_scenario(sc: Scenario, path: Path) -> Path:
+    """``sc`` written to ``path`` as the services read it, its controllers still found where the
+    original file found them (its directories become the copy's ``import_path``)."""
+    data = sc.model_dump(mode="json", exclude_none=True)
+    data["import_path"] = [str(d) for d in sc._base or []]
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
 
 
 def scenario_with(path: Path, out: Path, **keys: Any) -> Path:

@@ -24,7 +24,7 @@ from rich.markup import escape
 from protocol import keys
 from protocol.bus import credentials
 from protocol.errors import ConfigError, ScenarioError
-from protocol.gains import GAINS, LIMITS, validate_limits
+from protocol.gains import LIMITS, validate_limits
 from protocol.references import validate_reference_params
 from services.console.client import Lab, LabError, RigAck, check_task, heli_command, pkm_command, settings_for
 from services.console.commands import SendResult
@@ -439,15 +439,13 @@ SetOpt = Annotated[list[str], typer.Option("--set", "-s", help="NAME=VALUE (repe
 @params_app.command("vehicle")
 def params_vehicle(set_: SetOpt, robots: RobotsOpt = None, retries: RetriesOpt = 3, router: RouterOpt = None,
                    fleet: FleetOpt = None) -> None:
-    """Controller gains (k1, k2, k3, ka, kp, sigma, r, R, ro, Ro) and limits (v_max, w_max)."""
+    """Controller gains (the built-ins': k1, k2, k3, ka, kp, sigma, r, R, ro, Ro; a user's law: the
+    params it declares) and limits (v_max, w_max, joint)."""
     try:
         values = parse_assignments(set_, "--set")
         if not values:
             raise ConfigError("--set: nothing to set")
-        unknown = [k for k in values if k not in GAINS and k not in LIMITS]
-        if unknown:
-            raise ConfigError(f"--set: unknown parameter(s) {', '.join(unknown)}; gains: {', '.join(GAINS)}; "
-                              f"limits: {', '.join(LIMITS)}")
+        # names other than the limits are the robots' controllers' to judge (lab params list: the built-ins')
         validate_limits({k: v for k, v in values.items() if k in LIMITS}, "--set")
     except ConfigError as exc:
         raise fail(str(exc)) from None

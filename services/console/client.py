@@ -29,7 +29,7 @@ from typing import Any, Generic, Literal, TypeVar
 from protocol import keys
 from protocol.bus import BusSettings, Publisher, Subscriber
 from protocol.errors import ConfigError
-from protocol.gains import GAINS, LIMITS, validate_limits
+from protocol.gains import LIMITS, validate_limits
 from protocol.messages import (
     Ack,
     HeliCommand,
@@ -262,16 +262,15 @@ class Lab:
 
     def params(self, values: Mapping[str, float] | None = None, *, robots: Iterable[int] | None = None,
                retries: int = 3, **named: float) -> SendResult:
-        """Controller gains and speed limits, by name (``lab.params(k1=2.0, v_max=0.3)`` or a
-        mapping), checked against the ranges and against each robot's controller."""
+        """Controller gains (a built-in's, or the params a user's law declares) and speed limits,
+        by name (``lab.params(k1=2.0, v_max=0.3)`` or a mapping), checked against the ranges and
+        against each robot's controller."""
         values = {**(values or {}), **named}
         if not values:
             raise ConfigError("params: nothing to set")
-        unknown = [k for k in values if k not in GAINS and k not in LIMITS]
-        if unknown:
-            raise ConfigError(f"params: unknown parameter(s) {', '.join(unknown)}; gains: {', '.join(GAINS)}; "
-                              f"limits: {', '.join(LIMITS)}")
-        gains = {k: float(v) for k, v in values.items() if k in GAINS}
+        # the limits are the vehicle's; every other name is a gain of the robot's controller (a
+        # built-in's, checked here against the robot's telemetry, or what a user's law declares)
+        gains = {k: float(v) for k, v in values.items() if k not in LIMITS}
         limits = {k: float(v) for k, v in values.items() if k in LIMITS}
         validate_limits(limits, "params")
         _check_retries(retries)

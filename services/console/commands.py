@@ -285,20 +285,23 @@ class Console:
                          t0=self.clock.now() + start_in)
 
     def check_gains(self, robots: list[int], gains: dict[str, float], limits: dict[str, float]) -> None:
-        """Refuse before sending what a robot would refuse: names, ranges, per its controller."""
+        """Refuse before sending what a robot would refuse: names, ranges, per its controller (a
+        built-in's gains; a user's law declares its own params, which its robot checks)."""
         validate_limits(limits)
-        for k in gains:
-            if k not in GAINS:
-                raise ConfigError(f"gains: unknown name {k!r} (known: {', '.join(GAINS)})")
         for r in robots:
             tel = self.telemetry_of(r, timeout=0.5)
+            if tel is not None and tel.controller not in CONTROLLER_GAINS:
+                continue  # a user's law: its robot knows what it declares
             if tel is not None:
                 validate_gains(tel.controller, gains, f"robot {r} ({tel.controller}) gains")
-            else:
-                for k, v in gains.items():
-                    spec = GAINS[k]
-                    if not spec.lo <= v <= spec.hi:
-                        raise ConfigError(f"gains: {k}={v} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+                continue
+            for k, v in gains.items():  # no telemetry yet: what holds for every built-in
+                if k not in GAINS:
+                    raise ConfigError(f"gains: unknown name {k!r} for robot {r} (no telemetry yet to tell its "
+                                      f"controller; the built-ins' gains: {', '.join(GAINS)})")
+                spec = GAINS[k]
+                if not spec.lo <= v <= spec.hi:
+                    raise ConfigError(f"gains: {k}={v} outside [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
 
     def close(self) -> None:
         self.acks.undeclare()

@@ -20,10 +20,10 @@ from typing import Any
 from rich.console import Console as RichConsole
 
 from protocol.errors import ConfigError
-from protocol.scenario import Scenario
+from protocol.scenario import Scenario, dump_scenario
 from services.console import db
 from services.console.analysis import load_run
-from services.console.demo import DemoOptions, run_demo
+from services.console.demo import Action, DemoOptions, run_demo
 from services.console.fleet_run import fleet_record
 from services.console.sim import make_camera
 from services.robot_agent.record import FleetRecord, evaluate
@@ -65,9 +65,11 @@ class Comparison:
 
 
 def compare(sc: Scenario, camera: str, link: str, duration: float, recordings: Path, port: int = 0,
-            settle: float | None = None, quiet_console: RichConsole | None = None) -> Comparison:
-    """Run ``sc`` for ``duration`` seconds of its reference offline and live; raise
-    :class:`ConfigError` if the live run did not complete."""
+            settle: float | None = None, quiet_console: RichConsole | None = None,
+            actions: list[Action] | None = None) -> Comparison:
+    """Run ``sc`` for ``duration`` seconds of its reference offline and live (``actions`` done to
+    the live fleet on the way, e.g. a test's commands); raise :class:`ConfigError` if the live
+    run did not complete."""
     settle = min(10.0, duration / 2) if settle is None else settle
     # offline: the same camera kind and link, the reference started START_IN late
     off_sc = sc.model_copy(update={"link": link, "start_time": sc.start_time - START_IN,
@@ -80,7 +82,8 @@ def compare(sc: Scenario, camera: str, link: str, duration: float, recordings: P
     out = quiet_console or RichConsole(file=io.StringIO(), width=200)
     res = run_demo(DemoOptions(duration=duration + START_IN + 0.5, scenario=_scenario_file(sc, recordings),
                                port=port, rerun="off", recordings=recordings, live=False, camera=camera, link=link,
-                               start_in=START_IN, only=("localizer", "robots", "recorder")), out)
+                               start_in=START_IN, only=("localizer", "robots", "recorder"),
+                               actions=list(actions or [])), out)
     if res.task is None or not res.task.ok or res.summary is None:
         raise ConfigError(f"the live run {res.run_id} did not complete (task acked: "
                           f"{res.task.ok if res.task else 'no'}; crashed: {res.crashed or 'none'})")
@@ -95,9 +98,5 @@ def compare(sc: Scenario, camera: str, link: str, duration: float, recordings: P
 
 def _scenario_file(sc: Scenario, recordings: Path) -> Path:
     """The scenario as the services read it (a file: they are separate processes)."""
-    import yaml
-
     recordings.mkdir(parents=True, exist_ok=True)
-    path = recordings / f"compare-{sc.name}.yaml"
-    path.write_text(yaml.safe_dump(sc.model_dump(mode="json", exclude_none=True), sort_keys=False))
-    return path
+    return dump_scenario(sc, recordings / f"compare-{sc.name}.yaml")

@@ -81,7 +81,7 @@ _TEL_COLS = ["x", "y", "theta", "pose_age", "x_ref", "y_ref", "theta_ref", "e_po
              "u_v_raw", "u_w_raw", "apf", "wheel_l", "wheel_r", "torque_l", "torque_r", "battery", "ir_min"]
 telemetry = Table("telemetry", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
                   *_env(Column("robot", Integer), Column("state", String(16)), Column("mode", String(16)),
-                        Column("controller", String(16)), *(Column(c, Float) for c in _TEL_COLS),
+                        Column("controller", String(64)), *(Column(c, Float) for c in _TEL_COLS),
                         *(Column(f"link_{c}", Integer) for c in ("tx", "rx", "rejected", "crc_errors", "seq_gaps",
                                                                    "lost")),
                         Column("link_kind", String(8)), Column("cmd_id", Integer)))

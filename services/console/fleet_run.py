@@ -17,7 +17,7 @@ import numpy as np
 from sqlalchemy import Engine, select
 
 from protocol.errors import ConfigError, ScenarioError
-from protocol.gains import GAINS, LIMITS, defaults
+from protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults
 from protocol.scenario import Scenario, parse_scenario
 from services.console import db
 from services.console.analysis import Run
@@ -49,7 +49,7 @@ def _hold(t_src: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def _per_robot(sc: Scenario) -> tuple[list[str], dict[str, np.ndarray], dict[str, np.ndarray]]:
-    ctl = [r.controller for r in sc.robots]
+    ctl = [r.controller_name for r in sc.robots]
     gains = _default_gains(ctl)
     for j, r in enumerate(sc.robots):
         for k, v in r.gains.items():
@@ -119,7 +119,8 @@ def fleet_record(engine: Engine, run: Run) -> FleetRecord:
 
 
 def _default_gains(controllers: list[str]) -> dict[str, np.ndarray]:
-    table = [{n: g.default for n, g in GAINS.items()} | defaults(c) for c in controllers]
+    table = [{n: g.default for n, g in GAINS.items()} | (defaults(c) if c in CONTROLLER_GAINS else {})
+             for c in controllers]  # a user's law: the built-ins' defaults stand in (figures only)
     return {k: np.array([g[k] for g in table]) for k in GAINS}
 
 

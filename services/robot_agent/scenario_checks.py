@@ -49,7 +49,8 @@ class Finding:
 
 def _gain(sc: Scenario, k: int, name: str) -> float:
     r = sc.robots[k]
-    return float({**{n: s.default for n, s in GAINS.items()}, **defaults(r.controller), **r.gains}[name])
+    own = defaults(r.controller_name) if r.builtin else {}  # a user's law: the built-ins' defaults stand in
+    return float({**{n: s.default for n, s in GAINS.items()}, **own, **r.gains}[name])
 
 
 def _limit(sc: Scenario, name: str) -> float:
@@ -60,7 +61,7 @@ def check_scenario(sc: Scenario) -> list[Finding]:
     """Every finding for ``sc`` (errors first)."""
     out: list[Finding] = []
     ids = [r.id for r in sc.robots]
-    ctl = [r.controller for r in sc.robots]
+    ctl = [r.controller_name for r in sc.robots]
     setpoint = sc.reference.kind == "setpoint"
     slots = np.array([sc.reference.targets[i] if setpoint else sc.offset(i) for i in ids], float)
     # --- pairs: slots inside R, starts inside r

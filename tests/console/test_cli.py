@@ -81,7 +81,6 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["task", "setpoint"], "Missing option '--target'"),
         (["task", "setpoint", "--target", "1=a,b"], "expected X,Y in metres"),
         (["params", "vehicle"], "Missing option '--set'"),
-        (["params", "vehicle", "--set", "kq=1"], "unknown parameter(s) kq"),
         (["params", "vehicle", "--set", "v_max=5"], "v_max=5.0 outside [0, 1]"),
         (["params", "vehicle", "--set", "kp"], "expected NAME=VALUE"),
         (["params", "reference", "--kind", "spiral"], "'spiral' unknown"),

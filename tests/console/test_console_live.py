@@ -145,6 +145,8 @@ def test_parameters_are_validated_by_console_and_robot(live: LiveFleet) -> None:
     assert out.count(" ok ") == 2
     code, out = live.lab("params", "vehicle", "-s", "k3=5", "-r", "1")
     assert code == 2 and "'k3' is not used by this controller" in out
+    code, out = live.lab("params", "vehicle", "-s", "kq=1", "-r", "1")
+    assert code == 2 and "unknown name 'kq'" in out, out
     code, out = live.lab("params", "vehicle", "-s", "kp=200")
     assert code == 2 and "kp=200.0 outside [0, 20]" in out
     code, out = live.lab("params", "vehicle", "-s", "kp=1", "-r", "9")
