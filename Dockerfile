@@ -1,16 +1,29 @@
 # One image for every mechalab service; compose.yaml picks the command.
-FROM python:3.11-slim
+# BASE: any Debian-like image with Python >= 3.11 (make compose-check builds one with debootstrap
+# when no registry answers: --build-arg BASE=mechalab-base:bookworm).
+ARG BASE=python:3.11-slim
+FROM ${BASE}
 
 ENV PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
-    LAB_RECORDINGS=/data/recordings
+    LAB_RECORDINGS=/data/recordings \
+    PATH=/opt/venv/bin:$PATH
 
 WORKDIR /app
+# the versions CI tested (docker/constraints.txt, written by `make constraints` from .venv)
+COPY docker/constraints.txt ./docker/constraints.txt
 COPY pyproject.toml README.md ./
+COPY mechalab ./mechalab
 COPY protocol ./protocol
 COPY services ./services
 COPY scenarios ./scenarios
-RUN pip install . && mkdir -p /data/recordings
+RUN python3 -m venv /opt/venv \
+ && pip install --quiet -c docker/constraints.txt . \
+ && mkdir -p /data/recordings
+# done once here, not at every container start: the camera's calibration (~15 s of a core) and
+# the robots' compiled kernels (numba's cache next to the installed modules)
+RUN python -c "from services.localizer.calibration import load_or_calibrate; load_or_calibrate()" \
+ && python -m services.robot_agent.warm
 
 EXPOSE 7447
 CMD ["python", "-m", "protocol.router"]

@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: demo test lint soak bench clean
+.PHONY: demo test lint soak bench clean compose-check constraints
 
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "mechalab needs Python >= 3.11 (rerun-sdk does)"'
@@ -31,6 +31,15 @@ soak: $(STAMP)
 
 bench: $(STAMP)
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
+
+# `docker compose up` on a real engine: a private dockerd, the image built, the fleet checked from
+# the host, everything torn down (needs root; minutes; not in CI) -- tools/compose_check.py
+compose-check: $(STAMP)
+	$(BIN)/python tools/compose_check.py
+
+# the image installs what CI tested: the versions of .venv
+constraints: $(STAMP)
+	$(BIN)/python -m pip freeze --exclude-editable | grep -v '^mechalab' > docker/constraints.txt
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis

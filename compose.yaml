@@ -7,7 +7,11 @@
 # (user/password for every session; only the console may command robots and rigs, only the
 # localizer may publish poses), so every service is a client of the router and has its identity.
 # `lab up` runs without it unless `--secure` (LAB_SECURE=0: no router rules, identities unused).
-name: mechalab
+#
+# The rigs (heli, pkm) are the profile `rigs`: `docker compose up` runs the robot fleet alone,
+# `docker compose --profile rigs up` the whole lab; `lab up` honours the same profiles (`--profile`).
+# The project's name comes from .env (COMPOSE_PROJECT_NAME=mechalab), which Compose v1 reads too
+# (it refuses a top-level `name:`).
 
 x-lab-env: &lab-env
   LAB_FLEET: ${LAB_FLEET:-lab}
@@ -78,6 +82,7 @@ services:
 
   heli:
     <<: *lab-service
+    profiles: [rigs]
     command: ["python", "-m", "services.heli"]
     environment:
       <<: *lab-env
@@ -88,6 +93,7 @@ services:
 
   pkm:
     <<: *lab-service
+    profiles: [rigs]
     command: ["python", "-m", "services.pkm"]
     environment:
       <<: *lab-env

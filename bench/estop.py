@@ -54,7 +54,8 @@ def main() -> None:
     ap.add_argument("--period", type=float, default=0.1, help="seconds between e-stops")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        fleet = Fleet(LaunchOptions(port=0, robots=a.robots, rerun="off", recordings=Path(tmp), echo_logs=False,
+        fleet = Fleet(LaunchOptions(port=0, profiles=("rigs",), robots=a.robots, rerun="off", recordings=Path(tmp),
+                                    echo_logs=False,
                                     fleet=f"e{os.getpid()}"), out=lambda s: None)
         fleet.start()
         endpoint = f"tcp/127.0.0.1:{fleet.port}"

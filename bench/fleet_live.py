@@ -46,7 +46,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         rec = Path(tmp)
         scenario = None if a.scenario == "none" else Path(a.scenario)
-        fleet = Fleet(LaunchOptions(port=0, robots=a.robots, scenario=scenario, rerun="save", recordings=rec,
+        fleet = Fleet(LaunchOptions(port=0, profiles=("rigs",), robots=a.robots, scenario=scenario, rerun="save",
+                                    recordings=rec,
                                     echo_logs=False, fleet=f"l{os.getpid()}",
                                     without=tuple(w for w in a.without.split(",") if w)), out=lambda s: None)
         fleet.start()

@@ -120,6 +120,8 @@ def up(
     fleet: Annotated[str, typer.Option(help="fleet name (key prefix)")] = "lab",
     only: Annotated[list[str] | None, typer.Option(help="run only these services (router always runs)")] = None,
     without: Annotated[list[str] | None, typer.Option(help="do not run these services")] = None,
+    profile: Annotated[list[str] | None, typer.Option(help="compose profiles to run too (rigs: the heli and the "
+                                                           "pkm), as docker compose --profile")] = None,
     time_scale: Annotated[float, typer.Option(help="lab time / wall time")] = 1.0,
     rerun: Annotated[RerunMode, typer.Option(help="where the services' Rerun streams go")] = "save",
     quiet: Annotated[bool, typer.Option(help="do not echo service logs (kept in recordings/<run>/logs)")] = False,
@@ -127,7 +129,7 @@ def up(
     secure: Annotated[bool, typer.Option(help="router access control (protocol/secure/router.json5): every "
                                               "service authenticates; only the console commands robots")] = False,
 ) -> None:
-    """Start the router and every service of compose.yaml as local processes."""
+    """Start the router and the services of compose.yaml as local processes (the rigs with --profile rigs)."""
     if not 0.01 <= time_scale <= 100:
         raise fail(f"--time-scale {time_scale}: must be in [0.01, 100]")
     if for_ is not None and not 0 < for_ <= 86400:
@@ -143,8 +145,8 @@ def up(
     robots = robots or "4"
     n: int | str = int(robots) if robots.isdigit() else robots
     opts = LaunchOptions(robots=n, scenario=scenario, port=port, fleet=fleet, only=tuple(only or ()),
-                         without=tuple(without or ()), time_scale=time_scale, rerun=rerun, echo_logs=not quiet,
-                         recordings=recordings, secure=secure)
+                         without=tuple(without or ()), profiles=tuple(profile or ()), time_scale=time_scale,
+                         rerun=rerun, echo_logs=not quiet, recordings=recordings, secure=secure)
     if secure:
         user, password = credentials("console")
         typer.echo(f"[lab] secure: commands need the console identity: export LAB_ZENOH_USER={user} "

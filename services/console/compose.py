@@ -107,6 +107,7 @@ class ServiceSpec:
     command: tuple[str, ...]
     environment: dict[str, str] = field(default_factory=dict)
     depends_on: tuple[str, ...] = ()
+    profiles: tuple[str, ...] = ()  # compose's: run only when one of these is asked for (empty: always)
 
 
 def _environment(raw: Any, where: str) -> dict[str, str]:
@@ -150,8 +151,11 @@ def load_compose(path: Path = COMPOSE_FILE, variables: Mapping[str, str] | None 
         deps = svc.get("depends_on", [])
         if isinstance(deps, dict):
             deps = list(deps)
+        profiles = svc.get("profiles", [])
+        if not isinstance(profiles, list) or not all(isinstance(p, str) for p in profiles):
+            raise ConfigError(f"{where}.profiles: must be a list of names")
         out[name] = ServiceSpec(name, tuple(cmd), _environment(svc.get("environment"), f"{where}.environment"),
-                                tuple(deps))
+                                tuple(deps), tuple(profiles))
     return out
 
 

@@ -72,6 +72,7 @@ class DemoOptions:
     port_listen: tuple[str, ...] = ()  # more router endpoints (another host's side of a link)
     after_start: Callable[[Fleet], None] | None = None  # e.g. start a robot agent on another host
     only: tuple[str, ...] = ()  # run only these services (router always); empty: all of compose.yaml
+    profiles: tuple[str, ...] = ("rigs",)  # the demo is the whole lab: the rigs' profile too
     figures: bool = True  # draw the run's report figures (the fault harness reads the database only)
 
 
@@ -140,7 +141,7 @@ def _fleet_for(opts: DemoOptions, sc: Any, say: Callable[[str], None]) -> Fleet:
         env["LAB_ROUTER_LISTEN"] = ",".join((f"tcp/127.0.0.1:{opts.port}", *opts.port_listen))
     lopts = LaunchOptions(robots=opts.robots or format_id_ranges(ids), scenario=opts.scenario, port=opts.port,
                           rerun=opts.rerun, recordings=opts.recordings, echo_logs=False, extra_env=env,
-                          secure=opts.secure, only=opts.only)
+                          secure=opts.secure, only=opts.only, profiles=opts.profiles)
     return Fleet(lopts, out=say)
 
 

@@ -103,8 +103,9 @@ class LaunchOptions:
     port: int = 7447  # router port; 0 picks a free one
     fleet: str = "lab"
     run_id: str | None = None
-    only: tuple[str, ...] = ()  # services to run (router always); empty = all
+    only: tuple[str, ...] = ()  # services to run (router always); empty = all of the active profiles
     without: tuple[str, ...] = ()
+    profiles: tuple[str, ...] = ()  # compose's profiles to activate (e.g. "rigs"); a service named in only runs anyway
     time_scale: float = 1.0
     rerun: str = "save"
     recordings: Path = Path("recordings")
@@ -201,8 +202,16 @@ class Fleet:
         unknown = [s for s in (*self.opts.only, *self.opts.without) if s not in all_specs]
         if unknown:
             raise ConfigError(f"unknown service(s) {unknown}; compose.yaml has {sorted(all_specs)}")
-        chosen = [n for n in all_specs if n == ROUTER or ((not self.opts.only or n in self.opts.only)
-                                                          and n not in self.opts.without)]
+        known = {p for s in all_specs.values() for p in s.profiles}
+        bad = [p for p in self.opts.profiles if p not in known]
+        if bad:
+            raise ConfigError(f"unknown profile(s) {bad}; compose.yaml has {sorted(known) or 'none'}")
+
+        def active(s: ServiceSpec) -> bool:  # compose's rule: no profiles, or one of them asked for
+            return not s.profiles or any(p in self.opts.profiles for p in s.profiles)
+
+        chosen = [n for n, s in all_specs.items() if n == ROUTER or (
+            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without)]
         ordered: list[str] = []
 
         def visit(n: str, path: tuple[str, ...]) -> None:

@@ -37,11 +37,11 @@ def test_every_command_resolves_to_a_runnable_module_of_this_project(name: str) 
 
 
 def test_launcher_runs_exactly_the_compose_commands_and_environment(tmp_path: Path) -> None:
-    fleet = Fleet(LaunchOptions(port=17447, robots=3, recordings=tmp_path, run_id="r1"))
+    fleet = Fleet(LaunchOptions(port=17447, robots=3, recordings=tmp_path, run_id="r1", profiles=("rigs",)))
     fleet._vars = fleet.variables()
     specs = {s.name: s for s in fleet.specs()}
     raw = load_compose(COMPOSE_FILE, fleet._vars)
-    assert list(specs) == list(raw)  # all of them, router first
+    assert list(specs) == list(raw)  # all of them (the rigs' profile asked for), router first
     assert next(iter(specs)) == "router"
     for name, spec in specs.items():
         cmd = local_command(spec)
@@ -54,6 +54,22 @@ def test_launcher_runs_exactly_the_compose_commands_and_environment(tmp_path: Pa
     assert env["LAB_ZENOH_LISTEN"] == "tcp/127.0.0.1:0"
     assert env["LAB_RUN_ID"] == "r1"
     assert specs["router"].environment["LAB_ROUTER_LISTEN"] == "tcp/127.0.0.1:17447"
+
+
+def test_lab_up_honours_composes_profiles(tmp_path: Path) -> None:
+    """As ``docker compose up``: the rigs (profile ``rigs``) only when their profile is asked for
+    or they are named; an unknown profile refused."""
+    def names(**kw: object) -> list[str]:
+        fleet = Fleet(LaunchOptions(port=17447, robots=3, recordings=tmp_path, run_id="r1", **kw))  # type: ignore[arg-type]
+        fleet._vars = fleet.variables()
+        return [s.name for s in fleet.specs()]
+
+    assert {n for n, s in RAW["services"].items() if "rigs" in s.get("profiles", [])} == {"heli", "pkm"}
+    assert names() == ["router", "localizer", "robots", "recorder"]
+    assert names(profiles=("rigs",)) == ["router", "localizer", "robots", "recorder", "heli", "pkm"]
+    assert names(only=("heli",)) == ["router", "heli"]
+    with pytest.raises(ConfigError, match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs'\]"):
+        names(profiles=("gpu",))
 
 
 def test_compose_defaults_are_the_container_network() -> None:
@@ -88,13 +104,19 @@ def test_every_variable_compose_uses_is_one_the_launcher_sets() -> None:
 
 
 def test_dockerfile_installs_this_project_for_every_service() -> None:
+    """The image: a base of Python >= 3.11 by default (``--build-arg BASE=…`` another), the
+    packages copied, installed under the tested versions, the calibration done at build."""
     text = (REPO / "Dockerfile").read_text()
-    m = re.search(r"^FROM python:(\d+)\.(\d+)", text, re.M)
+    m = re.search(r"^ARG BASE=python:(\d+)\.(\d+)", text, re.M)
     assert m and (int(m.group(1)), int(m.group(2))) >= (3, 11)
-    for pkg in ("protocol", "services", "pyproject.toml"):
+    assert re.search(r"^FROM \$\{BASE\}", text, re.M)
+    for pkg in ("mechalab", "protocol", "services", "pyproject.toml", "docker/constraints.txt"):
         assert re.search(rf"^COPY {pkg}\b", text, re.M), pkg
-    assert re.search(r"^RUN pip install \.", text, re.M)
-    assert "EXPOSE 7447" in text
+    assert re.search(r"pip install --quiet -c docker/constraints.txt \.", text)
+    assert "load_or_calibrate()" in text
+    pinned = dict(line.split("==") for line in (REPO / "docker" / "constraints.txt").read_text().split())
+    for dist in ("eclipse-zenoh", "numpy", "rerun-sdk", "msgpack", "pyserial"):
+        assert dist in pinned, dist
 
 
 def test_interpolation_semantics() -> None:

@@ -44,7 +44,7 @@ def _opts(tmp_path: Path, **kw) -> LaunchOptions:  # noqa: ANN003
 
 def test_start_live_stop_leaves_no_process(tmp_path: Path) -> None:
     lines: list[str] = []
-    fleet = Fleet(_opts(tmp_path), out=lines.append)
+    fleet = Fleet(_opts(tmp_path, profiles=("rigs",)), out=lines.append)  # the whole lab
     try:
         fleet.start()
         pids = fleet.pids()
@@ -160,7 +160,7 @@ def test_a_service_that_does_not_stop_on_sigterm_leaves_its_stacks_in_its_log_an
 def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:
     p = subprocess.Popen(
         [sys.executable, "-m", "services.console.cli", "up", "--port", "0", "--robots", "2", "--rerun", "off",
-         "--quiet", "--fleet", f"c{os.getpid()}"],
+         "--quiet", "--fleet", f"c{os.getpid()}", "--profile", "rigs"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
     )
     pids: list[int] = []
