@@ -9,6 +9,8 @@ ENV PYTHONUNBUFFERED=1 \
     LAB_RECORDINGS=/data/recordings \
     PATH=/opt/venv/bin:$PATH
 
+# PIP_CERT: a CA bundle for pip (make compose-check passes the host's, whose egress proxy it trusts)
+ARG PIP_CERT=
 WORKDIR /app
 # the versions CI tested (docker/constraints.txt, written by `make constraints` from .venv)
 COPY docker/constraints.txt ./docker/constraints.txt
@@ -18,7 +20,7 @@ COPY protocol ./protocol
 COPY services ./services
 COPY scenarios ./scenarios
 RUN python3 -m venv /opt/venv \
- && pip install --quiet -c docker/constraints.txt . \
+ && pip install --quiet ${PIP_CERT:+--cert "$PIP_CERT"} -c docker/constraints.txt . \
  && mkdir -p /data/recordings
 # done once here, not at every container start: the camera's calibration (~15 s of a core) and
 # the robots' compiled kernels (numba's cache next to the installed modules)

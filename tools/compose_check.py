@@ -9,9 +9,9 @@ Not in CI (it takes minutes and needs root). What it does, and undoes:
 3. The base image: pulled if the registry answers, otherwise a Debian bookworm (Python 3.11)
    built with ``debootstrap`` and ``docker import``ed; passed as ``--build-arg BASE=…``.
 4. The image built (``docker/constraints.txt``: the tested environment's versions; the camera
-   calibrated at build time), then the fleet brought up with ``compose.yaml`` and an override
-   that puts every service on the host's network with endpoints on 127.0.0.1 and the recordings in
-   a directory of the check's.
+   calibrated at build time), then the fleet brought up with ``compose.yaml`` as the check runs it
+   (``host_network_file``): every service on the host's network with endpoints on 127.0.0.1, the
+   recordings in a directory of the check's.
 5. From the host, as the operator would: ``lab status`` (every service live), ``lab task``,
    ``lab stop`` and ``--release`` with the console's identity; an e-stop with a robot's identity
    (refused by the router's access control: no robot acks it); the recorder's database on the
@@ -41,7 +41,8 @@ ROOT = Path(__file__).resolve().parents[1]
 WORK = Path(os.environ.get("LAB_DOCKER_DIR", "/tmp/mechalab-docker"))
 SOCK = WORK / "docker.sock"
 BASE_PULLED = "python:3.11-slim"
-BASE_BUILT = "mechalab-base:bookworm"
+BASE_BUILT = "mechalab-base:bookworm-hostca"
+HOST_CA = Path("/etc/ssl/certs/ca-certificates.crt")  # what this machine trusts (its egress proxy's CA too)
 PROJECT = "mechalab-check"
 RIG_SERVICES = ("heli", "pkm")
 
@@ -123,6 +124,8 @@ def base_image() -> str:
         shutil.rmtree(rootfs)
     run("debootstrap", "--variant=minbase", "--include=python3,python3-venv,python3-pip,ca-certificates",
         "bookworm", str(rootfs), "http://deb.debian.org/debian")
+    if HOST_CA.is_file():  # the image reaches PyPI the way this machine does: trusting what it trusts
+        shutil.copy(HOST_CA, rootfs / "etc/ssl/certs/ca-certificates.crt")
     tar = subprocess.Popen(["tar", "-C", str(rootfs), "-c", "."], stdout=subprocess.PIPE)
     subprocess.run(["docker", "import", "-", BASE_BUILT], stdin=tar.stdout, env=env, check=True)
     tar.wait()
@@ -137,18 +140,25 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def override(port: int, recordings: Path, rigs: bool) -> Path:
-    """Every service on the host's network, endpoints on loopback, recordings in the check's dir."""
+def host_network_file(port: int, recordings: Path) -> Path:
+    """``compose.yaml`` as the check runs it: every service on the host's network (no published
+    ports: Docker refuses them with host networking, and Compose merges an override's ports
+    instead of dropping them), endpoints on loopback, the recordings in the check's directory.
+    Everything else — images, commands, environment, profiles, dependencies — is the file's."""
     spec = yaml.safe_load((ROOT / "compose.yaml").read_text())
-    services = {}
-    for name in spec["services"]:
-        env = {"LAB_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "LAB_ZENOH_LISTEN": "tcp/127.0.0.1:0"}
+    for name, svc in spec["services"].items():
+        svc.pop("ports", None)
+        svc.pop("build", None)
+        svc["network_mode"] = "host"
+        env = dict(svc.get("environment") or {})
+        env.update({"LAB_ZENOH_CONNECT": f"tcp/127.0.0.1:{port}", "LAB_ZENOH_LISTEN": "tcp/127.0.0.1:0"})
         if name == "router":
             env["LAB_ROUTER_LISTEN"] = f"tcp/127.0.0.1:{port}"
-        services[name] = {"network_mode": "host", "environment": env,
-                          "volumes": [f"{recordings}:/data/recordings", f"{ROOT / 'scenarios'}:/app/scenarios:ro"]}
+        svc["environment"] = env
+        svc["volumes"] = [f"{recordings}:/data/recordings", f"{ROOT / 'scenarios'}:/app/scenarios:ro"]
+    spec = {k: v for k, v in spec.items() if not k.startswith("x-")}  # the anchors, resolved above
     path = WORK / "compose.check.yaml"
-    path.write_text(yaml.safe_dump({"services": services}, sort_keys=False))
+    path.write_text(yaml.safe_dump(spec, sort_keys=False))
     return path
 
 
@@ -169,7 +179,17 @@ def checks(port: int, recordings: Path, rigs: bool) -> dict[str, object]:
     fig: dict[str, object] = {}
     settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{port}",), fleet="lab")
     t0 = time.monotonic()
-    with mechalab.connect(settings=settings.with_identity("console")) as lab:
+    deadline = t0 + 120.0
+    while True:  # the router's container takes a moment to listen: ask again until the deadline
+        try:
+            lab = mechalab.connect(settings=settings.with_identity("console"))
+            break
+        except mechalab.ConfigError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.5)
+    fig["router_answers_s"] = round(time.monotonic() - t0, 1)
+    with lab:
         ids = lab.wait_for(robots=[1, 2, 3, 4], timeout=120.0)
         frame = lab.poses(robots=ids, timeout=120.0)
         fig["first_frame_with_every_robot_s"] = round(time.monotonic() - t0, 1)
@@ -213,6 +233,7 @@ def checks(port: int, recordings: Path, rigs: bool) -> dict[str, object]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rigs", action="store_true", help="also the rigs (the compose profile 'rigs')")
+    ap.add_argument("--no-cache", action="store_true", help="build the image from scratch (the base is kept)")
     a = ap.parse_args()
     if os.geteuid() != 0:
         raise SystemExit("compose-check needs root (apt, dockerd)")
@@ -224,8 +245,9 @@ def main() -> None:
         base = base_image()
         fig["base_image"] = base
         t0 = time.monotonic()
-        run("docker", "build", "--network", "host", "--build-arg", f"BASE={base}", "-t", "mechalab:latest", str(ROOT),
-            env=env)
+        cert = ["--build-arg", f"PIP_CERT={HOST_CA}"] if base == BASE_BUILT and HOST_CA.is_file() else []
+        run("docker", "build", "--network", "host", *(["--no-cache"] if a.no_cache else []), "--build-arg",
+            f"BASE={base}", *cert, "-t", "mechalab:latest", str(ROOT), env=env)
         fig["build_s"] = round(time.monotonic() - t0, 1)
         size = run("docker", "image", "inspect", "mechalab:latest", "--format", "{{.Size}}", env=env, capture=True)
         fig["image_mb"] = round(int(size.stdout.strip()) / 1e6)
@@ -234,7 +256,7 @@ def main() -> None:
         if recordings.exists():
             shutil.rmtree(recordings)
         recordings.mkdir(parents=True)
-        files = ["-f", str(ROOT / "compose.yaml"), "-f", str(override(port, recordings, a.rigs))]
+        files = ["-f", str(host_network_file(port, recordings))]
         profile = ["--profile", "rigs"] if a.rigs else []
         up = [*compose, "-p", PROJECT, *files, *profile]
         try:
@@ -245,7 +267,7 @@ def main() -> None:
             ps = run(*up, "ps", env=env, capture=True)
             print(ps.stdout)
         finally:
-            logs = run(*up, "logs", "--no-color", "--tail", "20", env=env, capture=True, check=False)
+            logs = run(*up, "logs", "--no-color", "--tail", "40", env=env, capture=True, check=False)
             (WORK / "compose.log").write_text(logs.stdout or "")
             run(*up, "down", "--timeout", "10", env=env, check=False)
     ok = (fig.get("status_exit") == 0 and fig.get("task_exit") == 0 and fig.get("estop_exit") == 0

@@ -112,7 +112,7 @@ def test_dockerfile_installs_this_project_for_every_service() -> None:
     assert re.search(r"^FROM \$\{BASE\}", text, re.M)
     for pkg in ("mechalab", "protocol", "services", "pyproject.toml", "docker/constraints.txt"):
         assert re.search(rf"^COPY {pkg}\b", text, re.M), pkg
-    assert re.search(r"pip install --quiet -c docker/constraints.txt \.", text)
+    assert re.search(r"pip install --quiet .*-c docker/constraints.txt \.", text)
     assert "load_or_calibrate()" in text
     pinned = dict(line.split("==") for line in (REPO / "docker" / "constraints.txt").read_text().split())
     for dist in ("eclipse-zenoh", "numpy", "rerun-sdk", "msgpack", "pyserial"):
