@@ -16,16 +16,14 @@ WORKDIR /app
 COPY docker/constraints.txt ./docker/constraints.txt
 COPY pyproject.toml README.md ./
 COPY mechalab ./mechalab
-COPY protocol ./protocol
-COPY services ./services
 COPY scenarios ./scenarios
 RUN python3 -m venv /opt/venv \
  && pip install --quiet ${PIP_CERT:+--cert "$PIP_CERT"} -c docker/constraints.txt . \
  && mkdir -p /data/recordings
 # done once here, not at every container start: the camera's calibration (~15 s of a core) and
 # the robots' compiled kernels (numba's cache next to the installed modules)
-RUN python -c "from services.localizer.calibration import load_or_calibrate; load_or_calibrate()" \
- && python -m services.robot_agent.warm
+RUN python -c "from mechalab.services.localizer.calibration import load_or_calibrate; load_or_calibrate()" \
+ && python -m mechalab.services.robot_agent.warm
 
 EXPOSE 7447
-CMD ["python", "-m", "protocol.router"]
+CMD ["python", "-m", "mechalab.protocol.router"]

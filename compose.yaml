@@ -3,7 +3,7 @@
 # endpoints, a free router port, the run id) and runs each `command` with `python` = its own
 # interpreter.  tests/console/test_compose.py keeps the two in step.
 #
-# Access control is on here by default: the router applies protocol/secure/router.json5
+# Access control is on here by default: the router applies mechalab/protocol/secure/router.json5
 # (user/password for every session; only the console may command robots and rigs, only the
 # localizer may publish poses), so every service is a client of the router and has its identity.
 # `lab up` runs without it unless `--secure` (LAB_SECURE=0: no router rules, identities unused).
@@ -44,7 +44,7 @@ x-lab-service: &lab-service
 services:
   router:
     <<: *lab-service
-    command: ["python", "-m", "protocol.router"]
+    command: ["python", "-m", "mechalab.protocol.router"]
     environment:
       <<: *lab-env
       LAB_ROUTER_LISTEN: ${LAB_ROUTER_LISTEN:-tcp/0.0.0.0:7447}
@@ -53,7 +53,7 @@ services:
 
   localizer:
     <<: *lab-service
-    command: ["python", "-m", "services.localizer"]
+    command: ["python", "-m", "mechalab.services.localizer"]
     environment:
       <<: *lab-env
       LAB_ZENOH_USER: localizer
@@ -62,7 +62,7 @@ services:
 
   robots:
     <<: *lab-service
-    command: ["python", "-m", "services.robot_agent", "--robots", "${LAB_ROBOTS:-1-4}"]
+    command: ["python", "-m", "mechalab.services.robot_agent", "--robots", "${LAB_ROBOTS:-1-4}"]
     environment:
       <<: *lab-env
       LAB_ZENOH_USER: robot
@@ -71,7 +71,7 @@ services:
 
   recorder:
     <<: *lab-service
-    command: ["python", "-m", "services.console.recorder"]
+    command: ["python", "-m", "mechalab.services.console.recorder"]
     environment:
       <<: *lab-env
       LAB_ZENOH_USER: recorder
@@ -83,7 +83,7 @@ services:
   heli:
     <<: *lab-service
     profiles: [rigs]
-    command: ["python", "-m", "services.heli"]
+    command: ["python", "-m", "mechalab.services.heli"]
     environment:
       <<: *lab-env
       LAB_ZENOH_USER: rig
@@ -94,7 +94,7 @@ services:
   pkm:
     <<: *lab-service
     profiles: [rigs]
-    command: ["python", "-m", "services.pkm"]
+    command: ["python", "-m", "mechalab.services.pkm"]
     environment:
       <<: *lab-env
       LAB_ZENOH_USER: rig

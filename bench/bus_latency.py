@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from protocol.bus import BusSettings, close_session, open_session
-from protocol.clock import LabClock
-from protocol.codec import decode, encode
-from protocol.messages import Event, RadioFrame
+from mechalab.protocol.bus import BusSettings, close_session, open_session
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.codec import decode, encode
+from mechalab.protocol.messages import Event, RadioFrame
 
 SIZES = {"64B": 64, "1kB": 1024}
 
@@ -145,7 +145,7 @@ def main() -> None:
     port, udp_port = _free_port(), _free_port()
     router = f"tcp/127.0.0.1:{port}"
     env = dict(os.environ, LAB_ROUTER_LISTEN=router, LAB_RERUN="off")
-    procs = [subprocess.Popen([sys.executable, "-m", "protocol.router"], env=env, stdout=subprocess.DEVNULL,
+    procs = [subprocess.Popen([sys.executable, "-m", "mechalab.protocol.router"], env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL, start_new_session=True)]
     try:
         _wait_port(port)
@@ -154,7 +154,7 @@ def main() -> None:
         assert procs[1].stdout is not None
         procs[1].stdout.readline()
         session = open_session(BusSettings(connect=(router,)))
-        from protocol.bus import Presence
+        from mechalab.protocol.bus import Presence
 
         Presence(session, "bench/echo-ready").wait_until(bool, 10.0)
         clock = LabClock()

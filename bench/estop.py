@@ -1,5 +1,5 @@
 """E-stop on the live fleet under command load: ``--pairs`` e-stop/release pairs from a console
-while a ``lab`` command runs every ``--every`` seconds (``services/console/cmdload.py``: each a
+while a ``lab`` command runs every ``--every`` seconds (``mechalab/services/console/cmdload.py``: each a
 fresh Python process joining the bus, what a user's typing costs the fleet). The
 figure is, per e-stop, the time until every robot acked ``ESTOP`` (each ack's own lab-time stamp
 less the send time: when the robot acted, not when the console read it); p50 / p99 / max, and the
@@ -20,8 +20,8 @@ import threading
 from pathlib import Path
 
 import mechalab
-from services.console.cmdload import CommandLoad
-from services.console.launcher import Fleet, LaunchOptions
+from mechalab.services.console.cmdload import CommandLoad
+from mechalab.services.console.launcher import Fleet, LaunchOptions
 
 
 def pairs(lab: mechalab.Lab, n: int, period: float) -> tuple[list[float], list[tuple[float, int]]]:

@@ -1,7 +1,7 @@
 """The fleet live for ``--for`` seconds as a user runs it: ``lab up`` of every service (router,
 localizer with the rendered camera, 4 robots over RS232, recorder, heli and pkm rigs, Rerun
 recordings saved) on ``--scenario``, while a ``lab`` command runs every ``--every`` seconds
-(``services/console/cmdload.py``). Prints: pose frames later than their slot (a frame number
+(``mechalab/services/console/cmdload.py``). Prints: pose frames later than their slot (a frame number
 skipped, or published after its next slot began), STALE entered, board and control loop slots
 missed, the e-stop at the end (until every robot acked), RSS and CPU per service, ``.rrd`` bytes
 per second per service. Baseline, in the same run: the camera's nominal frame count over the span.
@@ -22,11 +22,11 @@ import time
 from pathlib import Path
 
 import mechalab
-from protocol import keys
-from protocol.bus import Subscriber
-from protocol.messages import Event, PoseFrame, ServiceStats
-from services.console.cmdload import CommandLoad
-from services.console.launcher import Fleet, LaunchOptions
+from mechalab.protocol import keys
+from mechalab.protocol.bus import Subscriber
+from mechalab.protocol.messages import Event, PoseFrame, ServiceStats
+from mechalab.services.console.cmdload import CommandLoad
+from mechalab.services.console.launcher import Fleet, LaunchOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAME_HZ = 25.0

@@ -58,8 +58,8 @@ def mechalab(n: int, duration: float) -> dict[str, float | int]:
 
 def mechalab_here(n: int, duration: float) -> dict[str, float | int]:
     """One run of ``lab sim``'s FleetSim in this process, timed."""
-    from protocol.scenario import parse_scenario
-    from services.robot_agent.sim import FleetSim
+    from mechalab.protocol.scenario import parse_scenario
+    from mechalab.services.robot_agent.sim import FleetSim
 
     r = ring_radius(n)
     starts = ring(n, r)

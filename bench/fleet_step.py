@@ -21,9 +21,9 @@ import statistics
 import time
 from collections.abc import Iterator
 
-from protocol.scenario import parse_scenario
-from services.robot_agent import dynamics, estimator, firmware, motor, sensors, vfo
-from services.robot_agent.sim import FleetSim
+from mechalab.protocol.scenario import parse_scenario
+from mechalab.services.robot_agent import dynamics, estimator, firmware, motor, sensors, vfo
+from mechalab.services.robot_agent.sim import FleetSim
 
 KERNELS = [(dynamics, "rates"), (dynamics, "rhs"), (dynamics, "rk4_step"), (motor, "driver_current"),
            (motor, "brake_current"),

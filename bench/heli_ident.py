@@ -18,8 +18,8 @@ import json
 import statistics
 from concurrent.futures import ProcessPoolExecutor
 
-from services.heli.model import HeliPhysics, wrong_params
-from services.heli.study import REFERENCES, Outcome, run
+from mechalab.services.heli.model import HeliPhysics, wrong_params
+from mechalab.services.heli.study import REFERENCES, Outcome, run
 
 METHODS = ("off", "de", "integral")
 

@@ -15,9 +15,9 @@ import json
 import statistics
 import time
 
-from services.heli.model import HeliPlant, hover_u1
-from services.heli.reference import Reference
-from services.heli.rig import HeliRig
+from mechalab.services.heli.model import HeliPlant, hover_u1
+from mechalab.services.heli.reference import Reference
+from mechalab.services.heli.rig import HeliRig
 
 SINE = Reference(kind="sine", elevation=0.1, travel=0.0, amplitude=(0.1, 0.6), period=12.0)
 

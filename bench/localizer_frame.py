@@ -18,9 +18,9 @@ import time
 import cv2
 import numpy as np
 
-from services.localizer.calibration import load_or_calibrate
-from services.localizer.detect import Detector
-from services.localizer.render import Body, Renderer
+from mechalab.services.localizer.calibration import load_or_calibrate
+from mechalab.services.localizer.detect import Detector
+from mechalab.services.localizer.render import Body, Renderer
 
 
 def fleet(rng: np.random.Generator, n: int) -> list[Body]:

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from services.manipulator import kernel
-from services.manipulator.scenario import load_manipulator_scenario
-from services.manipulator.swarm import SwarmParams, centres, controls, ghost_walls, partials, rk4, rk4_numpy
+from mechalab.services.manipulator import kernel
+from mechalab.services.manipulator.scenario import load_manipulator_scenario
+from mechalab.services.manipulator.swarm import SwarmParams, centres, controls, ghost_walls, partials, rk4, rk4_numpy
 
 ROOT = Path(__file__).resolve().parents[1]
 

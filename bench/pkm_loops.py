@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def run(kind: str, seconds: float) -> float:
     """Wall seconds per simulated second."""
-    from services.pkm.rig import JOINT_DT, PkmRig
+    from mechalab.services.pkm.rig import JOINT_DT, PkmRig
 
     rig = PkmRig(seed=1)
     rig.step(100)  # compiled kernels loaded, first frame done
@@ -44,7 +44,7 @@ def run(kind: str, seconds: float) -> float:
 def camera_frame(frames: int = 500) -> float:
     import numpy as np
 
-    from services.pkm.camera import Camera, detect
+    from mechalab.services.pkm.camera import Camera, detect
 
     cam = Camera(seed=0)
     p = np.array([0.02, -0.01, 0.35])

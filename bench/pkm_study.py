@@ -1,6 +1,6 @@
 """Robotenis: the ball estimator (Kalman filter vs the seed's linear prediction, eq. 74) and a
 robot built with calibration errors (the plant's geometry drawn within the tolerances of
-``services/pkm/calibration.py``, the controller on the nominal one).
+``mechalab/services/pkm/calibration.py``, the controller on the nominal one).
 
 Prints, per case, the static tracking error of a carried ball (median mm at 0, 0.5 and 1 m/s),
 the hits over served balls and the paddle-velocity error at impact; for the calibration cases
@@ -21,8 +21,8 @@ import statistics
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from services.pkm.calibration import Geometry
-from services.pkm.study import hits, track
+from mechalab.services.pkm.calibration import Geometry
+from mechalab.services.pkm.study import hits, track
 
 SPEEDS = (0.0, 0.5, 1.0)
 

@@ -20,10 +20,10 @@ from typing import Any
 
 from sqlalchemy import insert
 
-from protocol.codec import Envelope
-from protocol.messages import Body, GroundTruth, LinkStats, PoseFrame, RobotPose, Telemetry
-from services.console import db
-from services.console.recorder import FLUSH_S, to_rows
+from mechalab.protocol.codec import Envelope
+from mechalab.protocol.messages import Body, GroundTruth, LinkStats, PoseFrame, RobotPose, Telemetry
+from mechalab.services.console import db
+from mechalab.services.console.recorder import FLUSH_S, to_rows
 
 N = 16
 ROWS_PER_S = 25 * (1 + N) + 50 * N + 10 * N

@@ -18,16 +18,16 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol import keys
-from protocol.bus import BusSettings, Subscriber, close_session, open_session
-from protocol.clock import clock_from_env
-from protocol.messages import ManipulatorState, ServiceStats
-from protocol.scenario import scenario_with
-from services.console.launcher import Fleet, LaunchOptions
-from services.manipulator.scenario import load_manipulator_scenario
-from services.manipulator.sim import run_swarm
-from services.manipulator.swarm import domain_margins, terms
-from services.manipulator.watch import agent_counters
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Subscriber, close_session, open_session
+from mechalab.protocol.clock import clock_from_env
+from mechalab.protocol.messages import ManipulatorState, ServiceStats
+from mechalab.protocol.scenario import scenario_with
+from mechalab.services.console.launcher import Fleet, LaunchOptions
+from mechalab.services.manipulator.scenario import load_manipulator_scenario
+from mechalab.services.manipulator.sim import run_swarm
+from mechalab.services.manipulator.swarm import domain_margins, terms
+from mechalab.services.manipulator.watch import agent_counters
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,8 +1,8 @@
 """What a controller of your own imports: the protocol, what a law observes and follows, the
-commands it may return, and how it declares its parameters (``protocol/robot_control.py``)."""
+commands it may return, and how it declares its parameters (``mechalab/protocol/robot_control.py``)."""
 
-from protocol.control import Controller
-from protocol.robot_control import (
+from mechalab.protocol.control import Controller
+from mechalab.protocol.robot_control import (
     ENTRY_POINT_GROUP,
     Observation,
     ParamSpec,

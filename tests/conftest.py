@@ -127,8 +127,8 @@ class Router:
 def start_router(procs: Procs, port: int | None = None, fleet: str | None = None, **env: str) -> Router:
     port = port or free_port()
     fleet = fleet or f"t{uuid.uuid4().hex[:8]}"
-    p = procs.python("-m", "protocol.router", env={"LAB_ROUTER_LISTEN": f"tcp/127.0.0.1:{port}", "LAB_FLEET": fleet,
-                                                   **env},
+    p = procs.python("-m", "mechalab.protocol.router",
+                     env={"LAB_ROUTER_LISTEN": f"tcp/127.0.0.1:{port}", "LAB_FLEET": fleet, **env},
                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     wait_port(port, p)
     return Router(port, p, fleet)

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-from protocol import keys
-from protocol.bus import BusSettings, Publisher, close_session, open_session
-from protocol.clock import LabClock
-from protocol.messages import PoseFrame, RobotPose
-from services.console.launcher import Fleet, LaunchOptions
-from services.localizer.node import POSE_CACHE
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Publisher, close_session, open_session
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.messages import PoseFrame, RobotPose
+from mechalab.services.console.launcher import Fleet, LaunchOptions
+from mechalab.services.localizer.node import POSE_CACHE
 from tests.conftest import Procs, Router
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,7 +80,7 @@ def test_the_raw_client_decodes_the_localizers_pose_frames_and_skips_corrupt_one
 
 
 def _encoded(msg: PoseFrame) -> bytes:
-    from protocol.codec import encode
+    from mechalab.protocol.codec import encode
 
     return encode(msg, sender="localizer", seq=0, stamp=time.time())
 

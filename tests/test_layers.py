@@ -16,7 +16,8 @@ SERVICES = ("robot_agent", "localizer", "heli", "pkm", "manipulator")
 
 
 def imports(path: Path) -> set[str]:
-    """The absolute module names ``path`` imports (``from a.b import c`` gives ``a.b`` and ``a.b.c``)."""
+    """The absolute module names ``path`` imports (``from a.b import c`` gives ``a.b`` and ``a.b.c``),
+    without the ``mechalab.`` every one of the project's starts with."""
     tree = ast.parse(path.read_text(), str(path))
     out: set[str] = set()
     for node in ast.walk(tree):
@@ -25,17 +26,36 @@ def imports(path: Path) -> set[str]:
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             out.add(node.module)
             out.update(f"{node.module}.{a.name}" for a in node.names)
-    return out
+    return {m.removeprefix("mechalab.") for m in out}
 
 
 def modules(package: str) -> list[Path]:
-    return sorted((REPO / package.replace(".", "/")).rglob("*.py"))
+    return sorted((REPO / "mechalab" / package.replace(".", "/")).rglob("*.py"))
 
 
 def test_the_layers_are_read_from_every_module() -> None:
-    """The check sees real imports (it would pass vacuously on an empty walk)."""
+    """The check sees real imports (it would pass vacuously on an empty walk); and every import of
+    the project is nested under ``mechalab`` (no top-level ``protocol``/``services`` to collide with)."""
     seen = {m for p in modules("services.robot_agent") for m in imports(p)}
     assert "protocol.messages" in seen and "services.robot_agent.highlevel" in seen
+    top = {str(p.relative_to(REPO)): sorted(m for m in _raw_imports(p) if m.split(".")[0] in ("protocol", "services"))
+           for p in sorted(REPO.rglob("*.py")) if not {".venv", "build"} & set(p.parts)}
+    assert not {k: v for k, v in top.items() if v}
+
+
+def _raw_imports(path: Path) -> set[str]:
+    """The module names ``path`` imports, as written."""
+    tree = ast.parse(path.read_text(), str(path))
+    return {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names} | {
+        n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and n.level == 0}
+
+
+def test_the_implementation_does_not_import_the_public_api_module() -> None:
+    """``mechalab/__init__`` re-exports from protocol and services; they never import it back (a
+    service would then load the console's client, and the package a cycle)."""
+    bad = {str(p.relative_to(REPO)) for pkg in ("protocol", "services") for p in modules(pkg)
+           if "mechalab" in _raw_imports(p) or "mechalab.controllers" in _raw_imports(p)}
+    assert not bad, bad
 
 
 def test_protocol_imports_no_service() -> None:

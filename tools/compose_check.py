@@ -163,18 +163,19 @@ def host_network_file(port: int, recordings: Path) -> Path:
 
 
 def host_lab(port: int, *args: str, identity: str = "console") -> subprocess.CompletedProcess[str]:
-    from protocol.bus import credentials
+    from mechalab.protocol.bus import credentials
 
     user, password = credentials(identity)
     env = {**os.environ, "LAB_SECURE": "1", "LAB_ZENOH_USER": user, "LAB_ZENOH_PASSWORD": password,
            "COLUMNS": "120"}
-    return run(sys.executable, "-m", "services.console.cli", *args, "--router", f"tcp/127.0.0.1:{port}", check=False,
+    return run(sys.executable, "-m", "mechalab.services.console.cli", *args, "--router", f"tcp/127.0.0.1:{port}",
+               check=False,
                env=env, capture=True, timeout=120)
 
 
 def checks(port: int, recordings: Path, rigs: bool) -> dict[str, object]:
     import mechalab
-    from protocol.bus import BusSettings
+    from mechalab.protocol.bus import BusSettings
 
     fig: dict[str, object] = {}
     settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{port}",), fleet="lab")

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from services.console.cli import app
+from mechalab.services.console.cli import app
 from tests.conftest import free_port
 
 runner = CliRunner(env={"COLUMNS": "200", "TERMINAL_WIDTH": "200"})
@@ -163,7 +163,7 @@ def test_offline_commands_without_a_database_fail_clearly(cmd: str, tmp_path) ->
 
 
 def test_offline_commands_name_the_runs_a_database_has(tmp_path) -> None:  # noqa: ANN001
-    from services.console import db
+    from mechalab.services.console import db
 
     url = f"sqlite:///{tmp_path / 'lab.db'}"
     engine = db.connect(url)
@@ -214,7 +214,7 @@ def test_chaos_runs_a_scenario_under_faults_and_prints_and_writes_the_figures(tm
 
 
 def test_joystick_options_map_the_arrows() -> None:
-    from services.console.joystick import Teleop
+    from mechalab.services.console.joystick import Teleop
 
     pad = Teleop()
     pad.feed(b"\x1b[A\x1b[A\x1b[D")
@@ -229,7 +229,7 @@ def test_joystick_options_map_the_arrows() -> None:
 
 @pytest.mark.parametrize("name", ["do_3_payload", "special_ea_half_pi"])
 def test_lab_sim_report_writes_the_figure_set_for_a_fleet_scenario(name: str, tmp_path: Path) -> None:
-    from services.console.fleet_figures import FIGURES
+    from mechalab.services.console.fleet_figures import FIGURES
 
     out = tmp_path / name
     res = runner.invoke(app, ["sim", f"scenarios/{name}.yaml", "--duration", "4", "--quiet", "--report", str(out)])

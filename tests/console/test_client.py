@@ -8,7 +8,7 @@ from typing import Any
 import pytest
 
 from mechalab import ConfigError
-from services.console.client import check_task, heli_command, pkm_command
+from mechalab.services.console.client import check_task, heli_command, pkm_command
 
 
 @pytest.mark.parametrize(

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from protocol.scenario import load_scenario
-from services.console.cli import app
-from services.console.compare import compare
-from services.console.fleet_figures import FIGURES, write_fleet_figures
-from services.console.views import compare_table
+from mechalab.protocol.scenario import load_scenario
+from mechalab.services.console.cli import app
+from mechalab.services.console.compare import compare
+from mechalab.services.console.fleet_figures import FIGURES, write_fleet_figures
+from mechalab.services.console.views import compare_table
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

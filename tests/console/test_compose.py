@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from protocol.errors import ConfigError
-from services.console.compose import COMPOSE_FILE, interpolate, load_compose, local_command
-from services.console.launcher import Fleet, LaunchOptions
+from mechalab.protocol.errors import ConfigError
+from mechalab.services.console.compose import COMPOSE_FILE, interpolate, load_compose, local_command
+from mechalab.services.console.launcher import Fleet, LaunchOptions
 
 REPO = Path(__file__).resolve().parents[2]
 RAW = yaml.safe_load(COMPOSE_FILE.read_text())
@@ -27,7 +27,7 @@ def _module_of(cmd: tuple[str, ...]) -> str:
 def test_every_command_resolves_to_a_runnable_module_of_this_project(name: str) -> None:
     spec = load_compose()[name]
     module = _module_of(spec.command)
-    assert module.split(".")[0] in ("protocol", "services")
+    assert module.split(".")[:2] in (["mechalab", "protocol"], ["mechalab", "services"])
     found = importlib.util.find_spec(module)
     assert found is not None, f"{name}: module {module} not found"
     origin = Path(found.origin or "")
@@ -110,7 +110,7 @@ def test_dockerfile_installs_this_project_for_every_service() -> None:
     m = re.search(r"^ARG BASE=python:(\d+)\.(\d+)", text, re.M)
     assert m and (int(m.group(1)), int(m.group(2))) >= (3, 11)
     assert re.search(r"^FROM \$\{BASE\}", text, re.M)
-    for pkg in ("mechalab", "protocol", "services", "pyproject.toml", "docker/constraints.txt"):
+    for pkg in ("mechalab", "pyproject.toml", "docker/constraints.txt"):
         assert re.search(rf"^COPY {pkg}\b", text, re.M), pkg
     assert re.search(r"pip install --quiet .*-c docker/constraints.txt \.", text)
     assert "load_or_calibrate()" in text
@@ -151,7 +151,7 @@ def test_compose_identities_are_the_routers_and_the_acl_names_them() -> None:
 
     import zenoh
 
-    from protocol.bus import ROUTER_CONFIG, all_credentials
+    from mechalab.protocol.bus import ROUTER_CONFIG, all_credentials
 
     creds = all_credentials()
     doc = yaml.safe_load(COMPOSE_FILE.read_text())
@@ -177,11 +177,11 @@ def test_the_camera_and_robots_go_before_the_rigs_and_the_recorder() -> None:
     nice = {n: int(s.environment.get("LAB_NICE") or 0) for n, s in load_compose().items()}
     assert nice["localizer"] == nice["robots"] == nice["router"] == 0
     assert nice["heli"] == nice["pkm"] == 10 and nice["recorder"] == 5
-    code = ("from protocol.node import apply_priority as a; import os; b = os.nice(0); "
+    code = ("from mechalab.protocol.node import apply_priority as a; import os; b = os.nice(0); "
             "print(a({'LAB_NICE': '7'}) - b, a({'LAB_NICE': '7'}) - b)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.split() == ["7", "7"]  # once per process, not cumulative
-    from protocol.node import apply_priority
+    from mechalab.protocol.node import apply_priority
 
     for bad in ("x", "25"):
         with pytest.raises(ConfigError, match="LAB_NICE"):

@@ -21,15 +21,15 @@ import pytest
 from sqlalchemy import func, select
 from typer.testing import CliRunner
 
-from protocol import keys
-from protocol.bus import BusSettings, close_session, declare_token, open_session
-from services.console import db
-from services.console.cli import app
-from services.console.client import Lab
-from services.console.commands import Console
-from services.console.fleet_figures import FIGURES
-from services.console.joystick import run_joystick
-from services.console.launcher import Fleet, LaunchOptions
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, close_session, declare_token, open_session
+from mechalab.services.console import db
+from mechalab.services.console.cli import app
+from mechalab.services.console.client import Lab
+from mechalab.services.console.commands import Console
+from mechalab.services.console.fleet_figures import FIGURES
+from mechalab.services.console.joystick import run_joystick
+from mechalab.services.console.launcher import Fleet, LaunchOptions
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
 
@@ -86,8 +86,8 @@ def _localizer_steady(live: LiveFleet, timeout: float = 20.0) -> None:
     """Until the localizer's frame loop reports its nominal rate: its rate is measured over the last
     200 ticks, so on a loaded machine the first renders' missed deadlines (measured: 17 in its
     first 3 s) show for 8 s after it starts."""
-    from protocol.bus import Subscriber
-    from protocol.messages import ServiceStats
+    from mechalab.protocol.bus import Subscriber
+    from mechalab.protocol.messages import ServiceStats
 
     stats = Subscriber(live.console.session, keys.stats(live.name, "localizer", "0"), ServiceStats,
                        receiver="test", clock=live.console.clock, mode="latest")
@@ -351,8 +351,8 @@ def test_write_to_file_writes_the_text_files_while_the_run_goes(live: LiveFleet,
     assert {"robot_1.csv", "robot_2.csv", "robot_3.csv", "poses.csv", "truth_1.csv"} <= set(sizes)
     # off: the recorder goes on writing the database (its row counter grows by two heartbeats' worth),
     # the files do not grow
-    from protocol.bus import Subscriber
-    from protocol.messages import ServiceStats
+    from mechalab.protocol.bus import Subscriber
+    from mechalab.protocol.messages import ServiceStats
 
     stats = Subscriber(live.console.session, keys.stats(live.name, "recorder"), ServiceStats, receiver="test",
                        clock=live.console.clock, mode="latest")

@@ -12,10 +12,10 @@ import pytest
 from sqlalchemy import select
 from typer.testing import CliRunner
 
-from services.console import db
-from services.console.cli import app
-from services.console.fleet_figures import FIGURES
-from services.localizer.node import FRAME_HZ
+from mechalab.services.console import db
+from mechalab.services.console.cli import app
+from mechalab.services.console.fleet_figures import FIGURES
+from mechalab.services.localizer.node import FRAME_HZ
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
 

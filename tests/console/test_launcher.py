@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from services.console.launcher import Fleet, LaunchError, LaunchOptions
+from mechalab.services.console.launcher import Fleet, LaunchError, LaunchOptions
 
 pytestmark = pytest.mark.live
 
@@ -102,7 +102,7 @@ def test_a_service_that_fails_at_start_is_a_launch_error(tmp_path: Path) -> None
     compose = tmp_path / "compose.yaml"
     compose.write_text(
         "services:\n"
-        "  router:\n    command: [python, -m, protocol.router]\n"
+        "  router:\n    command: [python, -m, mechalab.protocol.router]\n"
         "    environment: {LAB_ROUTER_LISTEN: '${LAB_ROUTER_LISTEN}'}\n"
         "  broken:\n    command: [python, -c, \"print('cannot find the camera'); raise SystemExit(3)\"]\n"
         "    depends_on: [router]\n"
@@ -117,7 +117,7 @@ def test_a_service_that_fails_at_start_is_a_launch_error(tmp_path: Path) -> None
 
 _WEDGED = """
 import threading
-from protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
+from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
 setup_logging("wedged")
 stop = stop_on_signals(StopEvent(), "wedged")
 node = ServiceNode("wedged", stop_event=stop)
@@ -137,7 +137,7 @@ def test_a_service_that_does_not_stop_on_sigterm_leaves_its_stacks_in_its_log_an
            "LAB_ZENOH_CONNECT: '${LAB_ZENOH_CONNECT}', LAB_ZENOH_LISTEN: '${LAB_ZENOH_LISTEN}', LAB_SECURE: '0'}\n")
     compose.write_text(
         "services:\n"
-        "  router:\n    command: [python, -m, protocol.router]\n"
+        "  router:\n    command: [python, -m, mechalab.protocol.router]\n"
         "    environment: {LAB_ROUTER_LISTEN: '${LAB_ROUTER_LISTEN}'}\n"
         f"  wedged:\n    command: [python, -c, {json.dumps(_WEDGED)}]\n" + env +
         "    depends_on: [router]\n"
@@ -159,7 +159,7 @@ def test_a_service_that_does_not_stop_on_sigterm_leaves_its_stacks_in_its_log_an
 
 def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:
     p = subprocess.Popen(
-        [sys.executable, "-m", "services.console.cli", "up", "--port", "0", "--robots", "2", "--rerun", "off",
+        [sys.executable, "-m", "mechalab.services.console.cli", "up", "--port", "0", "--robots", "2", "--rerun", "off",
          "--quiet", "--fleet", f"c{os.getpid()}", "--profile", "rigs"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
     )
@@ -194,7 +194,7 @@ def test_a_missing_calibration_is_computed_before_the_services_and_the_lab_clock
     """No calibration cached: ``lab up`` calibrates first (in its own process), then recomputes
     the fleet's variables, so the lab clock's epoch is after the calibration; with one cached it
     does nothing. (The calibration itself is stubbed here: only the order is under test.)"""
-    import services.localizer.calibration as cal
+    import mechalab.services.localizer.calibration as cal
 
     calls: list[float] = []
 
@@ -221,7 +221,7 @@ def test_a_missing_calibration_is_computed_before_the_services_and_the_lab_clock
 def test_the_kernel_stamp_follows_the_sources_numba_caches_by(tmp_path: Path) -> None:
     """``lab up`` compiles a service's kernels before the fleet starts only when this stamp moved:
     a changed, added or removed source moves it, nothing else does."""
-    from services.console.launcher import kernel_stamp
+    from mechalab.services.console.launcher import kernel_stamp
 
     pkg = tmp_path / "svc"
     pkg.mkdir()

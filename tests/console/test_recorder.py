@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 from sqlalchemy import func, select
 
-from protocol import keys
-from protocol.bus import MISS_HEARTBEAT_S, BusSettings, Presence, Publisher, close_session, open_session
-from protocol.clock import LabClock
-from protocol.messages import (
+from mechalab.protocol import keys
+from mechalab.protocol.bus import MISS_HEARTBEAT_S, BusSettings, Presence, Publisher, close_session, open_session
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.messages import (
     Ack,
     Body,
     Event,
@@ -26,9 +26,9 @@ from protocol.messages import (
     RobotPose,
     Telemetry,
 )
-from protocol.node import ServiceNode
-from services.console import db
-from services.console.recorder import FLUSH_S, Recorder
+from mechalab.protocol.node import ServiceNode
+from mechalab.services.console import db
+from mechalab.services.console.recorder import FLUSH_S, Recorder
 from tests.conftest import Procs, Router
 
 pytestmark = pytest.mark.live
@@ -51,7 +51,7 @@ def count(engine, table: str) -> int:  # noqa: ANN001
 @pytest.mark.timeout(120)
 def test_recorder_keeps_up_with_16_robots_at_twice_full_rate(procs: Procs, router: Router, tmp_path: Path) -> None:
     url = f"sqlite:///{tmp_path / 'lab.db'}"
-    rec = procs.python("-m", "services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="r16"),
+    rec = procs.python("-m", "mechalab.services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="r16"),
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     clock = LabClock()
@@ -195,7 +195,7 @@ def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publi
     (``cached``: its pose publisher) the recorder asks for what it missed and the database holds
     every frame."""
     url = f"sqlite:///{tmp_path / 'lab.db'}"
-    rec = procs.python("-m", "services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="rs"),
+    rec = procs.python("-m", "mechalab.services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="rs"),
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     clock = LabClock()

@@ -7,9 +7,9 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from protocol.codec import Envelope
-from protocol.messages import Ack
-from services.console.commands import AckCollector, send_until_acked
+from mechalab.protocol.codec import Envelope
+from mechalab.protocol.messages import Ack
+from mechalab.services.console.commands import AckCollector, send_until_acked
 
 
 @dataclass

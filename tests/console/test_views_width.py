@@ -11,10 +11,10 @@ import pytest
 from rich.cells import cell_len
 from rich.console import Console, RenderableType
 
-from protocol.messages import Ack, LinkStats, LoopStats, ServiceStats, Telemetry
-from services.console.commands import SendResult
-from services.console.status import FleetStatus, ServiceRow
-from services.console.views import (
+from mechalab.protocol.messages import Ack, LinkStats, LoopStats, ServiceStats, Telemetry
+from mechalab.services.console.commands import SendResult
+from mechalab.services.console.status import FleetStatus, ServiceRow
+from mechalab.services.console.views import (
     ack_table,
     compare_table,
     params_tables,

@@ -1,6 +1,6 @@
 """Runs of the live fleet under faults, and what the run's database says about them.
 
-A run is ``lab chaos`` in-process (:func:`services.console.demo.run_demo`): router, localizer,
+A run is ``lab chaos`` in-process (:func:`mechalab.services.console.demo.run_demo`): router, localizer,
 three robot agents, recorder as separate processes on loopback, the scenario ``faults_3_circle``,
 a fault spec in every service's ``LAB_FAULTS``, timed actions (kill, restart, cut a link) during
 the run.  Measurements come from the recorder's database: state transitions (events, stamped at
@@ -23,10 +23,10 @@ import yaml
 from rich.console import Console as RichConsole
 from sqlalchemy import Engine, select
 
-from services.console import db
-from services.console.analysis import Run, load_run
-from services.console.demo import ROBOT_FLEET, Action, DemoOptions, DemoResult, LiveContext, run_demo
-from services.robot_agent.highlevel import HighLevel
+from mechalab.services.console import db
+from mechalab.services.console.analysis import Run, load_run
+from mechalab.services.console.demo import ROBOT_FLEET, Action, DemoOptions, DemoResult, LiveContext, run_demo
+from mechalab.services.robot_agent.highlevel import HighLevel
 
 REPO = Path(__file__).resolve().parents[2]
 SCENARIO = REPO / "scenarios" / "faults_3_circle.yaml"

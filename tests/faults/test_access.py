@@ -1,5 +1,5 @@
 """Access: the fleet under the router's access control (``lab up --secure``,
-protocol/secure/router.json5).  The console's identity commands the robots; a rogue process with
+mechalab/protocol/secure/router.json5).  The console's identity commands the robots; a rogue process with
 another valid identity (a robot's, a guest's) is refused — its e-stop and its task reach no
 robot, its forged pose frames move no estimate — and a process without valid credentials cannot
 even connect."""
@@ -14,13 +14,13 @@ from pathlib import Path
 
 import pytest
 
-from protocol import keys
-from protocol.bus import BusSettings, Publisher, close_session, open_session
-from protocol.clock import clock_from_env
-from protocol.errors import ConfigError
-from protocol.messages import PoseFrame, RobotCommand, RobotPose
-from services.console.commands import Console
-from services.console.launcher import Fleet, LaunchOptions
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Publisher, close_session, open_session
+from mechalab.protocol.clock import clock_from_env
+from mechalab.protocol.errors import ConfigError
+from mechalab.protocol.messages import PoseFrame, RobotCommand, RobotPose
+from mechalab.services.console.commands import Console
+from mechalab.services.console.launcher import Fleet, LaunchOptions
 from tests.faults.harness import report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
@@ -103,7 +103,7 @@ def test_sessions_without_valid_credentials_are_refused(secure_fleet: Fleet) -> 
 def test_secure_flag_and_router_config_are_wired(tmp_path: Path) -> None:
     """``LAB_SECURE=0`` drops the identity (a router without auth refuses sessions offering one);
     the router takes the shipped config only under ``LAB_SECURE=1``."""
-    from protocol.router import router_settings
+    from mechalab.protocol.router import router_settings
 
     env = {"LAB_ZENOH_USER": "robot", "LAB_ZENOH_PASSWORD": "x"}
     assert BusSettings.from_env({**env, "LAB_SECURE": "1"}).user == "robot"

@@ -19,13 +19,13 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol import keys
-from protocol.bus import BusSettings, close_session, open_session
-from protocol.clock import clock_from_env
-from protocol.codec import seal
-from protocol.scenario import ScenarioError, load_scenario, parse_scenario
-from services.console.launcher import Fleet, LaunchOptions
-from services.console.status import StatusMonitor
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, close_session, open_session
+from mechalab.protocol.clock import clock_from_env
+from mechalab.protocol.codec import seal
+from mechalab.protocol.scenario import ScenarioError, load_scenario, parse_scenario
+from mechalab.services.console.launcher import Fleet, LaunchOptions
+from mechalab.services.console.status import StatusMonitor
 from tests.faults.harness import report
 
 IDS = [1, 2, 3]

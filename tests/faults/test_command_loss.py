@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from protocol.messages import RobotCommand
-from services.console.commands import SendResult
-from services.console.demo import Action, LiveContext
+from mechalab.protocol.messages import RobotCommand
+from mechalab.services.console.commands import SendResult
+from mechalab.services.console.demo import Action, LiveContext
 from tests.faults.harness import IDS, chaos, heartbeat_after, report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]

@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import keys
-from protocol.priority import niceness_of_threads
-from protocol.scenario import load_scenario
-from services.console.commands import scenario_task
-from services.console.demo import Action, LiveContext
-from services.robot_agent.references import make_reference
+from mechalab.protocol import keys
+from mechalab.protocol.priority import niceness_of_threads
+from mechalab.protocol.scenario import load_scenario
+from mechalab.services.console.commands import scenario_task
+from mechalab.services.console.demo import Action, LiveContext
+from mechalab.services.robot_agent.references import make_reference
 from tests.faults.harness import SCENARIO, chaos, report
 from tests.helpers.stall import stall
 
@@ -53,8 +53,8 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
         marks["seen_gone_s"] = time.monotonic() - t
 
     def restart_robot3(ctx: LiveContext) -> None:
-        ctx.fleet.spawn_extra("robot3", "robots", [sys.executable, "-m", "services.robot_agent", "--robots", "3",
-                                                   "--per-process", "1"])
+        ctx.fleet.spawn_extra("robot3", "robots", [sys.executable, "-m", "mechalab.services.robot_agent",
+                                                   "--robots", "3", "--per-process", "1"])
         assert 3 in ctx.console.wait_for_robots([3], timeout=20.0)
         marks["restart"] = ctx.console.clock.now()
         # it started behind the running fleet (protocol.priority) and, live, runs at the robots' own

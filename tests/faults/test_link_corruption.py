@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from services.robot_agent.node import CONTROL_HZ
+from mechalab.services.robot_agent.node import CONTROL_HZ
 from tests.faults.harness import IDS, chaos, report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]

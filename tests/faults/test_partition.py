@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import keys
-from services.console.demo import Action, LiveContext
-from services.console.launcher import Fleet
+from mechalab.protocol import keys
+from mechalab.services.console.demo import Action, LiveContext
+from mechalab.services.console.launcher import Fleet
 from tests.conftest import free_port
 from tests.faults.harness import chaos, report
 from tests.helpers.netns import Island, provisioned
@@ -35,8 +35,8 @@ def test_a_partitioned_robot_stops_is_seen_gone_and_rejoins(tmp_path: Path, isla
     marks: dict[str, float] = {}
 
     def start_robot3(fleet: Fleet) -> None:
-        fleet.spawn_extra("robot3", "robots", [*island.exec_prefix(), sys.executable, "-m", "services.robot_agent",
-                                               "--robots", "3"],
+        fleet.spawn_extra("robot3", "robots", [*island.exec_prefix(), sys.executable, "-m",
+                                               "mechalab.services.robot_agent", "--robots", "3"],
                           env={"LAB_ZENOH_CONNECT": f"tcp/{island.addr_root}:{port}",
                                "LAB_ZENOH_LISTEN": f"tcp/{island.addr_ns}:0"})
         want = keys.alive(fleet.opts.fleet, "robot_agent", "3")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from services.console.demo import Action, LiveContext
+from mechalab.services.console.demo import Action, LiveContext
 from tests.faults.harness import chaos, report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]

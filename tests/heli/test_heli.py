@@ -9,13 +9,21 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from protocol.integrate import rk4
-from services.heli.control import ModelFollowing, ModelFollowingGains, hurwitz_gains
-from services.heli.derive import derive
-from services.heli.ident import AXES, Identifier
-from services.heli.model import ELEV_MIN, PITCH_STOP, HeliPhysics, HeliPlant, accelerations, hover_u1, wrong_params
-from services.heli.reference import Reference, ReferenceModel
-from services.heli.rig import HeliRig
+from mechalab.protocol.integrate import rk4
+from mechalab.services.heli.control import ModelFollowing, ModelFollowingGains, hurwitz_gains
+from mechalab.services.heli.derive import derive
+from mechalab.services.heli.ident import AXES, Identifier
+from mechalab.services.heli.model import (
+    ELEV_MIN,
+    PITCH_STOP,
+    HeliPhysics,
+    HeliPlant,
+    accelerations,
+    hover_u1,
+    wrong_params,
+)
+from mechalab.services.heli.reference import Reference, ReferenceModel
+from mechalab.services.heli.rig import HeliRig
 
 P = HeliPhysics().params()
 SINE = Reference(kind="sine", elevation=0.1, travel=0.0, amplitude=(0.1, 0.6), period=12.0)
@@ -81,8 +89,8 @@ def test_the_generated_law_is_the_sympy_derivation_and_the_service_does_not_impo
     import subprocess
     import sys
 
-    from services.heli import control_derived
-    from services.heli.derive import ARGS, NAMES
+    from mechalab.services.heli import control_derived
+    from mechalab.services.heli.derive import ARGS, NAMES
 
     d = derive()
     rng = np.random.default_rng(5)
@@ -93,7 +101,7 @@ def test_the_generated_law_is_the_sympy_derivation_and_the_service_does_not_impo
         for name in NAMES:
             ref = d.fns[name](*args)
             assert control_derived.FNS[name](*args) == pytest.approx(ref, rel=1e-12, abs=1e-12), name
-    code = "import sys, services.heli.node; print('sympy' in sys.modules)"
+    code = "import sys, mechalab.services.heli.node; print('sympy' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
@@ -307,11 +315,11 @@ def test_state_variable_filters_make_the_de_regression_exact() -> None:
 
 
 def test_the_law_is_a_controller_of_the_protocol_and_keeps_nothing_itself() -> None:
-    """``protocol.control.Controller``: the same state and inputs give the same command, however
+    """``mechalab.protocol.control.Controller``: the same state and inputs give the same command, however
     often asked, and the law object cannot be changed (its gains are frozen)."""
     import dataclasses
 
-    from protocol.control import Controller
+    from mechalab.protocol.control import Controller
 
     model = ReferenceModel()
     law = ModelFollowing(ModelFollowingGains.for_model(model.A, model.B))

@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from protocol import keys
-from protocol.bus import BusSettings, Subscriber, close_session, open_session
-from protocol.clock import clock_from_env
-from protocol.messages import HeliState
-from services.console.cli import app
-from services.console.launcher import Fleet, LaunchOptions
-from services.heli.node import TICK_HZ
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Subscriber, close_session, open_session
+from mechalab.protocol.clock import clock_from_env
+from mechalab.protocol.messages import HeliState
+from mechalab.services.console.cli import app
+from mechalab.services.console.launcher import Fleet, LaunchOptions
+from mechalab.services.heli.node import TICK_HZ
 from tests.helpers.stall import rig_lag, stall
 from tests.helpers.stats import heartbeat
 
@@ -64,8 +64,8 @@ def test_heli_service_takes_commands_and_tracks_a_step(tmp_path: Path) -> None:
                                   "--fleet", name])
         assert bad.exit_code == 2 and "outside the rig's range" in bad.output, bad.output
         # ... and by the rig if such a command gets through (a refused ack; the reference kept)
-        from protocol.bus import Publisher
-        from protocol.messages import Ack, HeliCommand, HeliReference
+        from mechalab.protocol.bus import Publisher
+        from mechalab.protocol.messages import Ack, HeliCommand, HeliReference
 
         acks = Subscriber(session, keys.rig_ack(name, "heli"), Ack, receiver="t", clock=clock_from_env(),
                           mode="queue", order="all")

@@ -16,10 +16,10 @@ import os
 import sys
 import time
 
-from protocol import keys
-from protocol.bus import Presence
-from protocol.messages import Event, Message, PoseFrame, RadioFrame, RobotPose
-from protocol.node import ServiceNode
+from mechalab.protocol import keys
+from mechalab.protocol.bus import Presence
+from mechalab.protocol.messages import Event, Message, PoseFrame, RadioFrame, RobotPose
+from mechalab.protocol.node import ServiceNode
 
 
 def make(kind: str, i: int) -> Message:

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol import keys
-from protocol.messages import GroundTruth, PoseFrame, RobotPose
-from protocol.node import ServiceNode, setup_logging
+from mechalab.protocol import keys
+from mechalab.protocol.messages import GroundTruth, PoseFrame, RobotPose
+from mechalab.protocol.node import ServiceNode, setup_logging
 
 
 def main() -> int:

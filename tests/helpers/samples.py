@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from protocol.messages import (
+from mechalab.protocol.messages import (
     MESSAGE_TYPES,
     Ack,
     Body,

@@ -7,8 +7,8 @@ import signal
 import time
 from collections.abc import Callable
 
-from protocol.bus import Subscriber
-from protocol.codec import Envelope
+from mechalab.protocol.bus import Subscriber
+from mechalab.protocol.codec import Envelope
 
 
 def stall(pid: int, times: int, length_s: float, every_s: float) -> None:

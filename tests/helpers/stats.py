@@ -5,10 +5,10 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from protocol import keys
-from protocol.bus import Subscriber
-from protocol.clock import Clock
-from protocol.messages import ServiceStats
+from mechalab.protocol import keys
+from mechalab.protocol.bus import Subscriber
+from mechalab.protocol.clock import Clock
+from mechalab.protocol.messages import ServiceStats
 
 
 def heartbeat(session: Any, fleet: str, service: str, clock: Clock, after: float, timeout: float = 5.0

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from services.localizer.calibration import Calibration, load_or_calibrate
+from mechalab.services.localizer.calibration import Calibration, load_or_calibrate
 
 
 @pytest.fixture(scope="session")

@@ -7,10 +7,10 @@ import itertools
 import numpy as np
 import pytest
 
-from services.localizer.calibration import Calibration, load_or_calibrate
-from services.localizer.camera import MARKER_HEIGHT, TRUE_CAMERA
-from services.localizer.detect import Detector
-from services.localizer.markers import CODES, MAX_ID, code_of, id_of, led_layout
+from mechalab.services.localizer.calibration import Calibration, load_or_calibrate
+from mechalab.services.localizer.camera import MARKER_HEIGHT, TRUE_CAMERA
+from mechalab.services.localizer.detect import Detector
+from mechalab.services.localizer.markers import CODES, MAX_ID, code_of, id_of, led_layout
 
 
 def test_the_camera_covers_the_scene_at_marker_height() -> None:

@@ -8,14 +8,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.messages import Body as TruthBody
-from protocol.messages import GroundTruth
-from services.localizer.calibration import Calibration
-from services.localizer.camera import TRUE_CAMERA
-from services.localizer.detect import Detector, DetectorSettings
-from services.localizer.markers import leds_world
-from services.localizer.node import bodies_at
-from services.localizer.render import Body, Renderer
+from mechalab.protocol.messages import Body as TruthBody
+from mechalab.protocol.messages import GroundTruth
+from mechalab.services.localizer.calibration import Calibration
+from mechalab.services.localizer.camera import TRUE_CAMERA
+from mechalab.services.localizer.detect import Detector, DetectorSettings
+from mechalab.services.localizer.markers import leds_world
+from mechalab.services.localizer.node import bodies_at
+from mechalab.services.localizer.render import Body, Renderer
 
 
 def random_fleet(rng: np.random.Generator, n: int, box: tuple[float, float] = (1.85, 1.45),

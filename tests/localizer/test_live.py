@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol import keys
-from protocol.bus import BusSettings, Presence, Publisher, Subscriber, close_session, open_session
-from protocol.clock import LabClock
-from protocol.messages import GroundTruth, PoseFrame, Reference, RobotCommand, ServiceStats, Task
-from services.robot_agent.references import make_reference
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Presence, Publisher, Subscriber, close_session, open_session
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.messages import GroundTruth, PoseFrame, Reference, RobotCommand, ServiceStats, Task
+from mechalab.services.robot_agent.references import make_reference
 from tests.conftest import Procs, Router
 
 pytestmark = pytest.mark.live
@@ -22,8 +22,8 @@ pytestmark = pytest.mark.live
 def test_formation_controlled_from_broadcast_poses_only(procs: Procs, router: Router, calibration_dir: Path,
                                                        calibration: object) -> None:
     env = router.env(LAB_CALIBRATION_DIR=str(calibration_dir))
-    procs.python("-m", "services.robot_agent", "--robots", "1-2", env=env)
-    procs.python("-m", "services.localizer", env=env)
+    procs.python("-m", "mechalab.services.robot_agent", "--robots", "1-2", env=env)
+    procs.python("-m", "mechalab.services.localizer", env=env)
     s = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     try:
         presence = Presence(s, keys.alive(router.fleet))

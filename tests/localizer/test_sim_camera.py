@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from protocol.scenario import load_scenario
-from services.console.sim import run_scenario
+from mechalab.protocol.scenario import load_scenario
+from mechalab.services.console.sim import run_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

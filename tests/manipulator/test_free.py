@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol.errors import ScenarioError
-from services.manipulator import kernel
-from services.manipulator.free import FreeMember, run_free
-from services.manipulator.scenario import load_manipulator_scenario, parse_manipulator_scenario
-from services.manipulator.sim import run_swarm
-from services.manipulator.swarm import controls, domain_margins, lyapunov, margins_min, rk4_numpy, terms
+from mechalab.protocol.errors import ScenarioError
+from mechalab.services.manipulator import kernel
+from mechalab.services.manipulator.free import FreeMember, run_free
+from mechalab.services.manipulator.scenario import load_manipulator_scenario, parse_manipulator_scenario
+from mechalab.services.manipulator.sim import run_swarm
+from mechalab.services.manipulator.swarm import controls, domain_margins, lyapunov, margins_min, rk4_numpy, terms
 
 ROOT = Path(__file__).resolve().parents[2]
 S1 = ROOT / "scenarios/manip_arrowhead_4.yaml"

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.manipulator.scenario import load_manipulator_scenario
-from services.manipulator.sim import run_swarm
+from mechalab.services.manipulator.scenario import load_manipulator_scenario
+from mechalab.services.manipulator.sim import run_swarm
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -79,8 +79,8 @@ def test_soak_printed_slips_on_the_seeds_scenarios(name: str, slips: list[int] |
 def test_the_law_keys_are_checked() -> None:
     import yaml
 
-    from protocol.errors import ScenarioError
-    from services.manipulator.scenario import parse_manipulator_scenario
+    from mechalab.protocol.errors import ScenarioError
+    from mechalab.services.manipulator.scenario import parse_manipulator_scenario
 
     raw = yaml.safe_load((ROOT / "scenarios/manip_stall_2.yaml").read_text())
     assert parse_manipulator_scenario({**raw, "law": "printed", "printed_slips": [2, 3]}).params_().slips == (2, 3)

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from services.console.cli import app
-from services.manipulator.scenario import load_manipulator_scenario
-from services.manipulator.sim import run_swarm
-from services.manipulator.stall import rest_forces, turning_terms
-from services.manipulator.swarm import contributions, terms, top_contributions
+from mechalab.services.console.cli import app
+from mechalab.services.manipulator.scenario import load_manipulator_scenario
+from mechalab.services.manipulator.sim import run_swarm
+from mechalab.services.manipulator.stall import rest_forces, turning_terms
+from mechalab.services.manipulator.swarm import contributions, terms, top_contributions
 
 ROOT = Path(__file__).resolve().parents[2]
 TOL_ANGLE = 0.2  # [rad] final orientation tolerance (each body)

@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from protocol.messages import ServiceStats
-from services.console.status import FleetStatus, ServiceRow
-from services.console.views import swarm_line
-from services.manipulator.node import SwarmMember
-from services.manipulator.scenario import load_manipulator_scenario
-from services.manipulator.sim import SwarmRun, run_swarm
-from services.manipulator.stall import WINDOW, StallDetector
-from services.manipulator.swarm import terms
+from mechalab.protocol.messages import ServiceStats
+from mechalab.services.console.status import FleetStatus, ServiceRow
+from mechalab.services.console.views import swarm_line
+from mechalab.services.manipulator.node import SwarmMember
+from mechalab.services.manipulator.scenario import load_manipulator_scenario
+from mechalab.services.manipulator.sim import SwarmRun, run_swarm
+from mechalab.services.manipulator.stall import WINDOW, StallDetector
+from mechalab.services.manipulator.swarm import terms
 
 ROOT = Path(__file__).resolve().parents[2]
 SC = load_manipulator_scenario(ROOT / "scenarios/manip_stall_2.yaml")

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from protocol.errors import ScenarioError
-from services.manipulator.node import SwarmMember
-from services.manipulator.scenario import load_manipulator_scenario, parse_manipulator_scenario
-from services.manipulator.swarm import (
+from mechalab.protocol.errors import ScenarioError
+from mechalab.services.manipulator.node import SwarmMember
+from mechalab.services.manipulator.scenario import load_manipulator_scenario, parse_manipulator_scenario
+from mechalab.services.manipulator.swarm import (
     T1,
     centres,
     controls,
@@ -203,7 +203,7 @@ def test_lock_step_agents_reproduce_the_centralised_integration_exactly() -> Non
     messages (delivered in a shuffled order, with duplicates and stale copies), reproduce the
     whole-swarm RK4 of ``lab sim`` bit for bit over 3 s — step control at the barriers included
     (every one of the 6 rejected steps of Scenario 1's first 10 s falls in its first second)."""
-    from services.manipulator.sim import run_swarm
+    from mechalab.services.manipulator.sim import run_swarm
 
     sc = S1
     rng = np.random.default_rng(3)

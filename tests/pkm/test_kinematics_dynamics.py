@@ -13,8 +13,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.pkm.dynamics import GRAVITY, P_IARM, P_MPLAT, PkmParams, forward_dynamics, inverse_dynamics, rk4_step
-from services.pkm.kinematics import (
+from mechalab.services.pkm.dynamics import (
+    GRAVITY,
+    P_IARM,
+    P_MPLAT,
+    PkmParams,
+    forward_dynamics,
+    inverse_dynamics,
+    rk4_step,
+)
+from mechalab.services.pkm.kinematics import (
     HOME,
     KAPPA_MIN,
     WS_RADIUS,

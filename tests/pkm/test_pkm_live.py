@@ -12,13 +12,13 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from protocol import keys
-from protocol.bus import BusSettings, Subscriber, close_session, open_session
-from protocol.clock import clock_from_env
-from protocol.messages import Event, PkmState
-from services.console.cli import app
-from services.console.launcher import Fleet, LaunchOptions
-from services.pkm.node import TICK_HZ
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Subscriber, close_session, open_session
+from mechalab.protocol.clock import clock_from_env
+from mechalab.protocol.messages import Event, PkmState
+from mechalab.services.console.cli import app
+from mechalab.services.console.launcher import Fleet, LaunchOptions
+from mechalab.services.pkm.node import TICK_HZ
 from tests.helpers.stall import rig_lag, stall
 from tests.helpers.stats import heartbeat
 
@@ -78,8 +78,8 @@ def test_pkm_service_tracks_and_hits(tmp_path: Path) -> None:
         refused = runner.invoke(app, ["pkm", "track", "--target", "0", "0", "1.2", "--router", ep, "--fleet", name])
         assert refused.exit_code == 2 and "outside the camera's working range" in refused.output
         # the rig refuses what gets past a console (a refused ack)
-        from protocol.bus import Publisher
-        from protocol.messages import Ack, PkmCommand
+        from mechalab.protocol.bus import Publisher
+        from mechalab.protocol.messages import Ack, PkmCommand
 
         acks = Subscriber(session, keys.rig_ack(name, "pkm"), Ack, receiver="t", clock=clock, mode="queue",
                           order="all")

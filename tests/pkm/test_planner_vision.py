@@ -11,12 +11,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.pkm.ball import Ball, flight_path
-from services.pkm.camera import Camera, detect, to_camera
-from services.pkm.estimator import BallFilter
-from services.pkm.kinematics import HOME, ik, jacobian
-from services.pkm.planner import MAS, MJS, MVS, Planner
-from services.pkm.visual import Command, VisualController
+from mechalab.services.pkm.ball import Ball, flight_path
+from mechalab.services.pkm.camera import Camera, detect, to_camera
+from mechalab.services.pkm.estimator import BallFilter
+from mechalab.services.pkm.kinematics import HOME, ik, jacobian
+from mechalab.services.pkm.planner import MAS, MJS, MVS, Planner
+from mechalab.services.pkm.visual import Command, VisualController
 
 T = 1.0 / 120.0
 vec = st.tuples(*[st.floats(-1.0, 1.0)] * 3).map(np.array)
@@ -124,7 +124,7 @@ def test_filter_predicts_across_the_vision_delay() -> None:
 
 def test_ball_bounces_like_the_ittf_drop() -> None:
     """Dropped from 305 mm the ball rises to ≈ 0.88² × 305 ≈ 236 mm (minus drag)."""
-    from services.pkm.ball import BALL_RADIUS, TABLE_Z
+    from mechalab.services.pkm.ball import BALL_RADIUS, TABLE_Z
 
     b = Ball()
     b.serve(np.array([0.0, 0.0, TABLE_Z + BALL_RADIUS + 0.305]), np.zeros(3))

@@ -9,13 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.messages import PkmCommand
-from services.pkm.camera import R_CW
-from services.pkm.dynamics import PkmParams
-from services.pkm.kinematics import KAPPA_MIN, WS_RADIUS, WS_Z, condition_index
-from services.pkm.node import command, state_of
-from services.pkm.rig import CAMERA_HZ, JOINT_DT, PkmRig
-from services.pkm.study import track
+from mechalab.protocol.messages import PkmCommand
+from mechalab.services.pkm.camera import R_CW
+from mechalab.services.pkm.dynamics import PkmParams
+from mechalab.services.pkm.kinematics import KAPPA_MIN, WS_RADIUS, WS_Z, condition_index
+from mechalab.services.pkm.node import command, state_of
+from mechalab.services.pkm.rig import CAMERA_HZ, JOINT_DT, PkmRig
+from mechalab.services.pkm.study import track
 
 
 @pytest.mark.parametrize(("speed", "axis", "median", "worst"), [(0.0, "circle", 3.0, 8.0), (0.5, "circle", 3.0, 8.0),
@@ -137,7 +137,7 @@ def test_console_commands_on_the_rig() -> None:
 def test_the_services_idle_rig_brakes_and_costs_nothing_until_asked() -> None:
     """Idle, no ball: after BRAKE_AFTER settled the service's rig brakes (joints held, loops off);
     any command that needs motion releases it, and it serves and hits as an unbraked rig does."""
-    from services.pkm.rig import BRAKE_AFTER
+    from mechalab.services.pkm.rig import BRAKE_AFTER
 
     rig = PkmRig(brake_when_idle=True)
     per_tick = round(1.0 / (50 * JOINT_DT))

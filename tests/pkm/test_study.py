@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.pkm.calibration import TOLERANCES, Geometry, ee_geom
-from services.pkm.kinematics import HOME, fk, ik
-from services.pkm.study import hits, track
+from mechalab.services.pkm.calibration import TOLERANCES, Geometry, ee_geom
+from mechalab.services.pkm.kinematics import HOME, fk, ik
+from mechalab.services.pkm.study import hits, track
 
 
 def test_the_kalman_filter_beats_the_seeds_linear_prediction() -> None:

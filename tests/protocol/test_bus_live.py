@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from protocol import keys
-from protocol.bus import BusSettings, Presence, Subscriber, close_session, open_session
-from protocol.clock import LabClock
-from protocol.messages import Event, ServiceStats
-from protocol.node import ServiceNode
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Presence, Subscriber, close_session, open_session
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.messages import Event, ServiceStats
+from mechalab.protocol.node import ServiceNode
 from tests.conftest import Procs, Router, start_router
 
 pytestmark = pytest.mark.live
@@ -91,7 +91,7 @@ def _heartbeat(router: Router, service: str, timeout: float = 20.0, loops: bool 
 
 
 def test_heartbeat_reports_memory_and_loops(procs: Procs, router: Router) -> None:
-    procs.python("-m", "services.localizer", env=router.env())
+    procs.python("-m", "mechalab.services.localizer", env=router.env())
     stats = _heartbeat(router, "localizer", timeout=60.0, loops=True)  # building it calibrates the camera
     assert stats.service == "localizer" and stats.pid > 0 and stats.rss_mb > 10
     assert stats.loops and stats.loops[0].achieved_hz > 0
@@ -116,7 +116,7 @@ def test_close_is_bounded_when_the_router_is_gone(procs: Procs) -> None:
 
 
 def test_router_port_in_use_is_a_clear_error(procs: Procs, router: Router) -> None:
-    p = procs.python("-m", "protocol.router", env={"LAB_ROUTER_LISTEN": router.endpoint},
+    p = procs.python("-m", "mechalab.protocol.router", env={"LAB_ROUTER_LISTEN": router.endpoint},
                      stderr=subprocess.PIPE, stdout=subprocess.DEVNULL)
     _, err = p.communicate(timeout=20)
     assert p.returncode == 2

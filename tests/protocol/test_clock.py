@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, VirtualClock, clock_from_env
-from protocol.errors import ConfigError
+from mechalab.protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, VirtualClock, clock_from_env
+from mechalab.protocol.errors import ConfigError
 
 
 @pytest.mark.realtime

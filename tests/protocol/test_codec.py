@@ -8,9 +8,9 @@ import math
 import msgpack
 import pytest
 
-from protocol.codec import MAX_MESSAGE_BYTES, decode, encode, seal
-from protocol.errors import ProtocolError
-from protocol.messages import MESSAGE_TYPES, Ack, PoseFrame, RobotCommand, RobotPose
+from mechalab.protocol.codec import MAX_MESSAGE_BYTES, decode, encode, seal
+from mechalab.protocol.errors import ProtocolError
+from mechalab.protocol.messages import MESSAGE_TYPES, Ack, PoseFrame, RobotCommand, RobotPose
 from tests.helpers.samples import samples
 
 SAMPLES = samples()

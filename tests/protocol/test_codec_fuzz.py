@@ -12,8 +12,8 @@ import msgpack
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from protocol.codec import CRC_BYTES, decode, encode, seal
-from protocol.errors import ProtocolError
+from mechalab.protocol.codec import CRC_BYTES, decode, encode, seal
+from mechalab.protocol.errors import ProtocolError
 from tests.helpers.samples import samples
 
 VALID = [encode(m, sender="fuzz.0", seq=i, stamp=1.0) for i, m in enumerate(samples().values())]

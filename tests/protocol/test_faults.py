@@ -12,8 +12,8 @@ import math
 import numpy as np
 import pytest
 
-from protocol.errors import ConfigError
-from protocol.faults import (
+from mechalab.protocol.errors import ConfigError
+from mechalab.protocol.faults import (
     BernoulliLoss,
     Corruption,
     DelayJitter,

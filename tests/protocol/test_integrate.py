@@ -1,4 +1,4 @@
-"""The one integrator (``protocol.integrate``): its order, its two state kinds, its step control,
+"""The one integrator (``mechalab.protocol.integrate``): its order, its two state kinds, its step control,
 and the compiled back ends of the robots', the pkm's and the swarm's plants against it."""
 
 from __future__ import annotations
@@ -10,14 +10,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.integrate import BarrierCrossedError, StepControlled, rk4
-from services.heli.model import HeliPlant, RigParams, rates, stops
-from services.pkm.dynamics import PkmParams, joint_rates
-from services.pkm.dynamics import rk4_step as pkm_rk4_step
-from services.pkm.kinematics import ik
-from services.robot_agent.dynamics import pack, plant_rates
-from services.robot_agent.dynamics import rk4_step as robot_rk4_step
-from services.robot_agent.params import MTV3
+from mechalab.protocol.integrate import BarrierCrossedError, StepControlled, rk4
+from mechalab.services.heli.model import HeliPlant, RigParams, rates, stops
+from mechalab.services.pkm.dynamics import PkmParams, joint_rates
+from mechalab.services.pkm.dynamics import rk4_step as pkm_rk4_step
+from mechalab.services.pkm.kinematics import ik
+from mechalab.services.robot_agent.dynamics import pack, plant_rates
+from mechalab.services.robot_agent.dynamics import rk4_step as robot_rk4_step
+from mechalab.services.robot_agent.params import MTV3
 
 
 def _oscillator(t: float, x, u, p):  # noqa: ANN001, ANN202  (array or tuple, as the state is)

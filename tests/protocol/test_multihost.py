@@ -32,7 +32,7 @@ def _run_in(procs: Procs, hp: HostPair, ns: str, args: list[str], env: dict[str,
 def test_router_and_service_on_two_hosts_exchange_data(procs: Procs, hosts: HostPair) -> None:
     port = 7447
     router_ep = f"tcp/{hosts.addr_a}:{port}"
-    _run_in(procs, hosts, hosts.a, ["-m", "protocol.router"], {"LAB_ROUTER_LISTEN": router_ep},
+    _run_in(procs, hosts, hosts.a, ["-m", "mechalab.protocol.router"], {"LAB_ROUTER_LISTEN": router_ep},
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     common = {"LAB_FLEET": "mh", "LAB_ZENOH_CONNECT": router_ep, "LAB_RERUN": "off"}
     sub = _run_in(procs, hosts, hosts.a, ["-m", "tests.helpers.bus_peer", "sub", "1k", "100", "40"],
@@ -47,7 +47,7 @@ def test_router_and_service_on_two_hosts_exchange_data(procs: Procs, hosts: Host
 
 def test_without_the_endpoint_nothing_is_discovered(procs: Procs, hosts: HostPair) -> None:
     router_ep = f"tcp/{hosts.addr_a}:7447"
-    _run_in(procs, hosts, hosts.a, ["-m", "protocol.router"], {"LAB_ROUTER_LISTEN": router_ep},
+    _run_in(procs, hosts, hosts.a, ["-m", "mechalab.protocol.router"], {"LAB_ROUTER_LISTEN": router_ep},
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     sub = _run_in(procs, hosts, hosts.a, ["-m", "tests.helpers.bus_peer", "sub", "small", "10", "4"],
                   {"LAB_FLEET": "mh", "LAB_ZENOH_CONNECT": router_ep, "LAB_ZENOH_LISTEN": f"tcp/{hosts.addr_a}:0"},

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import pytest
 
-from protocol.priority import STARTUP_NICE, can_renice_to, hold_startup, startup_env
+from mechalab.protocol.priority import STARTUP_NICE, can_renice_to, hold_startup, startup_env
 
 REPO = Path(__file__).resolve().parents[2]
 CHILD = """
 import json, sys, threading
-from protocol.priority import niceness_of_threads, started
+from mechalab.protocol.priority import niceness_of_threads, started
 sys.stdin.readline()  # the launcher has held the start-up
 stop = threading.Event()
 worker = threading.Thread(target=stop.wait)  # a thread made during the start-up (Zenoh's, a loop's)
@@ -57,7 +57,7 @@ def test_a_service_starts_behind_the_fleet_and_takes_its_own_priority_when_built
 
 def test_without_the_launcher_a_service_keeps_its_priority() -> None:
     """No ``LAB_STARTING``: ``started`` changes nothing (a service run by hand, or in a container)."""
-    code = "import os; from protocol.priority import started; b = os.nice(0); print(started({}) - b)"
+    code = "import os; from mechalab.protocol.priority import started; b = os.nice(0); print(started({}) - b)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.split() == ["0"]
     assert startup_env({"LAB_STARTUP_NICE": "0"}) == {}  # and it can be switched off

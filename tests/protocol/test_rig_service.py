@@ -1,4 +1,4 @@
-"""The rig-service skeleton (``protocol/rig_service.py``) on a stand-in node: what a tick does
+"""The rig-service skeleton (``mechalab/protocol/rig_service.py``) on a stand-in node: what a tick does
 with commands, periods, state and the recording, without a bus."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from typing import Any
 
 import pytest
 
-from protocol.messages import Ack
-from protocol.rig_service import RigService
+from mechalab.protocol.messages import Ack
+from mechalab.protocol.rig_service import RigService
 
 
 @dataclass

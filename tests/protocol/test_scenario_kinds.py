@@ -1,4 +1,4 @@
-"""One registry of scenario kinds (``protocol.scenario.SCENARIO_KINDS``): every shipped file is
+"""One registry of scenario kinds (``mechalab.protocol.scenario.SCENARIO_KINDS``): every shipped file is
 looked up once and loads with its kind's loader; what is not a known kind is the fleet loader's to
 refuse, naming the key."""
 
@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from protocol.errors import ScenarioError
-from protocol.scenario import SCENARIO_KINDS, Scenario, scenario_kind
-from services.manipulator.scenario import ManipulatorScenario
+from mechalab.protocol.errors import ScenarioError
+from mechalab.protocol.scenario import SCENARIO_KINDS, Scenario, scenario_kind
+from mechalab.services.manipulator.scenario import ManipulatorScenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # (a thread other than the main one) once the main thread is blocked in its wait for the stop.
 _SERVICE = """
 import linecache, os, signal, sys, threading, time
-from protocol.node import StopEvent, setup_logging, stop_on_signals, wait_for_stop
+from mechalab.protocol.node import StopEvent, setup_logging, stop_on_signals, wait_for_stop
 setup_logging("t")
 stop = stop_on_signals(StopEvent(), "t")
 main = threading.main_thread().ident
@@ -94,7 +94,7 @@ def test_the_untimed_wait_it_replaces_never_sees_that_sigterm() -> None:
 # runs the handler right after the call, still inside the ``with``.
 _IN_THE_LOCK = """
 import os, signal, sys, threading
-from protocol.node import StopEvent
+from mechalab.protocol.node import StopEvent
 stop = StopEvent() if sys.argv[1] == "stop_event" else threading.Event()
 signal.signal(signal.SIGTERM, lambda *_: stop.set())  # what stop_on_signals' handler does
 print("ready", flush=True)
@@ -126,6 +126,6 @@ def test_a_handler_that_runs_inside_the_stop_wait_sets_the_stop_event(event: str
 
 def test_stop_on_signals_refuses_a_plain_event() -> None:
     with pytest.raises(TypeError, match="StopEvent"):
-        from protocol.node import stop_on_signals
+        from mechalab.protocol.node import stop_on_signals
 
         stop_on_signals(threading.Event())  # type: ignore[arg-type]

@@ -9,7 +9,7 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.robot_agent.apf import pair_gradient, potential, potential_derivatives
+from mechalab.services.robot_agent.apf import pair_gradient, potential, potential_derivatives
 
 R_SMALL, R_BIG = 0.22, 0.55
 

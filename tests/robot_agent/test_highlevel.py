@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from protocol.messages import PoseFrame, Reference, RobotCommand, RobotPose, Task
-from services.robot_agent.estimator import PoseEstimator, se2_between, se2_compose
-from services.robot_agent.highlevel import HighLevel
-from services.robot_agent.params import MTV3
+from mechalab.protocol.messages import PoseFrame, Reference, RobotCommand, RobotPose, Task
+from mechalab.services.robot_agent.estimator import PoseEstimator, se2_between, se2_compose
+from mechalab.services.robot_agent.highlevel import HighLevel
+from mechalab.services.robot_agent.params import MTV3
 
 
 def test_se2_compose_and_between_are_inverse() -> None:

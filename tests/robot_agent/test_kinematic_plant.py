@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.errors import ScenarioError
-from protocol.scenario import parse_scenario
-from services.robot_agent.do import nominal_theta
-from services.robot_agent.firmware import Mode, Status
-from services.robot_agent.params import MTV3
-from services.robot_agent.plant import FleetPlant
+from mechalab.protocol.errors import ScenarioError
+from mechalab.protocol.scenario import parse_scenario
+from mechalab.services.robot_agent.do import nominal_theta
+from mechalab.services.robot_agent.firmware import Mode, Status
+from mechalab.services.robot_agent.params import MTV3
+from mechalab.services.robot_agent.plant import FleetPlant
 
 ARENA = (-20.0, -20.0, 20.0, 20.0)
 

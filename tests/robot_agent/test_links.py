@@ -9,14 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.clock import LabClock
-from protocol.errors import LinkError
-from protocol.faults import Corruption, FaultChain
-from services.robot_agent.link.cc2500 import HalfDuplex, airtime, build_packet, crc16_cc2500, parse_packet
-from services.robot_agent.link.frames import CommandFrame, FrameError, TelemetryFrame, unpack_payload
-from services.robot_agent.link.rs232 import Rs232Link
-from services.robot_agent.link.serial_framing import FrameDecoder, crc16_ccitt, encode_frame
-from services.robot_agent.link.timing import frame_wire_time
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.errors import LinkError
+from mechalab.protocol.faults import Corruption, FaultChain
+from mechalab.services.robot_agent.link.cc2500 import HalfDuplex, airtime, build_packet, crc16_cc2500, parse_packet
+from mechalab.services.robot_agent.link.frames import CommandFrame, FrameError, TelemetryFrame, unpack_payload
+from mechalab.services.robot_agent.link.rs232 import Rs232Link
+from mechalab.services.robot_agent.link.serial_framing import FrameDecoder, crc16_ccitt, encode_frame
+from mechalab.services.robot_agent.link.timing import frame_wire_time
 
 TEL = TelemetryFrame(7, 123456, (2**31 + 5, -17), 0.25, (0.1, -0.2), 1.5, (200, 37, 200, 200, 0, 200, 200, 12),
                      12345, 1, 1, 41, (10.0, -9.5), (0.01, -0.02))
@@ -38,7 +38,7 @@ def test_frames_round_trip_and_fit_one_radio_packet() -> None:
 
 
 def test_batch_packing_equals_frame_packing() -> None:
-    from services.robot_agent.link.frames import pack_telemetry_batch
+    from mechalab.services.robot_agent.link.frames import pack_telemetry_batch
 
     rng = np.random.default_rng(2)
     n = 5

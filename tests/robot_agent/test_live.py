@@ -8,18 +8,18 @@ import time
 import numpy as np
 import pytest
 
-from protocol import keys
-from protocol.bus import BusSettings, Presence, Publisher, Subscriber, close_session, open_session
-from protocol.clock import LabClock
-from protocol.messages import Ack, GroundTruth, Reference, RobotCommand, ServiceStats, Task, Telemetry
-from services.robot_agent.references import make_reference
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Presence, Publisher, Subscriber, close_session, open_session
+from mechalab.protocol.clock import LabClock
+from mechalab.protocol.messages import Ack, GroundTruth, Reference, RobotCommand, ServiceStats, Task, Telemetry
+from mechalab.services.robot_agent.references import make_reference
 from tests.conftest import Procs, Router
 
 pytestmark = pytest.mark.live
 
 
 def _bring_up(procs: Procs, router: Router, robots: str, link: str) -> tuple:
-    procs.python("-m", "services.robot_agent", "--robots", robots, "--link", link, env=router.env())
+    procs.python("-m", "mechalab.services.robot_agent", "--robots", robots, "--link", link, env=router.env())
     procs.python("-m", "tests.helpers.ideal_camera", env=router.env())
     s = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     presence = Presence(s, keys.alive(router.fleet))

@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.robot_agent.apf import potential
-from services.robot_agent.lyapunov import bound, epsilon_needed, lyapunov, ultimate_radius
+from mechalab.services.robot_agent.apf import potential
+from mechalab.services.robot_agent.lyapunov import bound, epsilon_needed, lyapunov, ultimate_radius
 
 
 @settings(max_examples=50, deadline=None)
@@ -53,8 +53,8 @@ def test_v_l_adds_the_avoidance_terms_and_is_infinite_inside_a_collision_radius(
 def test_the_compiled_pair_figures_match_numpy_on_a_crowded_run() -> None:
     """V_al's pair sum, the least distances and the contacts begun (compiled, pair by pair) against
     the plain NumPy expressions over all (T, N, N) pairs — on positions that touch and come apart."""
-    from services.robot_agent.lyapunov import robot_distances
-    from services.robot_agent.record import COLLISION, _contacts_begun, _nearest
+    from mechalab.services.robot_agent.lyapunov import robot_distances
+    from mechalab.services.robot_agent.record import COLLISION, _contacts_begun, _nearest
 
     rng = np.random.default_rng(3)
     T, N = 60, 9

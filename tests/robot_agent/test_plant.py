@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from services.robot_agent.dynamics import WheelDynamics
-from services.robot_agent.firmware import Mode, Status
-from services.robot_agent.params import MTV3
-from services.robot_agent.plant import FleetPlant
-from services.robot_agent.sensors import ir_ranges
+from mechalab.services.robot_agent.dynamics import WheelDynamics
+from mechalab.services.robot_agent.firmware import Mode, Status
+from mechalab.services.robot_agent.params import MTV3
+from mechalab.services.robot_agent.plant import FleetPlant
+from mechalab.services.robot_agent.sensors import ir_ranges
 
 ARENA = (-2.0, -1.6, 2.0, 1.6)
 

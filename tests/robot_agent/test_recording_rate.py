@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from protocol.recording import SAVE_FLUSH_S, RecordingSettings, start_recording
-from protocol.rerun_log import blueprint as rerun_blueprint
-from services.robot_agent.node import CONTROL_HZ, TELEMETRY_EVERY, RobotHost, rerun_flush_s
+from mechalab.protocol.recording import SAVE_FLUSH_S, RecordingSettings, start_recording
+from mechalab.protocol.rerun_log import blueprint as rerun_blueprint
+from mechalab.services.robot_agent.node import CONTROL_HZ, TELEMETRY_EVERY, RobotHost, rerun_flush_s
 
 BUDGET_B_PER_S = 200_000  # issue 16: every .rrd of a run
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from protocol.scenario import load_scenario, parse_scenario
-from services.console.cli import app
-from services.robot_agent.scenario_checks import check_scenario
+from mechalab.protocol.scenario import load_scenario, parse_scenario
+from mechalab.services.console.cli import app
+from mechalab.services.robot_agent.scenario_checks import check_scenario
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 BASE = {"name": "c", "duration": 20, "robots": [{"id": 1, "pose": [-1.0, 0.0, 0.0], "controller": "vfo_apf"},

@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from protocol.scenario import ROBOT_RADIUS, load_scenario
-from services.console.gallery import EXPERIMENTS
-from services.robot_agent.do import nominal_theta
-from services.robot_agent.sim import FleetSim, SimResult
+from mechalab.protocol.scenario import ROBOT_RADIUS, load_scenario
+from mechalab.services.console.gallery import EXPERIMENTS
+from mechalab.services.robot_agent.do import nominal_theta
+from mechalab.services.robot_agent.sim import FleetSim, SimResult
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 

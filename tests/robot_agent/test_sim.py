@@ -12,10 +12,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from protocol.errors import ScenarioError
-from protocol.scenario import ROBOT_RADIUS, load_scenario, parse_scenario
-from services.console.cli import app
-from services.robot_agent.sim import FleetSim
+from mechalab.protocol.errors import ScenarioError
+from mechalab.protocol.scenario import ROBOT_RADIUS, load_scenario, parse_scenario
+from mechalab.services.console.cli import app
+from mechalab.services.robot_agent.sim import FleetSim
 
 SCENARIOS = Path(__file__).resolve().parents[2] / "scenarios"
 
@@ -101,7 +101,7 @@ def test_dynamic_velocities_converge_exponentially_to_the_vfo_controls() -> None
     sim = FleetSim(sc)
     from dataclasses import replace
 
-    from services.robot_agent.dynamics import pack
+    from mechalab.services.robot_agent.dynamics import pack
 
     sim.plant.fw.P[:] = pack(replace(sim.plant.p, coulomb=0.0))
     res = sim.run()

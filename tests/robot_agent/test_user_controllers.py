@@ -14,15 +14,15 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from protocol.errors import ScenarioError
-from protocol.robot_control import Observation, Target, controller_class, declared_params
-from protocol.scenario import load_scenario, parse_scenario
-from services.console.cli import app
-from services.console.sim import run_scenario
-from services.robot_agent.highlevel import HighLevel
-from services.robot_agent.laws import VFO, VFOApf
-from services.robot_agent.references import make_reference
-from services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState
+from mechalab.protocol.errors import ScenarioError
+from mechalab.protocol.robot_control import Observation, Target, controller_class, declared_params
+from mechalab.protocol.scenario import load_scenario, parse_scenario
+from mechalab.services.console.cli import app
+from mechalab.services.console.sim import run_scenario
+from mechalab.services.robot_agent.highlevel import HighLevel
+from mechalab.services.robot_agent.laws import VFO, VFOApf
+from mechalab.services.robot_agent.references import make_reference
+from mechalab.services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLES = REPO / "examples" / "controllers"
@@ -96,7 +96,7 @@ def test_gains_are_for_the_builtins_and_params_for_a_users_law() -> None:
 
 
 def test_lab_params_reaches_a_users_law_by_name_within_its_ranges() -> None:
-    from protocol.messages import RobotCommand
+    from mechalab.protocol.messages import RobotCommand
 
     sc = parse_scenario(_fleet([{"use": "laws:Good"}, "vfo", "vfo"]))
     hl = HighLevel([1, 2, 3], sc.laws())
@@ -137,6 +137,6 @@ def test_a_builtin_through_the_protocol_is_the_vectorized_law_for_one_robot(seed
 
 
 def _other_gains() -> dict[str, float]:
-    from protocol.gains import GAINS
+    from mechalab.protocol.gains import GAINS
 
     return {g: s.default for g, s in GAINS.items() if g not in ("kp", "ka")}

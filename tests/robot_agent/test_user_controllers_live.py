@@ -13,11 +13,11 @@ import pytest
 from sqlalchemy import select
 from typer.testing import CliRunner
 
-from protocol.scenario import parse_scenario
-from services.console import db
-from services.console.cli import app
-from services.console.compare import compare
-from services.console.demo import Action, LiveContext
+from mechalab.protocol.scenario import parse_scenario
+from mechalab.services.console import db
+from mechalab.services.console.cli import app
+from mechalab.services.console.compare import compare
+from mechalab.services.console.demo import Action, LiveContext
 
 REPO = Path(__file__).resolve().parents[2]
 DURATION = 16.0  # [s] of the task: the set-points are reached in ~8 s (offline)

@@ -9,11 +9,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.gains import GAINS
-from services.robot_agent import vfo
-from services.robot_agent.params import MTV3
-from services.robot_agent.references import make_reference
-from services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState, VFOTuning
+from mechalab.protocol.gains import GAINS
+from mechalab.services.robot_agent import vfo
+from mechalab.services.robot_agent.params import MTV3
+from mechalab.services.robot_agent.references import make_reference
+from mechalab.services.robot_agent.vfo import ControlInput, Scene, Task, VFOLaw, VFOState, VFOTuning
 
 
 def gains(n: int = 1, **kw: float) -> dict[str, np.ndarray]:

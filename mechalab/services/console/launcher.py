@@ -1,0 +1,563 @@
+"""``lab up``: the fleet of ``compose.yaml`` as local processes.
+
+Starts the router, waits until it accepts connections, starts every other service with the
+command and environment of ``compose.yaml`` (interpolated with loopback endpoints, a shared run id
+and epoch), waits until each one's liveliness token appears, prefixes and keeps its log lines, and
+stops them all within a bounded time (SIGTERM, then SIGKILL of each process group), leaving no
+process behind.  A service that exits on its own is reported with its exit status and last lines.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO
+
+from mechalab.protocol import keys
+from mechalab.protocol.bus import BusSettings, Presence, all_credentials, close_session, open_session
+from mechalab.protocol.errors import ConfigError
+from mechalab.protocol.keys import parse_id_ranges
+from mechalab.protocol.node import STACKS_HEADER, STACKS_SIGNAL
+from mechalab.protocol.priority import hold_startup, startup_env
+from mechalab.protocol.recording import new_run_id
+from mechalab.services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
+
+__all__ = ["Fleet", "LaunchError", "LaunchOptions", "free_port"]
+
+ROUTER = "router"
+
+
+class LaunchError(RuntimeError):
+    """A service failed to start or become live."""
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that nothing listens on right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _describe_status(code: int | None) -> str:
+    if code is None:
+        return "running"
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit status {code}"
+
+
+KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm"}  # service -> package with a ``warm`` module
+
+
+def kernel_stamp(pkg: str, services: Path | None = None) -> str:
+    """What numba's cache of ``mechalab.services.<pkg>`` depends on: its sources (path, mtime, size — numba
+    invalidates an entry by its file's stamp), numba's and Python's versions."""
+    import hashlib
+    from importlib.metadata import version
+
+    root = (services or Path(__file__).resolve().parents[1]) / pkg
+    h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
+    for f in sorted(root.rglob("*.py")):
+        st = f.stat()
+        h.update(f"{f.relative_to(root)} {st.st_mtime_ns} {st.st_size}\n".encode())
+    return h.hexdigest()
+
+
+def _stamp_path(pkg: str) -> Path:
+    return Path(__file__).resolve().parents[1] / pkg / "__pycache__" / "kernels.stamp"
+
+
+def _read_stamp(pkg: str) -> str | None:
+    try:
+        return _stamp_path(pkg).read_text()
+    except OSError:
+        return None
+
+
+def _write_stamp(pkg: str, stamp: str) -> None:
+    try:
+        path = _stamp_path(pkg)
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(stamp)
+    except OSError:  # a read-only install: warmed again next time, nothing lost
+        pass
+
+
+@dataclass
+class LaunchOptions:
+    robots: int | str = 4  # a count (1..N) or a range spec "1-4,7"
+    scenario: Path | None = None
+    port: int = 7447  # router port; 0 picks a free one
+    fleet: str = "lab"
+    run_id: str | None = None
+    only: tuple[str, ...] = ()  # services to run (router always); empty = all of the active profiles
+    without: tuple[str, ...] = ()
+    profiles: tuple[str, ...] = ()  # compose's profiles to activate (e.g. "rigs"); a service named in only runs anyway
+    time_scale: float = 1.0
+    rerun: str = "save"
+    recordings: Path = Path("recordings")
+    ready_timeout: float = 30.0  # [s] per fleet start
+    stop_timeout: float = 5.0  # [s] everything gone within this
+    extra_env: dict[str, str] = field(default_factory=dict)
+    echo_logs: bool = True
+    compose_file: Path = COMPOSE_FILE
+    secure: bool = False  # router with usrpwd + access control; every service its identity, a client
+
+    def robot_spec(self) -> str:
+        if isinstance(self.robots, int):
+            if not 1 <= self.robots <= 254:
+                raise ConfigError(f"--robots {self.robots} must be in [1, 254]")
+            return f"1-{self.robots}"
+        parse_id_ranges(self.robots)  # validates
+        return self.robots
+
+
+@dataclass
+class Child:
+    spec: ServiceSpec
+    proc: subprocess.Popen[str]
+    log_path: Path
+    lines: deque[str] = field(default_factory=lambda: deque(maxlen=40))
+    pump: threading.Thread | None = None
+    reported: bool = False
+    stacks: threading.Event = field(default_factory=threading.Event)  # its log shows a stack dump
+    line_arrived: threading.Condition = field(default_factory=threading.Condition)  # notified per log line
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+
+class Fleet:
+    """Start, watch and stop the services of one run."""
+
+    def __init__(self, opts: LaunchOptions, out: Callable[[str], None] = print) -> None:
+        self.opts = opts
+        self.out = out
+        self.run_id = opts.run_id or new_run_id()
+        self.port = opts.port or free_port()
+        self.children: dict[str, Child] = {}
+        self.crashed: dict[str, int] = {}
+        self.run_dir = opts.recordings / self.run_id
+        self.log_dir = self.run_dir / "logs"
+        self._session = None
+        self.presence: Presence | None = None
+        self._lock = threading.Lock()
+        self._stopping = False
+
+    # --- configuration ------------------------------------------------------------------------
+    def variables(self) -> dict[str, str]:
+        """What ``${...}`` in compose.yaml resolves to for a local run."""
+        v = dict(os.environ)
+        v.update(
+            {
+                "LAB_FLEET": self.opts.fleet,
+                "LAB_ZENOH_MODE": "peer",
+                "LAB_ZENOH_CONNECT": f"tcp/127.0.0.1:{self.port}",
+                "LAB_ZENOH_LISTEN": "tcp/127.0.0.1:0",
+                "LAB_ROUTER_LISTEN": f"tcp/127.0.0.1:{self.port}",
+                "LAB_TIME_SCALE": repr(float(self.opts.time_scale)),
+                "LAB_EPOCH": repr(time.time()),
+                "LAB_RUN_ID": self.run_id,
+                "LAB_RERUN": self.opts.rerun,
+                "LAB_RECORDINGS": str(self.opts.recordings.resolve()),
+                "LAB_ROBOTS": self.opts.robot_spec(),
+                "LAB_SCENARIO": str(self.opts.scenario.resolve()) if self.opts.scenario else "",
+                "LAB_DB": os.environ.get("LAB_DB", ""),
+                "LAB_FAULTS": os.environ.get("LAB_FAULTS", ""),
+                "LAB_CAMERA": os.environ.get("LAB_CAMERA", "rendered"),
+                "LAB_LINK": os.environ.get("LAB_LINK", "rs232"),
+                "LAB_ROBOTS_PER_PROCESS": os.environ.get("LAB_ROBOTS_PER_PROCESS", "32"),
+                "PYTHONUNBUFFERED": "1",
+            }
+        )
+        # secure: the router applies mechalab/protocol/secure/router.json5 and every session is its client
+        # (peers meshing directly would bypass the router's rules); otherwise no router config
+        v["LAB_SECURE"] = "1" if self.opts.secure else "0"
+        for user, password in all_credentials().items():  # compose.yaml's ${LAB_PW_<USER>}
+            v[f"LAB_PW_{user.upper()}"] = password
+        if self.opts.secure:
+            v["LAB_ZENOH_MODE"] = "client"
+        v.update(self.opts.extra_env)
+        return v
+
+    def specs(self) -> list[ServiceSpec]:
+        """Services to run, router first, dependencies before dependents."""
+        all_specs = load_compose(self.opts.compose_file, self._vars)
+        if ROUTER not in all_specs:
+            raise ConfigError(f"{self.opts.compose_file}: no '{ROUTER}' service")
+        unknown = [s for s in (*self.opts.only, *self.opts.without) if s not in all_specs]
+        if unknown:
+            raise ConfigError(f"unknown service(s) {unknown}; compose.yaml has {sorted(all_specs)}")
+        known = {p for s in all_specs.values() for p in s.profiles}
+        bad = [p for p in self.opts.profiles if p not in known]
+        if bad:
+            raise ConfigError(f"unknown profile(s) {bad}; compose.yaml has {sorted(known) or 'none'}")
+
+        def active(s: ServiceSpec) -> bool:  # compose's rule: no profiles, or one of them asked for
+            return not s.profiles or any(p in self.opts.profiles for p in s.profiles)
+
+        chosen = [n for n, s in all_specs.items() if n == ROUTER or (
+            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without)]
+        ordered: list[str] = []
+
+        def visit(n: str, path: tuple[str, ...]) -> None:
+            if n in ordered:
+                return
+            if n in path:
+                raise ConfigError(f"compose.yaml: dependency cycle {' -> '.join((*path, n))}")
+            for d in all_specs[n].depends_on:
+                if d in all_specs and d in chosen:
+                    visit(d, (*path, n))
+            ordered.append(n)
+
+        for n in chosen:
+            visit(n, ())
+        return [all_specs[n] for n in ordered]
+
+    # --- start ----------------------------------------------------------------------------------
+    def start(self) -> None:
+        self._vars = self.variables()
+        specs = self.specs()
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        prepared = self._ensure_calibration(specs)
+        prepared = self._ensure_swarm_kernel(specs) or prepared
+        prepared = self._ensure_kernels(specs) or prepared
+        if prepared:  # the lab clock starts with the services, not before
+            self._vars = self.variables()
+            specs = self.specs()
+        try:
+            self._spawn(specs[0])
+            self._wait_port(specs[0])
+            for spec in specs[1:]:
+                self._spawn(spec)
+            settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{self.port}",), fleet=self.opts.fleet)
+            if self.opts.secure:  # the launcher only watches liveliness: a guest
+                settings = settings.with_identity("guest")
+            self._session = open_session(settings)
+            self.presence = Presence(self._session, keys.alive(self.opts.fleet, "*", "*"),
+                                     on_change=self._on_presence)
+            self._wait_live([s.name for s in specs])
+        except BaseException:
+            self.stop()
+            raise
+
+    def _spawn(self, spec: ServiceSpec) -> None:
+        env = dict(self._vars)
+        env.update(spec.environment)
+        env.update(startup_env(env))  # it starts behind the running fleet, then takes its own priority
+        cmd = local_command(spec)
+        log_path = self.log_dir / f"{spec.name}.log"
+        proc = subprocess.Popen(
+            cmd,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            bufsize=1,
+            start_new_session=True,  # its own process group: we stop the whole group
+        )
+        hold_startup(proc.pid, env)
+        child = Child(spec, proc, log_path)
+        child.pump = threading.Thread(target=self._pump, args=(child,), name=f"log-{spec.name}", daemon=True)
+        child.pump.start()
+        self.children[spec.name] = child
+        self.out(f"[lab] started {spec.name} (pid {proc.pid}): {' '.join(spec.command)}")
+
+    def _pump(self, child: Child) -> None:
+        stream: IO[str] | None = child.proc.stdout
+        assert stream is not None
+        with child.log_path.open("a") as f:
+            for line in stream:
+                line = line.rstrip("\n")
+                child.lines.append(line)
+                f.write(line + "\n")
+                f.flush()
+                if line.startswith(STACKS_HEADER):
+                    child.stacks.set()
+                with child.line_arrived:
+                    child.line_arrived.notify_all()
+                if self.opts.echo_logs:
+                    self.out(f"[{child.name}] {line}")
+
+    def _wait_port(self, spec: ServiceSpec) -> None:
+        """Readiness probe of the router: its TCP port accepts a connection."""
+        child = self.children[spec.name]
+        deadline = time.monotonic() + self.opts.ready_timeout
+        delay = 0.01
+        while time.monotonic() < deadline:
+            if child.proc.poll() is not None:
+                raise LaunchError(self._crash_text(child))
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=0.5):
+                    return
+            except OSError:
+                time.sleep(delay)  # probe back-off, not synchronisation: the port is the signal
+                delay = min(delay * 2, 0.2)
+        raise LaunchError(f"router did not listen on 127.0.0.1:{self.port} within {self.opts.ready_timeout} s")
+
+    def _ensure_calibration(self, specs: list[ServiceSpec]) -> bool:
+        """Calibrate the camera here, once per machine, before a rendered-camera localizer starts:
+        calibrating inside it (15-30 s on a loaded 2-core machine) would outlast the wait for it."""
+        if self._vars.get("LAB_CAMERA", "rendered") != "rendered" or not any(s.name == "localizer" for s in specs):
+            return False
+        from mechalab.services.localizer.calibration import calibration_path, load_or_calibrate
+
+        path = calibration_path(self._vars)
+        if path.is_file():
+            return False
+        self.out(f"[lab] calibrating the camera from rendered checkerboards (once, cached in {path}) ...")
+        load_or_calibrate(path)
+        return True
+
+    def _ensure_swarm_kernel(self, specs: list[ServiceSpec]) -> bool:
+        """Compile the swarm's kernel here, once per checkout (numba caches it beside the module),
+        before a manipulator swarm's agents start: each compiling it itself (~30 s of CPU on a
+        2-core VM, all at once) would outlast the wait for them."""
+        if not any(s.name == "robots" for s in specs) or self._manipulator_ids() is None:
+            return False
+        from mechalab.services.manipulator.kernel import warm
+        from mechalab.services.manipulator.scenario import load_manipulator_scenario
+
+        assert self.opts.scenario is not None
+        t0 = time.monotonic()
+        warm(load_manipulator_scenario(self.opts.scenario).params_())
+        took = time.monotonic() - t0
+        if took > 3.0:
+            self.out(f"[lab] compiled the swarm's closed loop in {took:.0f} s (once; numba caches it)")
+        return took > 3.0
+
+    def _ensure_kernels(self, specs: list[ServiceSpec]) -> bool:
+        """Compile the robots' and the pkm's numba kernels here, in one process each and at once,
+        when their cache may be cold (a fresh checkout, changed sources: see :func:`kernel_stamp`)
+        — compiled inside the services (~12 s and ~21 s of CPU on a 2-core VM, beside the rest of
+        the fleet starting) they outlasted the wait for the services to go live."""
+        names = {s.name for s in specs}
+        todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names
+                and not (svc == "robots" and self._manipulator_ids() is not None)  # a swarm: its own kernel
+                and _read_stamp(pkg) != kernel_stamp(pkg)]
+        if not todo:
+            return False
+        t0 = time.monotonic()
+        procs = [(pkg, subprocess.Popen([sys.executable, "-m", f"mechalab.services.{pkg}.warm"], stdout=subprocess.PIPE,
+                                        stderr=subprocess.STDOUT, text=True)) for _, pkg in todo]
+        failed = []
+        try:
+            for pkg, proc in procs:
+                out, _ = proc.communicate()
+                if proc.returncode != 0:
+                    failed.append(f"mechalab.services.{pkg}.warm exited {proc.returncode}: {out.strip()[-500:]}")
+                else:
+                    _write_stamp(pkg, kernel_stamp(pkg))
+        finally:  # interrupted (Ctrl-C, an error): none of them outlives the launcher
+            for _, proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+        if failed:
+            raise LaunchError("; ".join(failed))
+        took = time.monotonic() - t0
+        if took > 3.0:
+            self.out(f"[lab] compiled the kernels of {', '.join(s for s, _ in todo)} in {took:.0f} s "
+                     "(once; numba caches them)")
+        return took > 3.0
+
+    def _live_services(self) -> set[str]:
+        assert self.presence is not None
+        return {keys.parse_alive(k)[0] for k in self.presence.alive()}
+
+    def _wait_live(self, names: list[str]) -> None:
+        assert self.presence is not None
+        deadline = time.monotonic() + self.opts.ready_timeout
+        pending = set(names)
+        while pending:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                detail = "; ".join(f"{n}: {_describe_status(self.children[n].proc.poll())}" for n in sorted(pending))
+                raise LaunchError(f"not live after {self.opts.ready_timeout:.0f} s: {detail}")
+            waiting = frozenset(pending)
+            self.presence.wait_until(lambda alive, w=waiting: bool(w & {keys.parse_alive(k)[0] for k in alive}),
+                                     min(remaining, 0.25))
+            pending -= self._live_services()
+            for n in list(pending):
+                if self.children[n].proc.poll() is not None:
+                    raise LaunchError(self._crash_text(self.children[n]))
+        if "robots" in names:  # and every robot it hosts (a robots service may spread over processes)
+            want = {keys.alive(self.opts.fleet, "robot_agent", str(i)) for i in parse_id_ranges(self.opts.robot_spec())}
+            manip = self._manipulator_ids()
+            if manip is not None:  # a manipulator swarm: one agent process per member, its ids
+                want = {keys.alive(self.opts.fleet, "manipulator", str(i)) for i in manip}
+            remaining = max(0.0, deadline - time.monotonic())
+            if not self.presence.wait_until(lambda alive: want <= alive, remaining):
+                missing = sorted(keys.parse_alive(k)[1] for k in want - self.presence.alive())
+                raise LaunchError(f"robots {', '.join(missing)} not live after {self.opts.ready_timeout:.0f} s")
+        self.out(f"[lab] all {len(names)} services live (run {self.run_id}, router tcp/127.0.0.1:{self.port})")
+
+    def _manipulator_ids(self) -> list[int] | None:
+        """The swarm's ids when the scenario is ``kind: manipulator`` (None otherwise)."""
+        if self.opts.scenario is None:
+            return None
+        from mechalab.protocol.scenario import scenario_kind
+
+        kind = scenario_kind(self.opts.scenario)
+        if kind.name != "manipulator":
+            return None
+        return [r.id for r in kind.load(self.opts.scenario).robots]
+
+    def _on_presence(self, key: str, up: bool) -> None:
+        if not up and not self._stopping:
+            self.out(f"[lab] liveliness lost: {key}")
+
+    # --- watch ----------------------------------------------------------------------------------
+    def _crash_text(self, child: Child) -> str:
+        last = "\n    ".join(list(child.lines)[-10:]) or "(no output)"
+        return (f"service {child.name} (pid {child.proc.pid}) {_describe_status(child.proc.poll())}; "
+                f"last lines:\n    {last}")
+
+    def check(self) -> list[str]:
+        """Report services that exited on their own since the last call."""
+        out = []
+        for child in self.children.values():
+            code = child.proc.poll()
+            if code is not None and not child.reported and not self._stopping:
+                child.reported = True
+                self.crashed[child.name] = code
+                if child.pump is not None:
+                    child.pump.join(timeout=1.0)  # let its last lines arrive
+                text = self._crash_text(child)
+                self.out(f"[lab] {text}")
+                out.append(text)
+        return out
+
+    def run(self, duration: float | None, stop: threading.Event) -> None:
+        """Watch the fleet until ``duration`` wall seconds passed or ``stop`` is set."""
+        deadline = None if duration is None else time.monotonic() + duration
+        while not stop.is_set():
+            self.check()
+            remaining = None if deadline is None else deadline - time.monotonic()
+            if remaining is not None and remaining <= 0:
+                return
+            stop.wait(0.2 if remaining is None else min(0.2, remaining))
+
+    # --- process control (fault injection) ---------------------------------------------------------
+    def kill(self, name: str, sig: signal.Signals = signal.SIGKILL) -> int | None:
+        """Signal service ``name``'s process group and wait for it; its exit is expected, not a crash."""
+        child = self.children[name]
+        child.reported = True
+        _signal_group(child.proc, sig)
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            child.proc.wait(timeout=self.opts.stop_timeout)
+        if child.pump is not None:
+            child.pump.join(timeout=1.0)
+        if child.proc.stdout is not None:
+            child.proc.stdout.close()
+        return child.proc.returncode
+
+    def restart(self, name: str, wait_live: bool = True) -> None:
+        """Start service ``name`` again (after :meth:`kill` or a crash), with its own command and env."""
+        child = self.children[name]
+        if child.proc.poll() is None:
+            self.kill(name, signal.SIGTERM)
+        self.crashed.pop(name, None)
+        if wait_live:  # the old process's token outlives a kill -9 by up to a lease: not the new one's
+            self._wait_gone(name)
+        self._spawn(child.spec)
+        if wait_live:
+            self._wait_live([name])
+
+    def _wait_gone(self, name: str) -> None:
+        """Until no liveliness token of service ``name`` is seen (a killed process's lingers until
+        the router notices the lost session: the 1 s lease and its notice)."""
+        assert self.presence is not None
+        if not self.presence.wait_until(lambda alive: name not in {keys.parse_alive(k)[0] for k in alive},
+                                        self.opts.ready_timeout):
+            raise LaunchError(f"{name}: the old process's liveliness token still seen after "
+                              f"{self.opts.ready_timeout:.0f} s")
+
+    def spawn_extra(self, name: str, like: str, command: list[str], env: dict[str, str] | None = None) -> None:
+        """Start one more process under ``name`` with the environment of service ``like`` (e.g. one
+        robot agent restarted on its own after its process was killed), updated with ``env``."""
+        base = self.children[like].spec
+        self._spawn(ServiceSpec(name, tuple(command), {**base.environment, **(env or {})}, ()))
+
+    def pids(self) -> dict[str, int]:
+        return {n: c.proc.pid for n, c in self.children.items()}
+
+    # --- stop -----------------------------------------------------------------------------------
+    def stop(self) -> dict[str, int | None]:
+        """SIGTERM everything (services first, router last), SIGKILL what is left at the deadline."""
+        with self._lock:
+            if self._stopping:
+                return {n: c.proc.returncode for n, c in self.children.items()}
+            self._stopping = True
+        t_end = time.monotonic() + self.opts.stop_timeout
+        if self.presence is not None:
+            self.presence.undeclare()
+        if self._session is not None:
+            close_session(self._session, timeout=1.0)
+        services = [c for n, c in self.children.items() if n != ROUTER]
+        router = self.children.get(ROUTER)
+        for c in services:
+            _signal_group(c.proc, signal.SIGTERM)
+        _wait_all(services, t_end - 1.5)
+        if router is not None:
+            _signal_group(router.proc, signal.SIGTERM)
+            _wait_all([router], t_end - 0.5)
+        leftovers = [c for c in self.children.values() if c.proc.poll() is None]
+        self._ask_for_stacks(leftovers)
+        for c in self.children.values():  # the whole group: helpers a service may have started
+            _signal_group(c.proc, signal.SIGKILL)
+        _wait_all(leftovers, t_end + 1.0)
+        for c in leftovers:
+            where = f"its threads' stacks are in {c.log_path}" if c.stacks.is_set() else "it printed no stacks"
+            self.out(f"[lab] {c.name} did not stop on SIGTERM ({where}); killed")
+        for c in self.children.values():
+            if c.pump is not None:
+                c.pump.join(timeout=1.0)
+            if c.proc.stdout is not None:
+                c.proc.stdout.close()
+        return {n: c.proc.returncode for n, c in self.children.items()}
+
+    def _ask_for_stacks(self, children: list[Child], timeout: float = 1.5, quiet: float = 0.2) -> None:
+        """Before a hung service is killed: have it print where every thread is (STACKS_SIGNAL, see
+        ``setup_logging``). faulthandler writes the dump line by line from its signal handler, and
+        has no end marker: wait until the log shows the dump and then has been ``quiet`` for a
+        while, all within ``timeout`` (a diagnosis on the way to a SIGKILL: it may come cut short
+        on a stalled machine, it cannot hold the stop up)."""
+        for c in children:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(c.proc.pid, STACKS_SIGNAL)
+        deadline = time.monotonic() + timeout
+        for c in children:
+            if c.pump is None or not c.stacks.wait(max(0.0, deadline - time.monotonic())):
+                continue
+            with c.line_arrived:  # until no line came for ``quiet``: nothing marks a dump's end
+                while (left := deadline - time.monotonic()) > 0 and c.line_arrived.wait(min(quiet, left)):
+                    pass
+
+
+def _signal_group(proc: subprocess.Popen[str], sig: signal.Signals) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        os.killpg(proc.pid, sig)
+
+
+def _wait_all(children: list[Child], until: float) -> None:
+    for c in children:
+        remaining = until - time.monotonic()
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            c.proc.wait(timeout=max(0.0, remaining))
+

@@ -1,0 +1,282 @@
+"""The recorder: every pose frame, command, ack, telemetry sample, ground truth, event and heartbeat of a run,
+into the lab's database — ``python -m mechalab.services.console.recorder`` (the ``recorder`` service of
+compose.yaml) or ``lab record``.
+
+Subscriptions are queues (nothing dropped for being old; exact duplicates dropped by sequence
+number); a writer thread flushes them every 0.25 s in one transaction per batch, so a killed
+recorder leaves whole batches only.  Counters per table — messages received, rows written, queue
+overflows — are in the heartbeat; ``rows == received`` is the "nothing lost" check.  On a restart
+into an existing run, the time it was not recording is written to ``gaps``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Engine, func, insert, select
+
+from mechalab.protocol import keys
+from mechalab.protocol.errors import ConfigError
+from mechalab.protocol.messages import (
+    Ack,
+    Event,
+    GroundTruth,
+    HeliState,
+    ManipulatorState,
+    PkmState,
+    PoseFrame,
+    RecorderCommand,
+    RobotCommand,
+    ServiceStats,
+    Telemetry,
+)
+from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
+from mechalab.protocol.recording import RecordingSettings
+from mechalab.services.console import db
+from mechalab.services.console.export import TextWriter
+
+__all__ = ["Recorder", "main", "to_rows"]
+
+log = logging.getLogger("mechalab.recorder")
+FLUSH_S = 0.25  # [s wall]
+
+
+def to_rows(run: str, table: str, envs: list[Any]) -> dict[str, list[dict[str, Any]]]:
+    """Rows (per database table) of the envelopes one subscription received."""
+    out: dict[str, list[dict[str, Any]]] = {}
+
+    def base(e: Any) -> dict[str, Any]:
+        return {"run": run, "sender": e.sender, "seq": e.seq, "stamp": e.stamp}
+
+    if table == "pose_frames":
+        out["pose_frames"] = [{**base(e), "frame": e.body.frame, "capture_time": e.body.capture_time,
+                               "period": e.body.period, "processing_time": e.body.processing_time,
+                               "found": len(e.body.poses)} for e in envs]
+        out["poses"] = [{"run": run, "frame": e.body.frame, "capture_time": e.body.capture_time, "robot": p.id,
+                         "x": p.x, "y": p.y, "theta": p.theta} for e in envs for p in e.body.poses]
+        out["not_found"] = [{"run": run, "frame": e.body.frame, "capture_time": e.body.capture_time,
+                             "robot": m.id, "misses": m.misses} for e in envs for m in e.body.not_found]
+    elif table == "commands":
+        out["commands"] = [{**base(e), "cmd_id": e.body.cmd_id, "action": e.body.action,
+                            "targets": list(e.body.targets), "body": e.body.model_dump(mode="json")} for e in envs]
+    elif table == "acks":
+        out["acks"] = [{**base(e), "cmd_id": e.body.cmd_id, "robot": e.body.robot, "ok": e.body.ok,
+                        "state": e.body.state, "reason": e.body.reason} for e in envs]
+    elif table == "telemetry":
+        out["telemetry"] = [telemetry_row(base(e), e.body) for e in envs]
+    elif table == "truth":
+        out["truth"] = [{**base(e), "t": e.body.t, "robot": b.robot, "x": b.x, "y": b.y, "theta": b.theta,
+                         "v": b.v, "omega": b.omega} for e in envs for b in e.body.bodies]
+    elif table == "events":
+        out["events"] = [{**base(e), "level": e.body.level, "text": e.body.text, "fields": dict(e.body.fields)}
+                         for e in envs]
+    elif table == "service_stats":
+        out["service_stats"] = [{**base(e), "service": e.body.service, "instance": e.body.instance,
+                                 "cpu": e.body.cpu_percent, "rss_mb": e.body.rss_mb,
+                                 "loops": [lp.model_dump(mode="json") for lp in e.body.loops],
+                                 "counters": dict(e.body.counters)} for e in envs]
+    elif table == "rig_states":
+        out["rig_states"] = [{**base(e), "rig": "heli" if isinstance(e.body, HeliState) else "pkm",
+                              "state": e.body.model_dump(mode="json")} for e in envs]
+    elif table == "manip_states":  # the manipulator swarm, rig "manip" (one row per robot state)
+        out["rig_states"] = [{**base(e), "rig": "manip", "state": e.body.model_dump(mode="json")} for e in envs]
+    return out
+
+
+def telemetry_row(row: dict[str, Any], b: Telemetry) -> dict[str, Any]:
+    lk = b.link
+    row.update({"robot": b.robot, "state": b.state, "mode": b.mode, "controller": b.controller,
+                "x": b.pose[0], "y": b.pose[1], "theta": b.pose[2], "pose_age": b.pose_age,
+                "x_ref": b.reference[0], "y_ref": b.reference[1], "theta_ref": b.reference[2],
+                "e_pos": b.error_position, "e_head": b.error_heading, "u_v": b.u[0], "u_w": b.u[1],
+                "u_v_raw": b.u_raw[0], "u_w_raw": b.u_raw[1], "apf": float(b.apf),
+                "wheel_l": b.wheel_speed[0], "wheel_r": b.wheel_speed[1], "torque_l": b.torque[0],
+                "torque_r": b.torque[1], "battery": b.battery, "ir_min": b.ir_min, "link_tx": lk.tx_frames,
+                "link_rx": lk.rx_frames, "link_rejected": lk.rx_rejected, "link_crc_errors": lk.crc_errors,
+                "link_seq_gaps": lk.seq_gaps, "link_lost": lk.lost, "link_kind": lk.kind,
+                "cmd_id": b.cmd_id})
+    if b.t is not None:  # the sample's own instant: compared with the ground truth and the reference by it
+        row["stamp"] = b.t
+    return row
+
+
+class Recorder:
+    def __init__(self, node: ServiceNode, engine: Engine, run: str, scenario_text: str = "") -> None:
+        self.node = node
+        self.engine = engine
+        self.run = run
+        self.rows: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+        self._lock = threading.Lock()
+        fleet = node.fleet
+        kw: dict[str, Any] = {"mode": "queue", "order": "dedupe", "maxlen": 200_000}
+        self.subs = {
+            "pose_frames": node.subscriber(keys.poses(fleet), PoseFrame, name="rec_poses", recover=True, **kw),
+            "commands": node.subscriber(keys.robot_cmd(fleet, "*"), RobotCommand, name="rec_cmds", **kw),
+            "acks": node.subscriber(keys.robot_ack(fleet, "*"), Ack, name="rec_acks", **kw),
+            "telemetry": node.subscriber(keys.telemetry(fleet, "*"), Telemetry, name="rec_tel", **kw),
+            "truth": node.subscriber(keys.truth(fleet), GroundTruth, name="rec_truth", **kw),
+            "events": node.subscriber(keys.events(fleet), Event, name="rec_events", **kw),
+            "service_stats": node.subscriber(keys.stats(fleet), ServiceStats, name="rec_stats", **kw),
+            "rig_states": node.subscriber(keys.rig_state(fleet, "*"), (HeliState, PkmState),  # type: ignore[arg-type]
+                                          name="rec_rigs", **kw),
+            "manip_states": node.subscriber(keys.manipulator(fleet, "*"), ManipulatorState, name="rec_manip", **kw),
+        }
+        self.cmds = node.subscriber(keys.recorder_cmd(fleet), RecorderCommand, mode="queue", order="dedupe",
+                                    name="rec_cmd")
+        self.acks = node.publisher(keys.recorder_ack(fleet), Ack)
+        self.text: TextWriter | None = None  # the live "Write To File", when on
+        self.last_stamp: float | None = None
+        self._pending: dict[str, list[Any]] = {}  # table -> envelopes not yet written
+        self._gap_open = self._previous_end()
+        self._register_run(scenario_text)
+        node.add_stats_hook(self._stats)
+
+    def _register_run(self, scenario_text: str) -> None:
+        with self.engine.begin() as conn:
+            if conn.execute(select(db.runs.c.run).where(db.runs.c.run == self.run)).first() is None:
+                conn.execute(insert(db.runs), [{"run": self.run, "started": time.time(), "fleet": self.node.fleet,
+                                                "scenario": scenario_text, "info": {"db": str(self.engine.url)}}])
+
+    def _previous_end(self) -> float | None:
+        """Lab time of the last thing this run recorded before (a restart), else None."""
+        with self.engine.begin() as conn:
+            ends = [conn.execute(select(func.max(db.pose_frames.c.capture_time)).where(
+                        db.pose_frames.c.run == self.run)).scalar(),
+                    conn.execute(select(func.max(db.telemetry.c.stamp)).where(db.telemetry.c.run == self.run)).scalar()]
+        ends = [e for e in ends if e is not None]
+        return max(ends) if ends else None
+
+    def _stats(self) -> dict[str, int]:
+        with self._lock:
+            out = {f"rec.{k}.rows": v for k, v in self.rows.items()}
+            out.update({f"rec.{k}.received": v for k, v in self.received.items()})
+        return out
+
+    def flush(self) -> int:
+        """Write everything queued, one transaction; returns the rows written.  What a failed
+        transaction did not write stays pending for the next flush (nothing is dropped)."""
+        got: Counter[str] = Counter()
+        for table, sub in self.subs.items():
+            envs = sub.drain()
+            if envs:
+                got[table] += len(envs)
+                self._pending.setdefault(table, []).extend(envs)
+                newest = max(e.stamp for e in envs)
+                self.last_stamp = newest if self.last_stamp is None else max(self.last_stamp, newest)
+        with self._lock:
+            self.received.update(got)
+        if not self._pending:
+            return 0
+        batches: dict[str, list[dict[str, Any]]] = {}
+        for table, envs in self._pending.items():
+            for name, rows in to_rows(self.run, table, envs).items():
+                batches.setdefault(name, []).extend(rows)
+        if self._gap_open is not None and self.last_stamp is not None:
+            first = min(r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values()
+                        for r in rows)
+            batches.setdefault("gaps", []).append({"run": self.run, "start": self._gap_open, "end": first,
+                                                   "reason": "recorder was not running"})
+        n = 0
+        with self.engine.begin() as conn:
+            for name, rows in batches.items():
+                if rows:
+                    conn.execute(insert(db.TABLES[name]), rows)
+                    n += len(rows)
+        self._pending.clear()
+        if self.text is not None:
+            try:
+                self.text.write(batches)
+            except OSError as exc:  # a full disk stops the text files, never the database
+                log.error("Write To File stopped: %s", exc)
+                self.node.event("error", f"recorder: Write To File stopped: {exc}")
+                self.text.close()
+                self.text = None
+        self._gap_open = None
+        with self._lock:
+            for name, rows in batches.items():
+                self.rows[name] += len(rows)
+        return n
+
+    def command(self, cmd: RecorderCommand) -> tuple[bool, str]:
+        """Switch the live text files on (into ``cmd.directory``) or off; (ok, reason)."""
+        if cmd.action == "text_off":
+            if self.text is None:
+                return True, "Write To File was off"
+            path, rows = self.text.directory, self.text.rows
+            self.text.close()
+            self.text = None
+            return True, f"Write To File off: {rows} rows in {path}"
+        if self.text is not None:
+            self.text.close()
+        try:
+            self.text = TextWriter(Path(cmd.directory or "."))
+        except OSError as exc:
+            self.text = None
+            return False, f"cannot write to {cmd.directory}: {exc.strerror or exc}"
+        return True, f"Write To File on: {self.text.directory.resolve()}"
+
+    def _serve_commands(self) -> None:
+        for env in self.cmds.drain():
+            ok, reason = self.command(env.body)
+            state = "text_on" if self.text is not None else "text_off"
+            self.acks.put(Ack(cmd_id=env.body.cmd_id, ok=ok, state=state, reason=reason[:500]))
+            self.node.event("info" if ok else "warning", f"recorder: {reason}")
+            self.node.info["write_to_file"] = str(self.text.directory) if self.text is not None else "off"
+
+    def run_forever(self) -> None:
+        stop = self.node.stop_event
+        while not stop.wait(FLUSH_S):
+            try:
+                self.flush()  # the rows of a switch-on are those written after it (this batch on)
+                self._serve_commands()
+            except Exception:  # a database hiccup must not lose what is queued: retry next round
+                log.exception("flush failed; retrying")
+        self.flush()
+        if self.text is not None:
+            self.text.close()
+
+
+def resolve_url(url: str | None, rs: RecordingSettings, env: dict[str, str] | None = None) -> str:
+    """``url``, else ``$LAB_DB``, else the run's own SQLite file next to its recordings."""
+    env = dict(os.environ) if env is None else env
+    return url or env.get("LAB_DB") or db.default_url(rs.directory / rs.run_id)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m mechalab.services.console.recorder",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("--db", help="SQLAlchemy URL (default: $LAB_DB or sqlite:///recordings/<run>/lab.db)")
+    args = parser.parse_args(argv)
+    setup_logging("recorder")
+    stop = stop_on_signals(StopEvent(), "recorder")
+    try:
+        rs = RecordingSettings.from_env()
+        run = rs.run_id
+        url = resolve_url(args.db, rs)
+        engine = db.connect(url)
+        scenario = os.environ.get("LAB_SCENARIO", "")
+        text = Path(scenario).read_text() if scenario and Path(scenario).is_file() else ""
+        node = ServiceNode("recorder", stop_event=stop, announce=False)
+    except (ConfigError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    with node:  # closed on every path out, an exception's too
+        rec = Recorder(node, engine, run, text)
+        node.announce()  # live = subscribed: what is published from now on is recorded
+        node.info.update({"db": url, "run": run})
+        log.info("recording run %s into %s", run, url)
+        rec.run_forever()
+    log.info("recorded %s", dict(rec.rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

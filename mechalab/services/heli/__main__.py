@@ -1,0 +1,3 @@
+from mechalab.services.heli.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,3 @@
+from mechalab.services.localizer.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,3 @@
+from mechalab.services.pkm.node import main
+
+raise SystemExit(main())

@@ -1,0 +1,82 @@
+"""The 2 kHz joint loop: joint references from the planned end-effector motion, computed torque
+through the Lagrange-multiplier inverse dynamics, plus PD (seed 002 §3.3: "classical
+computed-torque controller plus a PD controller", Santibañez & Kelly 2001).
+
+    θ_d = IK(p_d),  θ̇_d = J⁻¹ ṗ_d,  θ̈_d = J⁻¹ (p̈_d − w(θ_d, θ̇_d))
+    τ = ID(θ, θ̇, θ̈_d + K_d (θ̇_d − θ̇) + K_p (θ_d − θ))
+
+with the model's parameters (not the plant's). Gains: ω_n = 2π·25 Hz, critically damped: the
+error dynamics are ë + K_d ė + K_p e = 0 where the model is right.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from mechalab.services.pkm.dynamics import actuated_step, ee_state, inverse_dynamics
+from mechalab.services.pkm.kinematics import accel_bias, ik, jacobian, solve3
+from mechalab.services.pkm.planner import segment_at
+
+OMEGA_N = 2.0 * math.pi * 25.0  # [rad/s]
+KP = OMEGA_N ** 2
+KD = 2.0 * OMEGA_N
+
+
+@njit(cache=True)
+def joint_reference(p: np.ndarray, v: np.ndarray, a: np.ndarray, q: np.ndarray, dq: np.ndarray,
+                    ddq: np.ndarray) -> bool:
+    """Joint position, velocity, acceleration of the Cartesian reference (p, v, a)."""
+    if not ik(p, q):
+        return False
+    J = np.empty((3, 3))
+    if not jacobian(p, q, J):
+        return False
+    if not solve3(J, v, dq):
+        return False
+    w = np.empty(3)
+    if not accel_bias(p, q, dq, v, w):
+        return False
+    return solve3(J, a - w, ddq)
+
+
+@njit(cache=True)
+def computed_torque(q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray,
+                    model: np.ndarray, tau: np.ndarray) -> bool:
+    ddq_ref = ddqd + KD * (dqd - dq) + KP * (qd - q)
+    lam = np.empty(3)
+    return inverse_dynamics(q, dq, ddq_ref, model, np.zeros(3), tau, lam)
+
+
+@njit(cache=True)
+def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.ndarray, q_prev: np.ndarray,
+               dq_meas: np.ndarray, seg: tuple[float, float, np.ndarray, np.ndarray, np.ndarray],
+               qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, model: np.ndarray, P: np.ndarray,
+               f_ext: np.ndarray, tau_max: float, geometry: np.ndarray, tau: np.ndarray, pp: np.ndarray,
+               pv: np.ndarray) -> int:
+    """One period of the joint loop at ``t``, in place: encoders (resolution ``enc_res``) of the
+    plant's joint state ``x`` into ``q_meas`` (the last into ``q_prev``) and a 2-tap smoothed rate
+    ``dq_meas``; the joint reference of the planned segment ``seg`` = (t0, T, p0, v0, amax) into
+    (qd, dqd, ddqd), kept where the reference has no inverse kinematics; computed torque with the
+    model's parameters, saturated at ±``tau_max`` into ``tau``; one RK4 step of the plant (``P``,
+    external force ``f_ext``); the platform's position and velocity after it into ``pp``, ``pv``.
+    Returns the flags of :func:`dynamics.actuated_step`. Compiled as one: the 2 kHz loop costs
+    a call a period, not twenty."""
+    for k in range(3):
+        q_prev[k] = q_meas[k]
+    q_meas[:] = np.round(x[:3] / enc_res) * enc_res
+    dq_meas[:] = 0.5 * dq_meas + 0.5 * (q_meas - q_prev) / dt
+    ref = np.empty((4, 3))
+    segment_at(t, seg[0], seg[1], seg[2], seg[3], seg[4], ref)
+    q_r, dq_r, ddq_r = np.empty(3), np.empty(3), np.empty(3)
+    if joint_reference(ref[0], ref[1], ref[2], q_r, dq_r, ddq_r):
+        qd[:] = q_r
+        dqd[:] = dq_r
+        ddqd[:] = ddq_r
+    if not computed_torque(q_meas, dq_meas, qd, dqd, ddqd, model, tau):
+        tau[:] = 0.0
+    flags = actuated_step(x, tau, tau_max, P, f_ext, dt)
+    ee_state(x, geometry, pp, pv)
+    return flags

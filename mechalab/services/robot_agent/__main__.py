@@ -1,0 +1,3 @@
+from mechalab.services.robot_agent.node import main
+
+raise SystemExit(main())

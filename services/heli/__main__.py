@@ -1,3 +1,0 @@
-from services.heli.node import main
-
-raise SystemExit(main())

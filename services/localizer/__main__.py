@@ -1,3 +1,0 @@
-from services.localizer.node import main
-
-raise SystemExit(main())

@@ -1,3 +1,0 @@
-from services.manipulator.node import agent_main
-
-raise SystemExit(agent_main())

@@ -1,3 +1,0 @@
-from services.pkm.node import main
-
-raise SystemExit(main())

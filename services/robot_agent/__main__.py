@@ -1,3 +1,0 @@
-from services.robot_agent.node import main
-
-raise SystemExit(main())
