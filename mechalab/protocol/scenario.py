@@ -126,8 +126,13 @@ class RobotSpec(_Strict):
 
     @property
     def controller_name(self) -> str:
-        """What telemetry and tables call it: the built-in's or registered name, else the class's."""
-        return self.use.rpartition(":")[2].rpartition(".")[2] if ":" in self.use else self.use
+        """What telemetry and tables call it: a built-in's name, else its class's (as the robot
+        reports it: a law registered as ``pursuit`` whose class is ``Pursuit`` is ``Pursuit``)."""
+        if self.builtin:
+            return self.use
+        if ":" in self.use:
+            return self.use.rpartition(":")[2].rpartition(".")[2]
+        return controller_class(self.use).__name__
 
     def law(self, base: Path | list[Path] | None = None) -> Any:
         """The controller to run: a built-in's name (the high level runs those vectorized), else

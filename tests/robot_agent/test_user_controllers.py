@@ -140,3 +140,25 @@ def _other_gains() -> dict[str, float]:
     from mechalab.protocol.gains import GAINS
 
     return {g: s.default for g, s in GAINS.items() if g not in ("kp", "ka")}
+
+
+def test_a_law_registered_in_the_entry_point_group_is_named_like_a_builtin(tmp_path: Path,
+                                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """A user's package that registers ``pursuit = "my_laws:Good"`` under ``mechalab.controllers``
+    (here: its installed metadata, a dist-info on the path) is named ``controller: pursuit``."""
+    import importlib
+
+    dist = tmp_path / "my_laws-0.1.dist-info"
+    dist.mkdir()
+    (dist / "METADATA").write_text("Metadata-Version: 2.1\nName: my-laws\nVersion: 0.1\n")
+    (dist / "entry_points.txt").write_text("[mechalab.controllers]\npursuit = laws:Good\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.syspath_prepend(str(HELPERS))
+    importlib.invalidate_caches()
+    assert controller_class("pursuit").__name__ == "Good"
+    data = _fleet(["pursuit", "pursuit", "pursuit"])
+    data["robots"][0]["controller"] = {"use": "pursuit", "params": {"k": 2.0}}
+    sc = parse_scenario(data)
+    assert [r.controller_name for r in sc.robots] == ["Good"] * 3 and sc.laws()[0].k == 2.0  # as telemetry says
+    m = run_scenario(sc.model_copy(update={"duration": 8.0})).metrics
+    assert all(r["final_position_error_m"] < 0.02 for r in m["robots"].values()), m["robots"]
