@@ -724,23 +724,22 @@ def record(
         raise fail(str(exc)) from None
     if threading.current_thread() is threading.main_thread():
         stop_on_signals(stop_ev, "recorder")
-    rec = Recorder(node, engine, rs.run_id)
-    if text is not None:
-        from mechalab.protocol.messages import RecorderCommand
+    with node:  # closed on every path out, a refusal's and an exception's too
+        rec = Recorder(node, engine, rs.run_id)
+        if text is not None:
+            from mechalab.protocol.messages import RecorderCommand
 
-        ok, why = rec.command(RecorderCommand(cmd_id=1, action="text_on", directory=str(text)))
-        if not ok:
-            node.close()
-            raise fail(f"--text: {why}")
-        console.print(why, highlight=False)
-    node.announce()
-    console.print(f"recording run {rs.run_id} into {url} (Ctrl-C stops)")
-    if for_ is not None:
-        timer = threading.Timer(for_, stop_ev.set)
-        timer.daemon = True
-        timer.start()
-    rec.run_forever()
-    node.close()
+            ok, why = rec.command(RecorderCommand(cmd_id=1, action="text_on", directory=str(text)))
+            if not ok:
+                raise fail(f"--text: {why}")
+            console.print(why, highlight=False)
+        node.announce()
+        console.print(f"recording run {rs.run_id} into {url} (Ctrl-C stops)")
+        if for_ is not None:
+            timer = threading.Timer(for_, stop_ev.set)
+            timer.daemon = True
+            timer.start()
+        rec.run_forever()
     console.print(", ".join(f"{k} {v}" for k, v in sorted(rec.rows.items())) or "nothing recorded")
 
 

@@ -480,6 +480,12 @@ class RobotHost:
             log.exception("%s loop crashed; stopping the agent", threading.current_thread().name)
             self.stop.set()
 
+    def __enter__(self) -> RobotHost:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def close(self) -> None:
         self.stop.set()
         for a in self.agents:
@@ -540,9 +546,12 @@ def main(argv: list[str] | None = None) -> int:
     log.info("hosting robots %s over %s%s", chunks[0], args.link,
              f" (and {len(siblings)} sibling process(es) for {sum(len(c) for c in chunks[1:])} more)"
              if siblings else "")
-    host.run()
-    host.close()
-    return 1 if _stop_siblings(siblings) else 0
+    try:
+        with host:  # closed on every path out, an exception's too
+            host.run()
+    finally:
+        died = _stop_siblings(siblings)  # and the siblings stopped
+    return 1 if died else 0
 
 
 def _watch_siblings(siblings: list[subprocess.Popen[bytes]], stop: threading.Event) -> None:
