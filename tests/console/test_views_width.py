@@ -12,18 +12,9 @@ from rich.cells import cell_len
 from rich.console import Console, RenderableType
 
 from mechalab.protocol.messages import Ack, LinkStats, LoopStats, ServiceStats, Telemetry
+from mechalab.services.console import views
 from mechalab.services.console.commands import SendResult
 from mechalab.services.console.status import FleetStatus, ServiceRow
-from mechalab.services.console.views import (
-    ack_table,
-    compare_table,
-    params_tables,
-    show,
-    sim_tables,
-    status_view,
-    summary_tables,
-    swarm_table,
-)
 
 IDS = [1, 2, 3, 4]
 
@@ -99,19 +90,19 @@ def _compare() -> dict[str, Any]:
 
 
 TABLES: dict[str, Any] = {
-    "status": lambda: [status_view(_status())],
-    "acks": lambda: [ack_table(_acks(), "reference (circle)")],
-    "demo summary": lambda: summary_tables(_summary()),
-    "sim": lambda: sim_tables(_sim()),
-    "swarm": lambda: swarm_table(_swarm()),
-    "compare": lambda: [compare_table(_compare())],
-    "params": params_tables,
+    "status": lambda: [views.status_view(_status())],
+    "acks": lambda: [views.ack_table(_acks(), "reference (circle)")],
+    "demo summary": lambda: views.summary_tables(_summary()),
+    "sim": lambda: views.sim_tables(_sim()),
+    "swarm": lambda: views.swarm_table(_swarm()),
+    "compare": lambda: [views.compare_table(_compare())],
+    "params": views.params_tables,
 }
 
 
 def _render(width: int, tables: list[RenderableType]) -> list[str]:
     out = Console(file=io.StringIO(), width=width, force_terminal=False, color_system=None)
-    show(out, *tables)
+    views.show(out, *tables)
     return out.file.getvalue().splitlines()  # type: ignore[attr-defined]
 
 
@@ -128,9 +119,9 @@ def test_every_console_table_is_readable_at_80_columns(name: str) -> None:
 
 
 def test_a_wide_table_is_split_into_parts_that_repeat_the_row_name() -> None:
-    text = " ".join(" ".join(_render(80, summary_tables(_summary()))).split())
+    text = " ".join(" ".join(_render(80, views.summary_tables(_summary()))).split())
     parts = text.count("run 20261220-174900-demo: tracking")
     assert parts >= 2 and f"({parts}/{parts})" in text and f"(1/{parts})" in text, text
     assert text.count("│ robot │") == parts or text.count("┃ robot ┃") == parts, text  # each part names its rows
-    wide = " ".join(_render(200, summary_tables(_summary())))
+    wide = " ".join(_render(200, views.summary_tables(_summary())))
     assert wide.count("run 20261220-174900-demo: tracking") == 1 and "(1/" not in wide  # whole where it fits
