@@ -172,12 +172,16 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         rec = Recorder(node, engine, "rg")
         node.announce()
         assert recorder_seen.wait_until(bool, 10.0)
+        # the localizer's cache sends a restarted recorder recent frames its predecessor stored
+        # (seen in a fresh clone: every frame of a kill-and-restart run stored twice): skipped
+        publish(15, 5, 100.0)
         publish(100, 5, 100.0)
-        wait_queued(5)
+        wait_queued(10)
         rec.flush()
         with engine.connect() as conn:
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
         assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 100))]
+        assert count(engine, "pose_frames") == 25 and count(engine, "poses") == 25 and rec.skipped_frames == 5
         assert count(engine, "runs") == 1
     finally:
         recorder_seen.undeclare()

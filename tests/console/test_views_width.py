@@ -14,6 +14,7 @@ from rich.console import Console, RenderableType
 from mechalab.protocol.messages import Ack, LinkStats, LoopStats, ServiceStats, Telemetry
 from mechalab.services.console import views
 from mechalab.services.console.commands import SendResult
+from mechalab.services.console.gallery import GALLERY_COLUMNS
 from mechalab.services.console.status import FleetStatus, ServiceRow
 
 IDS = [1, 2, 3, 4]
@@ -97,6 +98,9 @@ TABLES: dict[str, Any] = {
     "swarm": lambda: views.swarm_table(_swarm()),
     "compare": lambda: [views.compare_table(_compare())],
     "params": views.params_tables,
+    "gallery": lambda: [views.gallery_view(GALLERY_COLUMNS, [
+        ["formation_4_obstacle", "four robots, a square formation round an obstacle", "4/4 (23.4 s)", "12.3", "4.5",
+         "0.0–12.3", "0.456", "0.087", "0", "1234"]] * 3)],
 }
 
 

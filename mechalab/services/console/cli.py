@@ -904,14 +904,18 @@ def gallery(
     only: Annotated[list[str] | None, typer.Option(help="run only these experiments (scenario names)")] = None,
 ) -> None:
     """The seed 000 experiments offline: every figure set under OUT/<scenario>/ and a metrics table."""
-    from mechalab.services.console.gallery import EXPERIMENTS, gallery_table, run_gallery
+    from mechalab.services.console.gallery import EXPERIMENTS, GALLERY_COLUMNS, gallery_rows, gallery_table, run_gallery
+    from mechalab.services.console.views import gallery_view
 
     known = [e.scenario for e in EXPERIMENTS]
     unknown = [n for n in only or [] if n not in known]
     if unknown:
         raise fail(f"--only {', '.join(unknown)}: not an experiment; one of {', '.join(known)}")
     results = run_gallery(out, only or None, progress=lambda name: err_console.print(f"done: {name}"))
-    typer.echo(gallery_table(results))
+    show(console, gallery_view(GALLERY_COLUMNS, gallery_rows(results)))
+    md = out / "gallery.md"
+    md.write_text(gallery_table(results) + "\n")  # the README's table, to paste
+    console.print(f"as Markdown: {md}", highlight=False)
 
 
 def _sim_swarm(path: Path, duration: float | None, json_out: Path | None, rrd: Path | None, report_dir: Path | None,

@@ -64,15 +64,17 @@ def _mm(v: float | None) -> str:
     return "–" if v is None else f"{v * 1e3:.1f}"
 
 
-def gallery_table(results: dict[str, dict[str, Any]]) -> str:
-    """One Markdown row per experiment: robots converged (error below 2 cm to the end) and when the
-    last did, tracking RMS over the second half and final error (worst robot), APF time per robot
-    (least–most), least distances, collisions, the V_l bound's radius (worst robot)."""
-    rows = ["| scenario | experiment | converged (last at) | RMS 2nd half, worst [mm] | final error, worst [mm] | "
-            "APF active per robot [s] | least robot distance [m] | least obstacle clearance [m] | collisions | "
-            "V_l bound radius, worst [mm] |",
-            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+GALLERY_COLUMNS = ("scenario", "experiment", "converged (last at)", "RMS 2nd half, worst [mm]",
+                   "final error, worst [mm]", "APF active per robot [s]", "least robot distance [m]",
+                   "least obstacle clearance [m]", "collisions", "V_l bound radius, worst [mm]")
+
+
+def gallery_rows(results: dict[str, dict[str, Any]]) -> list[list[str]]:
+    """One row per experiment (``GALLERY_COLUMNS``): robots converged (error below 2 cm to the end)
+    and when the last did, tracking RMS over the second half and final error (worst robot), APF
+    time per robot (least–most), least distances, collisions, the V_l bound's radius (worst robot)."""
     what = {e.scenario: e.what for e in EXPERIMENTS}
+    rows = []
     for name, m in results.items():
         ev = m["evaluation"]
         robots = list(m["robots"].values())
@@ -84,8 +86,17 @@ def gallery_table(results: dict[str, dict[str, Any]]) -> str:
         apf = [r["apf_active_s"] for r in ev["robots"].values()]
         rad = [r["lyapunov"]["ultimate_radius_m"] for r in ev["robots"].values()]
         d, c = ev["min_robot_distance_m"], ev["min_obstacle_clearance_m"]
-        rows.append(f"| [`{name}`](docs/figures/{name}/xy.png) | {what.get(name, '')} | "
-                    f"{len(done)}/{len(conv)}{last} | {_mm(rms)} | {_mm(final)} | {min(apf):.1f}–{max(apf):.1f} | "
-                    f"{'–' if d is None else f'{d:.3f}'} | {'–' if c is None else f'{c:.3f}'} | {ev['collisions']} | "
-                    f"{_mm(max((x for x in rad if x is not None), default=None))} |")
-    return "\n".join(rows)
+        rows.append([name, what.get(name, ""), f"{len(done)}/{len(conv)}{last}", _mm(rms), _mm(final),
+                     f"{min(apf):.1f}–{max(apf):.1f}", "–" if d is None else f"{d:.3f}",
+                     "–" if c is None else f"{c:.3f}", str(ev["collisions"]),
+                     _mm(max((x for x in rad if x is not None), default=None))])
+    return rows
+
+
+def gallery_table(results: dict[str, dict[str, Any]]) -> str:
+    """The rows as Markdown (the README's table; each scenario links its xy figure)."""
+    lines = ["| " + " | ".join(GALLERY_COLUMNS) + " |", "|" + " --- |" * len(GALLERY_COLUMNS)]
+    for row in gallery_rows(results):
+        name = row[0]
+        lines.append("| " + " | ".join([f"[`{name}`](docs/figures/{name}/xy.png)", *row[1:]]) + " |")
+    return "\n".join(lines)

@@ -107,6 +107,9 @@ def telemetry_row(row: dict[str, Any], b: Telemetry) -> dict[str, Any]:
     return row
 
 
+RECENT_FRAMES_S = 60.0  # [s] of frames a restarted recorder checks against: several times the localizer's cache
+
+
 class Recorder:
     def __init__(self, node: ServiceNode, engine: Engine, run: str, scenario_text: str = "") -> None:
         self.node = node
@@ -136,6 +139,10 @@ class Recorder:
         self.last_stamp: float | None = None
         self._pending: dict[str, list[Any]] = {}  # table -> envelopes not yet written
         self._gap_open = self._previous_end()
+        # a restarted recorder recovers the frames it missed from the localizer's cache of recent
+        # ones — with them, the ones its predecessor stored: those are skipped, not stored twice
+        self._stored_frames = self._recent_frames()
+        self.skipped_frames = 0
         self._register_run(scenario_text)
         node.add_stats_hook(self._stats)
 
@@ -154,9 +161,21 @@ class Recorder:
         ends = [e for e in ends if e is not None]
         return max(ends) if ends else None
 
+    def _recent_frames(self, window: float = RECENT_FRAMES_S) -> set[tuple[int, float]]:
+        """(frame, capture time) of the pose frames this run stored in its last ``window`` seconds
+        before a restart (empty on a first start)."""
+        if self._gap_open is None:
+            return set()
+        pf = db.pose_frames
+        with self.engine.begin() as conn:
+            rows = conn.execute(select(pf.c.frame, pf.c.capture_time).where(
+                pf.c.run == self.run, pf.c.capture_time >= self._gap_open - window))
+            return {(int(f), float(c)) for f, c in rows}
+
     def _stats(self) -> dict[str, int]:
         with self._lock:
             out = {f"rec.{k}.rows": v for k, v in self.rows.items()}
+            out["rec.pose_frames.already_stored"] = self.skipped_frames
             out.update({f"rec.{k}.received": v for k, v in self.received.items()})
         return out
 
@@ -173,6 +192,12 @@ class Recorder:
                 self.last_stamp = newest if self.last_stamp is None else max(self.last_stamp, newest)
         with self._lock:
             self.received.update(got)
+        if self._stored_frames and "pose_frames" in self._pending:
+            frames = self._pending.pop("pose_frames")
+            new = [e for e in frames if (e.body.frame, e.body.capture_time) not in self._stored_frames]
+            self.skipped_frames += len(frames) - len(new)
+            if new:
+                self._pending["pose_frames"] = new
         if not self._pending:
             return 0
         batches: dict[str, list[dict[str, Any]]] = {}

@@ -264,6 +264,16 @@ def swarm_table(m: dict[str, Any]) -> list[Table]:
     return [robots, swarm]
 
 
+def gallery_view(columns: tuple[str, ...], rows: list[list[str]]) -> Table:
+    """``lab gallery``'s metrics (``gallery.gallery_rows``), one row per experiment."""
+    t = Table(title="seed 000's experiments", title_justify="left")
+    for col in columns:
+        t.add_column(escape(col), justify="left" if col in ("scenario", "experiment") else "right")
+    for row in rows:
+        t.add_row(*(escape(c) for c in row))
+    return t
+
+
 def compare_table(summary: dict[str, Any]) -> Table:
     t = Table(title=f"{summary['scenario']}: offline vs live, RMS after {summary['settle_s']:.0f} s (run "
                     f"{summary['run']})", title_justify="left")
