@@ -266,7 +266,7 @@ class Console:
             acks.collect(time.monotonic() + interval)
             if not acks.missing:
                 # every robot of the roster acked; one more query, since an answer can come back
-                # with only some of the tokens (measured: 1 query in 5 on a fresh session)
+                # with only some of the tokens (measured: 10 first queries in 70 on fresh sessions)
                 late = sorted(set(self.live_robots()) - set(acks.expected))
                 if not late:
                     break
