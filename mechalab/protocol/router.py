@@ -46,10 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         log.error("%s", exc)
         return 2
-    node.info["listen"] = ",".join(settings.listen)
-    log.info("router %s listening on %s", node.session.zid(), ", ".join(settings.listen))
-    node.wait()
-    node.close()
+    with node:  # closed on every path out
+        node.info["listen"] = ",".join(settings.listen)
+        log.info("router %s listening on %s", node.session.zid(), ", ".join(settings.listen))
+        node.wait()
     log.info("router stopped")
     return 0
 
