@@ -12,6 +12,7 @@ or replay a built-in like their own. Their parameters are the gains the controll
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -26,15 +27,14 @@ __all__ = ["VFO", "BuiltinLaw", "Do", "VFOApf", "VFODyn"]
 
 
 class BuiltinLaw:
-    """One robot through a built-in vectorized law; subclasses name it (``BUILTIN``)."""
+    """One robot through a built-in vectorized law; ``_builtin`` makes the subclasses, each naming
+    its law (``BUILTIN``) and how to build it for a robot's parameters (``MAKE``)."""
 
     BUILTIN: ClassVar[str]
-
-    def _law(self, p: RobotParams) -> Any:
-        raise NotImplementedError
+    MAKE: ClassVar[Callable[[RobotParams], Any]]
 
     def init(self, p: RobotParams = MTV3) -> tuple[Any, Any]:
-        law = self._law(p)
+        law = self.MAKE(p)
         return law, (DoState.new(1, p) if self.BUILTIN == "do" else VFOState.new(1))
 
     def step(self, state: tuple[Any, Any], obs: Observation, ref: Target, dt: float) -> tuple[Any, Wheels | Torques]:
@@ -58,7 +58,7 @@ def _builtin(name: str, cls_name: str, make: Any) -> type:
     fields = [(g, float, param(own.get(g, GAINS[g].default), GAINS[g].lo, GAINS[g].hi, GAINS[g].unit, GAINS[g].doc))
               for g in CONTROLLER_GAINS[name]]
     cls = dataclasses.make_dataclass(cls_name, fields, bases=(BuiltinLaw,), frozen=True,
-                                     namespace={"BUILTIN": name, "_law": lambda self, p: make(p),
+                                     namespace={"BUILTIN": name, "MAKE": staticmethod(make),
                                                 "__doc__": f"The built-in {name!r} controller for one robot."})
     cls.__module__ = __name__
     return cls
