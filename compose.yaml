@@ -29,7 +29,6 @@ x-lab-env: &lab-env
   LAB_FAULTS: ${LAB_FAULTS:-}
   LAB_CAMERA: ${LAB_CAMERA:-rendered}
   LAB_LINK: ${LAB_LINK:-rs232}
-  LAB_ROBOTS_PER_PROCESS: ${LAB_ROBOTS_PER_PROCESS:-32}
   LAB_LOG: ${LAB_LOG:-INFO}
 
 x-lab-service: &lab-service
@@ -63,6 +62,24 @@ services:
   robots:
     <<: *lab-service
     command: ["python", "-m", "mechalab.services.robot_agent", "--robots", "${LAB_ROBOTS:-1-4}"]
+    environment:
+      <<: *lab-env
+      LAB_ZENOH_USER: robot
+      LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
+    depends_on: [router]
+
+  # A manipulator swarm (a `kind: manipulator` scenario): one agent process per member, LAB_ROBOT
+  # its id.  `lab up --scenario S` runs this service once per member in place of `robots`; with
+  # Docker, one container per member:
+  #   for r in 1 2 3 4; do LAB_SCENARIO=/app/scenarios/S LAB_ROBOT=$r \
+  #     docker compose --profile swarm run -d --name manipulator-$r manipulator; done
+  # Bigger fleets the same way: `lab up` runs `robots` once per LAB_ROBOTS_PER_PROCESS (32) robots
+  # (`--robots 33-64` ...); with Docker, one `robots` container per such range.
+  manipulator:
+    <<: *lab-service
+    profiles: [swarm]
+    command: ["python", "-m", "mechalab.services.manipulator", "--scenario", "${LAB_SCENARIO:-}",
+              "--robot", "${LAB_ROBOT:-1}"]
     environment:
       <<: *lab-env
       LAB_ZENOH_USER: robot

@@ -324,22 +324,19 @@ def scenario_with(path: Path, out: Path, **keys: Any) -> Path:
 class ScenarioKind:
     """What a kind of scenario file is to the commands and services, looked up once per file
     (``scenario_kind``): its loader, whether the overhead camera sees it (the localizer renders its
-    robots), and which entry point the robots service runs for it.  Entry points are
-    ``"module:function"`` strings, imported when used — a kind's code (the swarm's numba kernels)
-    is not loaded by a command that only reads a fleet file, and this module stays below the
-    services it names."""
+    robots), and which compose service runs its robots.  The loader is a ``"module:function"``
+    string, imported when used — a kind's code (the swarm's numba kernels) is not loaded by a
+    command that only reads a fleet file, and this module stays below the services it names."""
 
     name: str
     loader: str  # "module:function", path -> the validated scenario model
     camera: bool  # the localizer renders and localizes its robots
-    host: str | None = None  # "module:function(path) -> exit code": its own robots service; None: the robot agent
+    # The compose service ``lab up`` runs once per robot (LAB_ROBOT=<id>): the swarm's agents, every
+    # one a process.  None: the ``robots`` service, LAB_ROBOTS_PER_PROCESS robots a process.
+    agent_service: str | None = None
 
     def load(self, path: str | Path) -> Any:
         return _entry(self.loader)(path)
-
-    def run_host(self, path: str) -> int:
-        assert self.host is not None, self.name
-        return int(_entry(self.host)(path))
 
 
 def _entry(ref: str) -> Any:
@@ -350,8 +347,7 @@ def _entry(ref: str) -> Any:
 SCENARIO_KINDS: dict[str, ScenarioKind] = {
     "mobile": ScenarioKind("mobile", "mechalab.protocol.scenario:load_scenario", camera=True),
     "manipulator": ScenarioKind("manipulator", "mechalab.services.manipulator.scenario:load_manipulator_scenario",
-                                camera=False,
-                                host="mechalab.services.manipulator.node:host_main"),
+                                camera=False, agent_service="manipulator"),
 }
 
 

@@ -41,7 +41,7 @@ def test_launcher_runs_exactly_the_compose_commands_and_environment(tmp_path: Pa
     fleet._vars = fleet.variables()
     specs = {s.name: s for s in fleet.specs()}
     raw = load_compose(COMPOSE_FILE, fleet._vars)
-    assert list(specs) == list(raw)  # all of them (the rigs' profile asked for), router first
+    assert list(specs) == [n for n in raw if n != "manipulator"]  # all (the rigs asked for; the swarm agents: --scenario)
     assert next(iter(specs)) == "router"
     for name, spec in specs.items():
         cmd = local_command(spec)
@@ -68,8 +68,39 @@ def test_lab_up_honours_composes_profiles(tmp_path: Path) -> None:
     assert names() == ["router", "localizer", "robots", "recorder"]
     assert names(profiles=("rigs",)) == ["router", "localizer", "robots", "recorder", "heli", "pkm"]
     assert names(only=("heli",)) == ["router", "heli"]
-    with pytest.raises(ConfigError, match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs'\]"):
+    with pytest.raises(ConfigError, match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs', 'swarm'\]"):
         names(profiles=("gpu",))
+
+
+def test_the_launcher_runs_the_robots_in_processes_of_its_own(tmp_path: Path) -> None:
+    """``lab up`` is the one supervisor: it splits a fleet over processes (LAB_ROBOTS_PER_PROCESS
+    each, every one the compose service with its own LAB_ROBOTS) and runs a swarm's members as the
+    kind's agent service once each; no service starts processes of its own."""
+    def fleet(**kw: object) -> Fleet:
+        f = Fleet(LaunchOptions(port=17447, recordings=tmp_path, run_id="r1", **kw))  # type: ignore[arg-type]
+        f._vars = f.variables()
+        return f
+
+    f = fleet(robots=70, only=("robots",), extra_env={"LAB_ROBOTS_PER_PROCESS": "32"})
+    specs = {s.name: s for s in f.specs()}
+    assert list(specs) == ["router", "robots-1", "robots-2", "robots-3"]
+    assert [specs[f"robots-{k}"].command[-1] for k in (1, 2, 3)] == ["1-32", "33-64", "65-70"]
+    assert f.robot_processes["robots-3"] == ("robot_agent", tuple(range(65, 71)))
+    one = fleet(robots=4)
+    assert [s.name for s in one.specs()] == ["router", "localizer", "robots", "recorder"]
+    assert one.robot_processes == {"robots": ("robot_agent", (1, 2, 3, 4))}
+
+    swarm = fleet(scenario=REPO / "scenarios" / "manip_arrowhead_4.yaml", only=("robots",))
+    specs = {s.name: s for s in swarm.specs()}
+    assert list(specs) == ["router", "manipulator-0", "manipulator-1", "manipulator-2", "manipulator-3"]  # A0..A3
+    cmd = specs["manipulator-2"].command
+    assert cmd[2:4] == ("mechalab.services.manipulator", "--scenario") and cmd[-2:] == ("--robot", "2")
+    assert swarm.robot_processes["manipulator-2"] == ("manipulator", (2,))
+
+    with pytest.raises(ConfigError, match="LAB_ROBOTS_PER_PROCESS='0' must be an integer >= 1"):
+        fleet(robots=4, extra_env={"LAB_ROBOTS_PER_PROCESS": "0"}).specs()
+    with pytest.raises(ConfigError, match="manipulator runs the robots of a manipulator scenario"):
+        fleet(robots=4, only=("manipulator",)).specs()
 
 
 def test_compose_defaults_are_the_container_network() -> None:
@@ -99,7 +130,8 @@ def test_every_variable_compose_uses_is_one_the_launcher_sets() -> None:
     fleet = Fleet(LaunchOptions(port=1))
     set_by_launcher = set(fleet.variables())
     optional = {"LAB_ZENOH_CONFIG", "LAB_FAULTS", "LAB_LOG",  # passed through when the user sets them
-                "LAB_NICE_RIGS", "LAB_NICE_RECORDER"}
+                "LAB_NICE_RIGS", "LAB_NICE_RECORDER",
+                "LAB_ROBOT"}  # set per swarm member (Fleet._robot_processes)
     assert used - optional <= set_by_launcher, used - optional - set_by_launcher
 
 

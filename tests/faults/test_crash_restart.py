@@ -6,9 +6,7 @@ whose reference stays on lab time."""
 from __future__ import annotations
 
 import math
-import os
 import signal
-import sys
 import time
 from pathlib import Path
 
@@ -27,38 +25,24 @@ from tests.helpers.stall import stall
 pytestmark = [pytest.mark.live, pytest.mark.timeout(240)]
 
 
-def _children(pid: int) -> list[tuple[int, str]]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                stat = (d / "stat").read_text().rsplit(")", 1)[1].split()
-                if int(stat[1]) == pid:
-                    out.append((int(d.name), (d / "cmdline").read_bytes().replace(b"\0", b" ").decode()))
-            except OSError:
-                continue
-    return out
-
-
 def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: Path) -> None:
     marks: dict[str, float] = {}
 
     def kill_robot3(ctx: LiveContext) -> None:
-        pid = _robot_process(ctx, 3)
+        name = ctx.fleet.process_of(3).name
         token = keys.alive(ctx.console.fleet, "robot_agent", "3")
         t = time.monotonic()
-        os.kill(pid, signal.SIGKILL)
+        ctx.fleet.kill(name, signal.SIGKILL)  # its exit expected: the launcher reports no crash
         marks["kill"] = ctx.console.clock.now()
         assert ctx.monitor.presence.wait_until(lambda a: token not in a, 5.0), "robot 3 still live"
         marks["seen_gone_s"] = time.monotonic() - t
 
     def restart_robot3(ctx: LiveContext) -> None:
-        ctx.fleet.spawn_extra("robot3", "robots", [sys.executable, "-m", "mechalab.services.robot_agent",
-                                                   "--robots", "3", "--per-process", "1"])
+        ctx.fleet.restart(ctx.fleet.process_of(3).name, wait_live=False)  # its own command again
         assert 3 in ctx.console.wait_for_robots([3], timeout=20.0)
         marks["restart"] = ctx.console.clock.now()
         # it started behind the running fleet (protocol.priority) and, live, runs at the robots' own
-        marks["niceness"] = sorted(set(niceness_of_threads(ctx.fleet.children["robot3"].proc.pid).values()))
+        marks["niceness"] = sorted(set(niceness_of_threads(ctx.fleet.process_of(3).proc.pid).values()))
         res = ctx.console.send(lambda cid: scenario_task(cid, ctx.scenario, ctx.t0, [3]), [3])
         assert res.ok, res  # it takes its slot in the running formation (same reference, same t0)
 
@@ -100,11 +84,9 @@ def test_a_killed_robot_agent_is_seen_gone_and_rejoins_when_restarted(tmp_path: 
 
 
 def _robot_process(ctx: LiveContext, rid: int) -> int:
-    """The pid of the sibling process simulating robot ``rid`` alone (one robot a process; the
-    first, robot 1, is the host process itself)."""
-    host = ctx.fleet.children["robots"].proc.pid
-    (pid,) = [p for p, cmd in _children(host) if f"--robots {rid} " in cmd + " "]
-    return pid
+    """The pid of the process simulating robot ``rid`` alone (one robot a process: the launcher
+    runs ``robots-1``, ``robots-2``, ...)."""
+    return ctx.fleet.process_of(rid).proc.pid
 
 
 STALLS, STALL_S, EVERY_S = 6, 0.1, 0.5  # the machine's stalls: 100 ms, under the 180 ms stale limit

@@ -22,7 +22,7 @@ def test_every_shipped_scenario_loads_with_its_kind(path: Path) -> None:
     want = ManipulatorScenario if path.stem.startswith("manip_") else Scenario
     assert isinstance(sc, want), (path, kind.name)
     assert kind.camera == (want is Scenario)  # the localizer sees the fleet, not the swarm
-    assert (kind.host is None) == (want is Scenario)  # the swarm runs its own robots service
+    assert (kind.agent_service is None) == (want is Scenario)  # the swarm's robots: one agent process each
 
 
 def test_an_unknown_kind_is_refused_by_the_fleet_loader_naming_the_key(tmp_path: Path) -> None:

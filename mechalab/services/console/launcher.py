@@ -10,6 +10,7 @@ process behind.  A service that exits on its own is reported with its exit statu
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import signal
 import socket
@@ -21,20 +22,24 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 from mechalab.protocol import keys
 from mechalab.protocol.bus import BusSettings, Presence, all_credentials, close_session, open_session
 from mechalab.protocol.errors import ConfigError
-from mechalab.protocol.keys import parse_id_ranges
+from mechalab.protocol.keys import format_id_ranges, parse_id_ranges
 from mechalab.protocol.node import STACKS_HEADER, STACKS_SIGNAL
 from mechalab.protocol.priority import hold_startup, startup_env
 from mechalab.protocol.recording import new_run_id
 from mechalab.services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
 
+if TYPE_CHECKING:
+    from mechalab.protocol.scenario import ScenarioKind
+
 __all__ = ["Fleet", "LaunchError", "LaunchOptions", "free_port"]
 
 ROUTER = "router"
+ROBOTS = "robots"  # the compose service of a fleet's robots: run as one process or several (Fleet._robot_processes)
 
 
 class LaunchError(RuntimeError):
@@ -150,6 +155,7 @@ class Fleet:
         self.run_id = opts.run_id or new_run_id()
         self.port = opts.port or free_port()
         self.children: dict[str, Child] = {}
+        self.robot_processes: dict[str, tuple[str, tuple[int, ...]]] = {}  # process -> (agents' service, robot ids)
         self.crashed: dict[str, int] = {}
         self.run_dir = opts.recordings / self.run_id
         self.log_dir = self.run_dir / "logs"
@@ -202,6 +208,11 @@ class Fleet:
         unknown = [s for s in (*self.opts.only, *self.opts.without) if s not in all_specs]
         if unknown:
             raise ConfigError(f"unknown service(s) {unknown}; compose.yaml has {sorted(all_specs)}")
+        agents = self._agent_services()
+        named = [s for s in self.opts.only if s in agents]
+        if named:
+            raise ConfigError(f"{named[0]} runs the robots of a {named[0]} scenario, one process each: "
+                              "pass --scenario (it replaces 'robots')")
         known = {p for s in all_specs.values() for p in s.profiles}
         bad = [p for p in self.opts.profiles if p not in known]
         if bad:
@@ -210,8 +221,8 @@ class Fleet:
         def active(s: ServiceSpec) -> bool:  # compose's rule: no profiles, or one of them asked for
             return not s.profiles or any(p in self.opts.profiles for p in s.profiles)
 
-        chosen = [n for n, s in all_specs.items() if n == ROUTER or (
-            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without)]
+        chosen = [n for n, s in all_specs.items() if n not in agents and (n == ROUTER or (
+            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without))]
         ordered: list[str] = []
 
         def visit(n: str, path: tuple[str, ...]) -> None:
@@ -226,7 +237,59 @@ class Fleet:
 
         for n in chosen:
             visit(n, ())
-        return [all_specs[n] for n in ordered]
+        self.robot_processes = {}
+        out: list[ServiceSpec] = []
+        for n in ordered:
+            out.extend(self._robot_processes(all_specs) if n == ROBOTS else [all_specs[n]])
+        return out
+
+    def _agent_services(self) -> set[str]:
+        from mechalab.protocol.scenario import SCENARIO_KINDS
+
+        return {k.agent_service for k in SCENARIO_KINDS.values() if k.agent_service}
+
+    def _robot_processes(self, all_specs: dict[str, ServiceSpec]) -> list[ServiceSpec]:
+        """The ``robots`` service as the processes that run it — this launcher is the fleet's one
+        supervisor: a fleet's robots LAB_ROBOTS_PER_PROCESS a process (``robots``, or ``robots-1``,
+        ``robots-2``, ... each the compose service with its own LAB_ROBOTS: one GIL per group); a
+        manipulator swarm's, the kind's agent service once per member (``manipulator-<id>``, its
+        LAB_ROBOT).  Records what each hosts in :attr:`robot_processes`."""
+        kind = self._kind()
+        if kind is not None and kind.agent_service is not None:
+            assert self.opts.scenario is not None
+            svc = kind.agent_service
+            ids = [r.id for r in kind.load(self.opts.scenario).robots]
+            out = [dataclasses.replace(load_compose(self.opts.compose_file, {**self._vars, "LAB_ROBOT": str(r)})[svc],
+                                       name=f"{svc}-{r}") for r in ids]
+            self.robot_processes = {s.name: (svc, (r,)) for s, r in zip(out, ids, strict=True)}
+            return out
+        ids = parse_id_ranges(self.opts.robot_spec())
+        per = self.per_process()
+        chunks = [ids[k:k + per] for k in range(0, len(ids), per)]
+        if len(chunks) == 1:
+            out = [all_specs[ROBOTS]]
+        else:
+            out = [dataclasses.replace(load_compose(self.opts.compose_file,
+                                                    {**self._vars, "LAB_ROBOTS": format_id_ranges(c)})[ROBOTS],
+                                       name=f"{ROBOTS}-{k + 1}") for k, c in enumerate(chunks)]
+        self.robot_processes = {s.name: ("robot_agent", tuple(c)) for s, c in zip(out, chunks, strict=True)}
+        return out
+
+    def per_process(self) -> int:
+        """Robots one process hosts (LAB_ROBOTS_PER_PROCESS, default 32)."""
+        raw = self._vars.get("LAB_ROBOTS_PER_PROCESS", "") or "32"
+        try:
+            per = int(raw)
+        except ValueError:
+            per = 0
+        if per < 1:
+            raise ConfigError(f"LAB_ROBOTS_PER_PROCESS={raw!r} must be an integer >= 1")
+        return per
+
+    def process_of(self, robot: int) -> Child:
+        """The process that runs robot ``robot``."""
+        (name,) = [n for n, (_, ids) in self.robot_processes.items() if robot in ids]
+        return self.children[name]
 
     # --- start ----------------------------------------------------------------------------------
     def start(self) -> None:
@@ -328,7 +391,7 @@ class Fleet:
         """Compile the swarm's kernel here, once per checkout (numba caches it beside the module),
         before a manipulator swarm's agents start: each compiling it itself (~30 s of CPU on a
         2-core VM, all at once) would outlast the wait for them."""
-        if not any(s.name == "robots" for s in specs) or self._manipulator_ids() is None:
+        if not any(s.name in self.robot_processes for s in specs) or self._manipulator_ids() is None:
             return False
         from mechalab.services.manipulator.kernel import warm
         from mechalab.services.manipulator.scenario import load_manipulator_scenario
@@ -346,7 +409,7 @@ class Fleet:
         when their cache may be cold (a fresh checkout, changed sources: see :func:`kernel_stamp`)
         — compiled inside the services (~12 s and ~21 s of CPU on a 2-core VM, beside the rest of
         the fleet starting) they outlasted the wait for the services to go live."""
-        names = {s.name for s in specs}
+        names = {ROBOTS if s.name in self.robot_processes else s.name for s in specs}
         todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names
                 and not (svc == "robots" and self._manipulator_ids() is not None)  # a swarm: its own kernel
                 and _read_stamp(pkg) != kernel_stamp(pkg)]
@@ -381,41 +444,48 @@ class Fleet:
         return {keys.parse_alive(k)[0] for k in self.presence.alive()}
 
     def _wait_live(self, names: list[str]) -> None:
+        """Until every process of ``names`` is live: a service's liveliness token, and for the
+        processes that run robots every robot's own (a robot is live when its agent is)."""
         assert self.presence is not None
         deadline = time.monotonic() + self.opts.ready_timeout
-        pending = set(names)
-        while pending:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                detail = "; ".join(f"{n}: {_describe_status(self.children[n].proc.poll())}" for n in sorted(pending))
-                raise LaunchError(f"not live after {self.opts.ready_timeout:.0f} s: {detail}")
-            waiting = frozenset(pending)
-            self.presence.wait_until(lambda alive, w=waiting: bool(w & {keys.parse_alive(k)[0] for k in alive}),
-                                     min(remaining, 0.25))
-            pending -= self._live_services()
-            for n in list(pending):
+        services = {n for n in names if n not in self.robot_processes}
+        robots = {keys.alive(self.opts.fleet, svc, str(i)) for n in names if n in self.robot_processes
+                  for svc, ids in [self.robot_processes[n]] for i in ids}
+
+        def missing(alive: set[str]) -> tuple[set[str], set[str]]:
+            return services - {keys.parse_alive(k)[0] for k in alive}, robots - alive
+
+        while True:
+            ms, mr = missing(self.presence.alive())
+            if not ms and not mr:
+                break
+            for n in names:
                 if self.children[n].proc.poll() is not None:
                     raise LaunchError(self._crash_text(self.children[n]))
-        if "robots" in names:  # and every robot it hosts (a robots service may spread over processes)
-            want = {keys.alive(self.opts.fleet, "robot_agent", str(i)) for i in parse_id_ranges(self.opts.robot_spec())}
-            manip = self._manipulator_ids()
-            if manip is not None:  # a manipulator swarm: one agent process per member, its ids
-                want = {keys.alive(self.opts.fleet, "manipulator", str(i)) for i in manip}
-            remaining = max(0.0, deadline - time.monotonic())
-            if not self.presence.wait_until(lambda alive: want <= alive, remaining):
-                missing = sorted(keys.parse_alive(k)[1] for k in want - self.presence.alive())
-                raise LaunchError(f"robots {', '.join(missing)} not live after {self.opts.ready_timeout:.0f} s")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                detail = "; ".join(f"{n}: {_describe_status(self.children[n].proc.poll())}" for n in sorted(ms))
+                if mr:
+                    detail += ("; " if detail else "") + "robots " + ", ".join(
+                        sorted((keys.parse_alive(k)[1] for k in mr), key=int)) + " not live"
+                raise LaunchError(f"not live after {self.opts.ready_timeout:.0f} s: {detail}")
+            # until all are live, or a quarter second to look for a process that died
+            self.presence.wait_until(lambda alive: not any(missing(alive)), min(remaining, 0.25))
         self.out(f"[lab] all {len(names)} services live (run {self.run_id}, router tcp/127.0.0.1:{self.port})")
 
-    def _manipulator_ids(self) -> list[int] | None:
-        """The swarm's ids when the scenario is ``kind: manipulator`` (None otherwise)."""
+    def _kind(self) -> ScenarioKind | None:
         if self.opts.scenario is None:
             return None
         from mechalab.protocol.scenario import scenario_kind
 
-        kind = scenario_kind(self.opts.scenario)
-        if kind.name != "manipulator":
+        return scenario_kind(self.opts.scenario)
+
+    def _manipulator_ids(self) -> list[int] | None:
+        """The swarm's ids when the scenario's robots are agents of their own (None otherwise)."""
+        kind = self._kind()
+        if kind is None or kind.agent_service is None:
             return None
+        assert self.opts.scenario is not None
         return [r.id for r in kind.load(self.opts.scenario).robots]
 
     def _on_presence(self, key: str, up: bool) -> None:

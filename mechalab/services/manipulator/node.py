@@ -1,6 +1,6 @@
 """Live manipulator swarm: one process per 2-link mobile manipulator (``python -m
-services.manipulator --scenario F --robot ID``), and the host that ``lab up --scenario`` starts in
-the ``robots`` service when the scenario is ``kind: manipulator``.
+mechalab.services.manipulator --scenario F --robot ID``, the compose service ``manipulator``), one
+per member of a ``kind: manipulator`` scenario, started by ``lab up`` — the one supervisor.
 
 Each agent owns its 9-state. The scenario's ``sync`` says how agents keep time. ``free`` (the
 default): :class:`FreeAgent` steps its control loop at 1/dt on lab time and never waits; it
@@ -19,10 +19,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
-import signal
-import subprocess
-import sys
 import time
 
 import numpy as np
@@ -30,7 +26,7 @@ import numpy as np
 from mechalab.protocol import keys
 from mechalab.protocol.errors import ConfigError, ScenarioError
 from mechalab.protocol.messages import ManipulatorState
-from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
+from mechalab.protocol.node import ServiceNode, setup_logging
 from mechalab.protocol.recording import start_recording
 from mechalab.services.manipulator.free import FreeMember, row_step
 from mechalab.services.manipulator.kernel import controls_and_lyapunov
@@ -326,43 +322,3 @@ def agent_main(argv: list[str] | None = None) -> int:
         node.announce()  # live = every kernel loaded: the steps keep time from now on
         agent.run()
     return 0
-
-
-def host_main(scenario: str) -> int:
-    """The ``robots`` service for a manipulator scenario: one agent process per swarm member."""
-    stop = stop_on_signals(StopEvent(), "robots")
-    try:
-        sc = load_manipulator_scenario(scenario)
-    except ScenarioError as exc:
-        log.error("%s", exc)
-        return 2
-    try:
-        node = ServiceNode("robots", "manip", stop_event=stop)
-    except ConfigError as exc:
-        log.error("%s", exc)
-        return 2
-    died = False
-    kids: list[subprocess.Popen[bytes]] = []
-    with node:  # the session closed and every agent process stopped on every path out
-        try:
-            env = dict(os.environ)
-            kids = [subprocess.Popen([sys.executable, "-m", "mechalab.services.manipulator", "--scenario", scenario,
-                                      "--robot", str(r.id)], env=env) for r in sc.robots]
-            log.info("manipulator swarm %s: %d agent processes", sc.name, len(kids))
-            while not stop.wait(0.5):
-                if any(k.poll() is not None for k in kids):
-                    died = True
-                    log.error("an agent process exited: %s", [k.poll() for k in kids])
-                    break
-        finally:
-            for k in kids:
-                if k.poll() is None:
-                    k.send_signal(signal.SIGTERM)
-            deadline = time.monotonic() + 5.0
-            for k in kids:
-                try:
-                    k.wait(max(0.1, deadline - time.monotonic()))
-                except subprocess.TimeoutExpired:
-                    k.kill()
-                    k.wait()
-    return 1 if died else 0

@@ -24,8 +24,6 @@ import argparse
 import logging
 import math
 import os
-import signal
-import subprocess
 import sys
 import threading
 from dataclasses import dataclass, field, replace
@@ -503,77 +501,37 @@ def ranges(ids: list[int]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Host the robots given, in this one process: how a fleet is spread over processes is the
+    launcher's (``lab up``: LAB_ROBOTS_PER_PROCESS a process) or compose's (one service each)."""
     parser = argparse.ArgumentParser(prog="python -m mechalab.services.robot_agent",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--robots", default=os.environ.get("LAB_ROBOTS", "1"), help="ids hosted, e.g. 1-4,7")
     parser.add_argument("--link", choices=("rs232", "cc2500"), default=os.environ.get("LAB_LINK", "rs232"))
     parser.add_argument("--scenario", default=os.environ.get("LAB_SCENARIO") or None,
                         help="scenario YAML: poses, controllers, gains, obstacles, arena")
-    parser.add_argument("--per-process", type=int, default=int(os.environ.get("LAB_ROBOTS_PER_PROCESS", "32")),
-                        help="robots one process hosts; more start sibling processes (one GIL each)")
     args = parser.parse_args(argv)
     setup_logging("robots")
     from mechalab.protocol.scenario import scenario_kind
 
     kind = scenario_kind(args.scenario) if args.scenario else None
-    if kind is not None and kind.host is not None:  # a kind with robots of its own (the manipulator swarm)
-        return kind.run_host(args.scenario)
+    if kind is not None and kind.agent_service is not None:  # a kind with robots of its own (the swarm)
+        log.error("%s is a %s scenario: its robots are the '%s' service, one process per robot "
+                  "(lab up starts them)", args.scenario, kind.name, kind.agent_service)
+        return 2
     stop = stop_on_signals(StopEvent(), "robots")
     sys.setswitchinterval(0.001)  # [s] the loop threads get the GIL back within a millisecond
     host: RobotHost | None = None
-    siblings: list[subprocess.Popen[bytes]] = []
     try:
         ids = keys.parse_id_ranges(args.robots.replace("_", ","))
-        if args.per_process < 1:
-            raise ConfigError(f"--per-process {args.per_process} must be >= 1")
-        chunks = [ids[k:k + args.per_process] for k in range(0, len(ids), args.per_process)]
-        for chunk in chunks[1:]:  # exec'd, not forked: this process has no Zenoh session yet anyway
-            siblings.append(subprocess.Popen([sys.executable, "-m", "mechalab.services.robot_agent", "--robots",
-                                              ranges(chunk), "--link", args.link, "--per-process",
-                                              str(args.per_process)] + (["--scenario", args.scenario]
-                                                                        if args.scenario else [])))
         scenario = load_scenario(args.scenario) if args.scenario else None
-        host = RobotHost(chunks[0], args.link, scenario, stop)
-        host.open(ranges(chunks[0]))
+        host = RobotHost(ids, args.link, scenario, stop)
+        host.open(ranges(ids))
     except ConfigError as exc:
         log.error("%s", exc)
         if host is not None:
             host.close()
-        _stop_siblings(siblings)
         return 2
-    if siblings:
-        threading.Thread(target=_watch_siblings, args=(siblings, stop), name="siblings", daemon=True).start()
-    log.info("hosting robots %s over %s%s", chunks[0], args.link,
-             f" (and {len(siblings)} sibling process(es) for {sum(len(c) for c in chunks[1:])} more)"
-             if siblings else "")
-    try:
-        with host:  # closed on every path out, an exception's too
-            host.run()
-    finally:
-        died = _stop_siblings(siblings)  # and the siblings stopped
-    return 1 if died else 0
-
-
-def _watch_siblings(siblings: list[subprocess.Popen[bytes]], stop: threading.Event) -> None:
-    reported: set[int] = set()
-    while not stop.wait(1.0):
-        for p in siblings:
-            code = p.poll()
-            if code is not None and p.pid not in reported:
-                reported.add(p.pid)
-                log.error("sibling process %d (%s) exited with status %s", p.pid, " ".join(p.args[3:5]), code)
-
-
-def _stop_siblings(siblings: list[subprocess.Popen[bytes]]) -> bool:
-    """Stop sibling processes; True if one had died on its own before."""
-    died = any(p.poll() not in (None, 0) for p in siblings)
-    for p in siblings:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in siblings:
-        try:
-            p.wait(timeout=3.0)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait()
-    return died
+    log.info("hosting robots %s over %s", ids, args.link)
+    with host:  # closed on every path out, an exception's too
+        host.run()
+    return 0
