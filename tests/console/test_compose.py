@@ -41,7 +41,7 @@ def test_launcher_runs_exactly_the_compose_commands_and_environment(tmp_path: Pa
     fleet._vars = fleet.variables()
     specs = {s.name: s for s in fleet.specs()}
     raw = load_compose(COMPOSE_FILE, fleet._vars)
-    assert list(specs) == [n for n in raw if n != "manipulator"]  # all (the rigs asked for; the swarm agents: --scenario)
+    assert list(specs) == [n for n in raw if n != "manipulator"]  # all but the swarm agents (--scenario)
     assert next(iter(specs)) == "router"
     for name, spec in specs.items():
         cmd = local_command(spec)
