@@ -19,6 +19,7 @@ from mechalab.protocol.robot_control import Observation, Target, controller_clas
 from mechalab.protocol.scenario import load_scenario, parse_scenario
 from mechalab.services.console.cli import app
 from mechalab.services.console.sim import run_scenario
+from mechalab.services.robot_agent.commands import SetParams
 from mechalab.services.robot_agent.highlevel import HighLevel
 from mechalab.services.robot_agent.laws import VFO, VFOApf
 from mechalab.services.robot_agent.references import make_reference
@@ -96,17 +97,16 @@ def test_gains_are_for_the_builtins_and_params_for_a_users_law() -> None:
 
 
 def test_lab_params_reaches_a_users_law_by_name_within_its_ranges() -> None:
-    from mechalab.protocol.messages import RobotCommand
 
     sc = parse_scenario(_fleet([{"use": "laws:Good"}, "vfo", "vfo"]))
     hl = HighLevel([1, 2, 3], sc.laws())
-    ok, why = hl.on_command(0, RobotCommand(cmd_id=1, action="params", gains={"k": 2.5}), 0.0)
+    ok, why = hl.on_command(0, 1, SetParams(gains={"k": 2.5}), 0.0)
     assert ok and hl.law_of[0].k == 2.5, why
-    ok, why = hl.on_command(0, RobotCommand(cmd_id=2, action="params", gains={"k": 7.0}), 0.0)
+    ok, why = hl.on_command(0, 2, SetParams(gains={"k": 7.0}), 0.0)
     assert not ok and "k=7.0 outside [0, 5]" in why and hl.law_of[0].k == 2.5
-    ok, why = hl.on_command(0, RobotCommand(cmd_id=3, action="params", gains={"kp": 1.0}), 0.0)
+    ok, why = hl.on_command(0, 3, SetParams(gains={"kp": 1.0}), 0.0)
     assert not ok and "Good has no parameter 'kp'" in why
-    ok, why = hl.on_command(1, RobotCommand(cmd_id=4, action="params", gains={"k": 1.0}), 0.0)
+    ok, why = hl.on_command(1, 4, SetParams(gains={"k": 1.0}), 0.0)
     assert not ok and "unknown name 'k'" in why  # a built-in's gains are its own
 
 

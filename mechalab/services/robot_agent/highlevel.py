@@ -29,9 +29,6 @@ from numba import njit
 
 from mechalab.protocol.errors import ConfigError
 from mechalab.protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults, validate_gains, validate_limits
-from mechalab.protocol.messages import PoseFrame, RobotCommand, RobotPose
-from mechalab.protocol.messages import Reference as WireReference
-from mechalab.protocol.messages import Task as WireTask
 from mechalab.protocol.robot_control import (
     Observation,
     Target,
@@ -40,6 +37,16 @@ from mechalab.protocol.robot_control import (
     Wheels,
     check_command,
     validate_params,
+)
+from mechalab.services.robot_agent.commands import (
+    Command,
+    EStop,
+    Joystick,
+    NewReference,
+    Refused,
+    Release,
+    SetParams,
+    StartTask,
 )
 from mechalab.services.robot_agent.do import DoLaw, DoState
 from mechalab.services.robot_agent.estimator import NeighborViews, PoseEstimator
@@ -171,22 +178,13 @@ class HighLevel:
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) every law once, before any loop runs on time."""
         probe = HighLevel([0])
-        probe.on_pose_frame(0, PoseFrame(frame=0, capture_time=0.0, period=0.04, processing_time=0.0,
-                                         poses=[RobotPose(id=0, x=0.0, y=0.0, theta=0.0)]))
-        for kind in KINDS:
-            ref = WireReference(kind="circle", params={"radius": 0.5})
-            probe.on_command(0, RobotCommand(cmd_id=len(kind) + ord(kind[-1]), action="task",
-                                             task=WireTask(mode="trajectory", controller=kind, reference=ref)),
-                             0.0)
+        probe.on_poses(np.array([0]), 0.0, np.array([0]), np.zeros((1, 3)))
+        circle = make_reference("circle", {"radius": 0.5})
+        for k, kind in enumerate(KINDS):
+            probe.on_command(0, k + 1, StartTask("trajectory", kind, "circle", circle), 0.0)
             probe.step(0.01, 0.02)
 
     # --- inputs -------------------------------------------------------------------------------
-    def on_pose_frame(self, i: int, frame: PoseFrame) -> None:
-        """Robot index ``i`` received a pose frame from the localizer."""
-        ids = np.array([p.id for p in frame.poses], dtype=np.int64)
-        poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
-        self.on_poses(np.array([i]), frame.capture_time, ids, poses)
-
     def on_poses(self, egos: np.ndarray, t_capture: float, ids: np.ndarray, poses: np.ndarray) -> None:
         """Robots ``egos`` (indices) all received the same frame: robot ``ids`` (K,) at ``poses`` (K, 3)."""
         egos = np.asarray(egos)
@@ -216,12 +214,12 @@ class HighLevel:
         """Robot index ``i`` has run (or refused) command ``cmd_id`` already."""
         return cmd_id in self._done[i]
 
-    def on_command(self, i: int, cmd: RobotCommand, t: float) -> tuple[bool, str]:
-        """Execute ``cmd`` for robot index ``i`` once; returns (ok, reason) for the ack."""
+    def on_command(self, i: int, cmd_id: int, cmd: Command, t: float) -> tuple[bool, str]:
+        """Execute ``cmd`` (id ``cmd_id``) for robot index ``i`` once; returns (ok, reason) for the ack."""
         done = self._done[i]
         self._uniform = self._tracking = self._idle = None  # tasks may change: the control groups are found again
-        if cmd.cmd_id in done:
-            ok, reason = done[cmd.cmd_id]
+        if cmd_id in done:
+            ok, reason = done[cmd_id]
             self.cmd_counts["duplicates"][i] += 1
             return ok, (reason + "; " if reason else "") + "duplicate, executed once"
         try:
@@ -229,84 +227,73 @@ class HighLevel:
             ok = True
         except ConfigError as exc:
             ok, reason = False, str(exc)
-        done[cmd.cmd_id] = (ok, reason)
+        done[cmd_id] = (ok, reason)
         self.cmd_counts["executed" if ok else "refused"][i] += 1
         if len(done) > 256:
             done.pop(next(iter(done)))
         if ok:
-            self.cmd_id[i] = cmd.cmd_id
+            self.cmd_id[i] = cmd_id
         return ok, reason
 
-    def _execute(self, i: int, cmd: RobotCommand, t: float) -> str:
+    def _execute(self, i: int, cmd: Command, t: float) -> str:
         rid = self.ids[i]
-        if cmd.action == "estop":
+        if isinstance(cmd, Refused):
+            raise ConfigError(cmd.reason)
+        if isinstance(cmd, EStop):
             self.estop[i] = True
             return ""
-        if cmd.action == "release":
+        if isinstance(cmd, Release):
             self.estop[i] = False
             return ""
-        if cmd.action == "params":
+        if isinstance(cmd, SetParams):
             law = self.law_of[i]
             if cmd.gains and law is not None:  # a user's law: its declared params, a new frozen law
-                checked = validate_params(type(law), cmd.gains, f"robot {rid} ({self.controller[i]}) params")
+                checked = validate_params(type(law), dict(cmd.gains), f"robot {rid} ({self.controller[i]}) params")
                 self.law_of[i] = dataclasses.replace(law, **checked)
             elif cmd.gains:
-                for k, v in validate_gains(self.controller[i], cmd.gains, f"robot {rid} gains").items():
+                for k, v in validate_gains(self.controller[i], dict(cmd.gains), f"robot {rid} gains").items():
                     self.gains[k][i] = v
             if cmd.limits:
-                for k, v in validate_limits(cmd.limits, f"robot {rid} limits").items():
+                for k, v in validate_limits(dict(cmd.limits), f"robot {rid} limits").items():
                     self.limits[k][i] = v
             if cmd.reference is not None:
                 self._set_reference(i, cmd.reference, t)
             return ""
         if self.estop[i]:
             raise ConfigError(f"robot {rid} is e-stopped: release it first")
-        if cmd.action == "joystick":
-            assert cmd.joystick is not None
+        if isinstance(cmd, Joystick):
             self.mode[i] = "joystick"
-            self.joystick[i] = cmd.joystick
-            self.joystick_mode[i] = cmd.joystick_mode
+            self.joystick[i] = cmd.value
+            self.joystick_mode[i] = cmd.mode
             self.joystick_until[i] = t + JOYSTICK_DEADMAN
             return ""
-        assert cmd.task is not None
-        task = cmd.task
-        if task.mode == "idle":
+        if cmd.mode == "idle":
             self.mode[i] = "idle"
             return ""
-        if task.mode == "joystick":
+        if cmd.mode == "joystick":
             self.mode[i] = "joystick"
             self.joystick[i] = 0.0
             return ""
-        ctl = task.controller or self.controller[i]
-        ref = task.reference
-        assert ref is not None
-        user = self.law_of[i] is not None and task.controller is None
-        if ctl == "do" and ref.kind == "setpoint" and not user:
+        ctl = cmd.controller or self.controller[i]
+        assert cmd.trajectory is not None
+        user = self.law_of[i] is not None and cmd.controller is None
+        if ctl == "do" and cmd.kind == "setpoint" and not user:
             raise ConfigError("controller 'do' needs a moving reference (Do's method assumes u_d > 0), "
                               "not a set-point")
-        if ref.kind == "setpoint" and ref.target is None and not (cmd.offsets and str(rid) in cmd.offsets):
-            raise ConfigError(f"set-point task for robot {rid} has no target")
-        trajectory = make_reference(ref.kind, dict(ref.params))
         if user:  # the law starts afresh with every task
             self.law_state[i] = self._init_law(i)
         elif ctl != self.controller[i] or self.law_of[i] is not None:
             self._switch_controller(i, ctl)
-        offset = ref.offset
-        if cmd.offsets and str(rid) in cmd.offsets:
-            offset = cmd.offsets[str(rid)]
-        if ref.kind == "setpoint":
-            offset = ref.target if ref.target is not None and not (cmd.offsets and str(rid) in cmd.offsets) \
-                else offset
-        self.refs[i] = trajectory
-        self.offsets[i] = offset
-        self.t0[i] = ref.t0 if ref.t0 != 0 else t  # 0: now (a negative t0 starts a reference mid-way)
-        self.mode[i] = task.mode
+        self.refs[i] = cmd.trajectory
+        self.offsets[i] = cmd.offset
+        self.t0[i] = cmd.t0 if cmd.t0 != 0 else t  # 0: now (a negative t0 starts a reference mid-way)
+        self.mode[i] = cmd.mode
         idx = np.array([i])
         self.vfo_state.reset(idx)
         self.do_state.reset(idx, self.model)
         return ""
 
-    def _set_reference(self, i: int, ref: WireReference, t: float) -> None:
+    def _set_reference(self, i: int, ref: NewReference, t: float) -> None:
         """New reference signal for the running trajectory/formation task; the robot keeps its
         formation offset and controller (the original's "Set Reference Signal Parameters")."""
         rid = self.ids[i]
@@ -315,7 +302,7 @@ class HighLevel:
                               "send a task instead")
         if ref.kind == "setpoint":
             raise ConfigError("a set-point is a task of its own: use 'lab task setpoint'")
-        self.refs[i] = make_reference(ref.kind, dict(ref.params))
+        self.refs[i] = ref.trajectory
         self.t0[i] = ref.t0 if ref.t0 != 0 else t  # 0: now (a negative t0 starts a reference mid-way)
 
     def _one_group(self) -> bool:

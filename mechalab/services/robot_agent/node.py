@@ -42,6 +42,7 @@ from mechalab.protocol.recording import SAVE_FLUSH_S, start_recording
 from mechalab.protocol.rerun_log import blueprint as rerun_blueprint
 from mechalab.protocol.rerun_log import log_scene
 from mechalab.protocol.scenario import Scenario, load_scenario
+from mechalab.services.robot_agent.commands import from_wire, pose_arrays
 from mechalab.services.robot_agent.firmware import Mode
 from mechalab.services.robot_agent.highlevel import HighLevel
 from mechalab.services.robot_agent.link.frames import (
@@ -327,9 +328,7 @@ class RobotHost:
         for batch in reports:  # oldest reports of every robot first, then the next ones
             self._apply_reports(batch)
         for egos, frame in frames.values():
-            ids = np.array([p.id for p in frame.poses], dtype=np.int64)
-            poses = np.array([(p.x, p.y, p.theta) for p in frame.poses], float).reshape(-1, 3)
-            hl.on_poses(np.array(egos), frame.capture_time, ids, poses)
+            hl.on_poses(np.array(egos), *pose_arrays(frame))
         out = hl.step(t, dt)
         while hl.law_faults:  # a user's law stopped: its robot idles, everyone hears why
             rid, why = hl.law_faults.pop(0)
@@ -411,7 +410,7 @@ class RobotHost:
     def _command(self, a: Agent, cmd: RobotCommand, t: float) -> None:
         if cmd.targets and a.rid not in cmd.targets:
             return  # a broadcast for others
-        ok, reason = self.hl.on_command(a.index, cmd, t)
+        ok, reason = self.hl.on_command(a.index, cmd.cmd_id, from_wire(cmd, a.rid), t)  # the core's own type
         state = self.hl.states(t)[a.index]
         try:
             a.ack.put(Ack(cmd_id=cmd.cmd_id, robot=a.rid, ok=ok, state=state, reason=reason[:500]))

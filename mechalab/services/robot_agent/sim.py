@@ -9,8 +9,9 @@ Events on a 1 ms grid, as in the real system:
 * every 40 ms (25 Hz) the camera captures the true poses; the frame reaches the robots
   ``pose_latency`` later (processing + bus).
 
-The scenario's task reaches every robot as a :class:`~mechalab.protocol.messages.RobotCommand` through
-``HighLevel.on_command`` — the path a live command takes.  Metrics are computed against ground
+The scenario's task reaches every robot as the :class:`~mechalab.services.robot_agent.commands.StartTask`
+a live robot's node makes of the console's broadcast, through ``HighLevel.on_command`` — the path a
+live command takes.  Metrics are computed against ground
 truth and the *nominal* reference (what the operator asked for), never from the robots' own
 estimates.  Deterministic for a seed.
 """
@@ -27,9 +28,9 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from mechalab.protocol.messages import Reference, RobotCommand, Task
 from mechalab.protocol.scenario import ROBOT_RADIUS, Scenario
 from mechalab.services.robot_agent.camera_model import IdealCamera, NoisyCamera, PoseSource
+from mechalab.services.robot_agent.commands import StartTask
 from mechalab.services.robot_agent.highlevel import HighLevel
 from mechalab.services.robot_agent.link.timing import frame_wire_time
 from mechalab.services.robot_agent.plant import FleetPlant
@@ -113,19 +114,17 @@ class FleetSim:
 
     # --- the task, as the console would send it -----------------------------------------------------
     def _send_task(self, t: float) -> None:
+        """The scenario's task, to every robot, as the console's broadcast reaches each (the node
+        translates the wire's ``RobotCommand`` to the same ``StartTask``)."""
         sc = self.sc
-        params = {k: float(v) for k, v in sc.reference.params.items()}
+        setpoint = sc.reference.kind == "setpoint"
+        mode = "setpoint" if setpoint else ("formation" if len(self.ids) > 1 else "trajectory")
         for i, rid in enumerate(self.ids):
             spec = sc.robots[i]
-            ref = Reference(kind=sc.reference.kind, params=params, offset=list(self.offsets[i]),
-                            target=list(self.offsets[i]) if sc.reference.kind == "setpoint" else None,
-                            t0=(t - sc.start_time) or 1e-9)  # 0 would mean "now"
-            mode = "setpoint" if sc.reference.kind == "setpoint" else ("formation" if len(self.ids) > 1
-                                                                        else "trajectory")
-            cmd = RobotCommand(cmd_id=1, action="task", targets=[rid],
-                               task=Task(mode=mode, controller=spec.controller_name if spec.builtin else None,
-                                         reference=ref))
-            ok, reason = self.hl.on_command(i, cmd, t)
+            task = StartTask(mode, spec.controller_name if spec.builtin else None, sc.reference.kind, self.reference,
+                             (float(self.offsets[i, 0]), float(self.offsets[i, 1])),
+                             (t - sc.start_time) or 1e-9)  # 0 would mean "now"
+            ok, reason = self.hl.on_command(i, 1, task, t)
             if not ok:
                 raise ValueError(f"robot {rid} refused the scenario's task: {reason}")
 
