@@ -201,11 +201,56 @@ class VFOTuning:
     catch_rate: float = 0.3  # [1/s] reference-time lag -> extra reference speed
     catch_max: float = 0.5  # [-] extra reference speed at most, fraction of nominal
 
-    def kernel(self) -> np.ndarray:
-        """The rules of the control kernel, in its order (``vfo_kernel``'s ``tuning``)."""
-        return np.array([self.h_eps, self.ea_band, self.ea_kick, self.saddle_cos, self.saddle_ratio,
-                         self.saddle_release_cos, self.saddle_hold, self.freeze_error, self.saddle_side_tie,
-                         self.saddle_toward_ratio])
+
+
+# --- the compiled kernel's packed inputs and outputs ---------------------------------------------------
+# Named slots of a few arrays, built in one place (``kernel_params``, ``kernel_gains``): numba folds
+# these module constants into the kernel, which reads a slot by its name, not by position.
+# A law's constants (``kernel_params``: the robot model, T, T⁻¹, M̄, the tuning):
+P_BODY_R, P_HALF_TRACK, P_V_MAX, P_MCD, P_VISCOUS = 0, 1, 2, 3, 4
+P_T, P_T_INV, P_M = 5, 9, 13  # 2x2 matrices, row-major
+(P_H_EPS, P_EA_BAND, P_EA_KICK, P_SADDLE_COS, P_SADDLE_RATIO, P_SADDLE_RELEASE_COS, P_SADDLE_HOLD,
+ P_FREEZE_ERROR, P_SADDLE_SIDE_TIE, P_SADDLE_TOWARD_RATIO) = range(17, 27)
+N_PARAMS = 27
+# Per robot gains and limits (``kernel_gains``, (N, N_GAINS)):
+G_KP, G_KA, G_K1, G_SIGMA, G_R, G_RR, G_RO, G_RRO, G_V_MAX, G_W_MAX, G_JOINT = range(11)
+N_GAINS = 11
+GAIN_COLUMNS = ("kp", "ka", "k1", "sigma", "r", "R", "ro", "Ro")  # G_KP..G_RRO, from the gains
+LIMIT_COLUMNS = ("v_max", "w_max", "joint")  # G_V_MAX..G_JOINT, from the limits (joint: 1 if absent)
+# The reference as the robot follows it ((N, N_REF, 2)): q_d and its derivatives, the planned velocity
+R_Q, R_DQ, R_DDQ, R_D3Q, R_DQ_NOMINAL = range(5)
+N_REF = 5
+# Outputs ((N, N_OUT) floats, (N, N_FLAGS) booleans)
+(O_WHEEL_L, O_WHEEL_R, O_UV, O_UW, O_UV_RAW, O_UW_RAW, O_THETA_D, O_THETA_A, O_THETA_A_DOT,
+ O_THETA_A_DDOT, O_EA) = range(11)
+N_OUT = 11
+F_INSIDE, F_SADDLE, F_ACTING, F_KICK = range(4)
+N_FLAGS = 4
+
+
+def kernel_params(model: RobotParams, tuning: VFOTuning) -> np.ndarray:
+    """A law's constants as ``vfo_kernel`` reads them (read-only: one frozen object per law)."""
+    T = model.T()
+    T_inv = np.linalg.inv(T)
+    M = T.T @ np.diag([model.mass, model.inertia]) @ T + model.wheel_inertia * np.eye(2)
+    tu = tuning
+    out = np.concatenate([[model.body_radius, model.half_track, model.v_max, model.body_mass * model.com_offset,
+                           model.viscous], T.ravel(), T_inv.ravel(), M.ravel(),
+                          [tu.h_eps, tu.ea_band, tu.ea_kick, tu.saddle_cos, tu.saddle_ratio, tu.saddle_release_cos,
+                           tu.saddle_hold, tu.freeze_error, tu.saddle_side_tie, tu.saddle_toward_ratio]])
+    assert out.shape == (N_PARAMS,)
+    out.flags.writeable = False
+    return out
+
+
+def kernel_gains(gains: Gains, limits: Gains, n: int) -> np.ndarray:
+    """The per-robot gains and limits of N robots as ``vfo_kernel`` reads them."""
+    g = np.empty((n, N_GAINS))
+    for k, name in enumerate(GAIN_COLUMNS):
+        g[:, G_KP + k] = gains[name]
+    for k, name in enumerate(LIMIT_COLUMNS):
+        g[:, G_V_MAX + k] = limits.get(name, 1.0)
+    return g
 
 
 @njit(cache=True)
@@ -214,42 +259,40 @@ def _wrap(a: float) -> float:
 
 
 @njit(cache=True)
-def vfo_kernel(
-    t: float, pose: np.ndarray, vel: np.ndarray,
-    qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, d3qd: np.ndarray, dqd_nominal: np.ndarray,
-    others: np.ndarray, others_vel: np.ndarray, mask: np.ndarray, obstacles: np.ndarray,
-    kp: np.ndarray, ka: np.ndarray, k1: np.ndarray, sigma: np.ndarray,
-    rr: np.ndarray, RR: np.ndarray, ro: np.ndarray, Ro: np.ndarray, vmax: np.ndarray, wmax: np.ndarray,
-    joint: np.ndarray, apf: bool, dynamic: bool, model: np.ndarray, Tm: np.ndarray, Tinv: np.ndarray,
-    M: np.ndarray, tuning: np.ndarray, theta_a: np.ndarray, saddle_until: np.ndarray, side: np.ndarray,
-    wheels: np.ndarray, u_out: np.ndarray, u_raw_out: np.ndarray, inside_out: np.ndarray, saddle_out: np.ndarray,
-    acting_out: np.ndarray, kick_out: np.ndarray, theta_d_out: np.ndarray, aux_out: np.ndarray,
-) -> None:
+def vfo_kernel(t: float, pose: np.ndarray, vel: np.ndarray, ref: np.ndarray, others: np.ndarray,
+               others_vel: np.ndarray, mask: np.ndarray, obstacles: np.ndarray, gains: np.ndarray,
+               params: np.ndarray, apf: bool, dynamic: bool, theta_a: np.ndarray, saddle_until: np.ndarray,
+               side: np.ndarray, out: np.ndarray, flags: np.ndarray) -> None:
     """The VFO family for N robots (the module docstring's equations), one robot at a time.
 
-    ``qd``..``d3qd`` the reference and its derivatives as the robot follows it (frozen: zero
-    rates), ``dqd_nominal`` the reference velocity as planned (which way it is going).
-    ``model`` = [body_radius, half_track, v_max, m_c d, viscous]; Tm, Tinv, M the 2x2 matrices
-    T, T⁻¹ and M̄; ``tuning`` = :meth:`VFOTuning.kernel`.  ``joint`` (N,) > 0.5: one common scale on
-    (u_v, u_ω) (Joint Motion Limited), else each saturated alone.  Updates ``theta_a`` and
-    ``saddle_until`` (state) and writes the outputs: ``u_raw_out`` the controls before limiting,
-    ``u_out`` after; ``kick_out`` where the e_a = ±π/2 perturbation acted; ``aux_out`` (N, 4) gets
-    θ_a, θ̇_a, θ̈_a (0 without dynamics), e_a (before the perturbation).
+    ``ref`` (N, N_REF, 2): the reference and its derivatives as the robot follows it (frozen: zero
+    rates) and, ``R_DQ_NOMINAL``, its velocity as planned (which way it is going); ``gains`` (N,
+    N_GAINS) from :func:`kernel_gains` (``G_JOINT`` > 0.5: one common scale on (u_v, u_ω), Joint
+    Motion Limited, else each saturated alone); ``params`` from :func:`kernel_params`.  Updates
+    ``theta_a``, ``saddle_until`` and ``side`` (state) and writes ``out`` (N, N_OUT): the wheel
+    commands, the controls after and before the limits, θ_d, θ_a, θ̇_a, θ̈_a (0 without dynamics),
+    e_a (before the perturbation); ``flags`` (N, N_FLAGS): in an APF area, saddle perturbation,
+    freezing the reference, e_a = ±π/2 perturbation acted.
     """
-    h_eps, ea_band, ea_kick, saddle_cos, saddle_ratio = tuning[0], tuning[1], tuning[2], tuning[3], tuning[4]
-    release_cos, saddle_hold, freeze_error, side_tie, toward_ratio = tuning[5], tuning[6], tuning[7], tuning[8], \
-        tuning[9]
+    h_eps, ea_band, ea_kick = params[P_H_EPS], params[P_EA_BAND], params[P_EA_KICK]
+    saddle_cos, saddle_ratio, release_cos = params[P_SADDLE_COS], params[P_SADDLE_RATIO], params[P_SADDLE_RELEASE_COS]
+    saddle_hold, freeze_error = params[P_SADDLE_HOLD], params[P_FREEZE_ERROR]
+    side_tie, toward_ratio = params[P_SADDLE_SIDE_TIE], params[P_SADDLE_TOWARD_RATIO]
     n = pose.shape[0]
     kk = others.shape[1]
     mm = obstacles.shape[0]
-    body_r, b, vmax_model, mcd, visc = model[0], model[1], model[2], model[3], model[4]
+    body_r, b, vmax_model = params[P_BODY_R], params[P_HALF_TRACK], params[P_V_MAX]
+    mcd, visc = params[P_MCD], params[P_VISCOUS]
+    T00, T01, T10, T11 = params[P_T], params[P_T + 1], params[P_T + 2], params[P_T + 3]
+    Ti00, Ti01, Ti10, Ti11 = params[P_T_INV], params[P_T_INV + 1], params[P_T_INV + 2], params[P_T_INV + 3]
+    M00, M01, M10, M11 = params[P_M], params[P_M + 1], params[P_M + 2], params[P_M + 3]
     # per-pair scratch: d (2), li, phi, phi1, phi2, rel. velocity (2), ldot, robot(1)/obstacle(0)
     sc = np.empty((kk + mm, 10))
     for i in range(n):
         px, py, th = pose[i, 0], pose[i, 1], pose[i, 2]
         vm, wm = vel[i, 0], vel[i, 1]
         c, s = np.cos(th), np.sin(th)
-        ex, ey = qd[i, 0] - px, qd[i, 1] - py
+        ex, ey = ref[i, R_Q, 0] - px, ref[i, R_Q, 1] - py
         # pass 1: pair geometry, G
         npairs = 0
         gx = gy = 0.0
@@ -260,12 +303,12 @@ def vfo_kernel(
                     if not mask[i, j]:
                         continue
                     dx, dy = px - others[i, j, 0], py - others[i, j, 1]
-                    r_, R_ = rr[i], RR[i]
+                    r_, R_ = gains[i, G_R], gains[i, G_RR]
                 else:
                     o = j - kk
                     dx, dy = px - obstacles[o, 0], py - obstacles[o, 1]
                     base = obstacles[o, 2] + body_r
-                    r_, R_ = base + ro[i], base + Ro[i]
+                    r_, R_ = base + gains[i, G_RO], base + gains[i, G_RRO]
                 l = np.sqrt(dx * dx + dy * dy)
                 if not (r_ < l < R_):
                     continue
@@ -300,22 +343,22 @@ def vfo_kernel(
             # side, latched while the perturbation holds: towards where a moving reference goes;
             # for a set-point away from where the obstacle lies off the line to the goal; else right
             off = (ex * gy - ey * gx) / (ne * ng) if ne > 0.05 and ng > 1e-9 else 0.0
-            toward = (-ey * dqd_nominal[i, 0] + ex * dqd_nominal[i, 1]) / ne if ne > 0.05 else 0.0
-            if abs(toward) > toward_ratio * kp[i] * ne:  # the reference's motion matters beside the pull
+            toward = (-ey * ref[i, R_DQ_NOMINAL, 0] + ex * ref[i, R_DQ_NOMINAL, 1]) / ne if ne > 0.05 else 0.0
+            if abs(toward) > toward_ratio * gains[i, G_KP] * ne:  # the reference's motion matters beside the pull
                 side[i] = 1.0 if toward > 0 else -1.0
             elif abs(off) > side_tie:
                 side[i] = -1.0 if off > 0 else 1.0
             else:
                 side[i] = -1.0
         # freezing the reference: inside an APF area while off the reference
-        acting_out[i] = inside and ne > freeze_error
+        flags[i, F_ACTING] = inside and ne > freeze_error
         # the rotation fades out as the repulsion turns from straight back to sideways (continuous,
         # so the field the robot follows does not jump when the perturbation releases)
-        ang = side[i] * sigma[i] * min(max(-cos_eg, 0.0), 1.0) if saddle else 0.0
+        ang = side[i] * gains[i, G_SIGMA] * min(max(-cos_eg, 0.0), 1.0) if saddle else 0.0
         ca, sa = np.cos(ang), np.sin(ang)
         Ex = ca * ex - sa * ey - gx
         Ey = sa * ex + ca * ey - gy
-        hx, hy = kp[i] * Ex + dqd[i, 0], kp[i] * Ey + dqd[i, 1]
+        hx, hy = gains[i, G_KP] * Ex + ref[i, R_DQ, 0], gains[i, G_KP] * Ey + ref[i, R_DQ, 1]
         uv = hx * c + hy * s
         vq = vm if dynamic else uv
         qdx, qdy = c * vq, s * vq
@@ -329,9 +372,9 @@ def vfo_kernel(
             sc[k, 8] = ldot
             gdx += phi * rvx + phi1 * ldot * dx
             gdy += phi * rvy + phi1 * ldot * dy
-        edx, edy = dqd[i, 0] - qdx, dqd[i, 1] - qdy
-        hdx = kp[i] * (ca * edx - sa * edy - gdx) + ddqd[i, 0]
-        hdy = kp[i] * (sa * edx + ca * edy - gdy) + ddqd[i, 1]
+        edx, edy = ref[i, R_DQ, 0] - qdx, ref[i, R_DQ, 1] - qdy
+        hdx = gains[i, G_KP] * (ca * edx - sa * edy - gdx) + ref[i, R_DDQ, 0]
+        hdy = gains[i, G_KP] * (sa * edx + ca * edy - gdy) + ref[i, R_DDQ, 1]
         # θ_a, continuous, held where h vanishes
         nh2 = hx * hx + hy * hy
         raw = np.arctan2(hy, hx)
@@ -342,29 +385,30 @@ def vfo_kernel(
         cross_d = hx * hdy - hy * hdx
         ta_dot = cross_d / nh2 if ok else 0.0
         ea = _wrap(ta - th)
-        aux_out[i, 0], aux_out[i, 1], aux_out[i, 2], aux_out[i, 3] = ta, ta_dot, 0.0, ea
+        out[i, O_THETA_A], out[i, O_THETA_A_DOT], out[i, O_THETA_A_DDOT], out[i, O_EA] = ta, ta_dot, 0.0, ea
         kick = apf and inside and abs(abs(ea) - np.pi / 2) < ea_band
         if kick:  # θ_a turned towards the heading, fading at the band's edges: u_v = |h| cos e_a no longer 0
             ea -= np.sign(ea) * ea_kick * (1.0 - abs(abs(ea) - np.pi / 2) / ea_band)
             uv = np.sqrt(nh2) * np.cos(ea)
-        kick_out[i] = kick
-        uw = ka[i] * ea + ta_dot
-        u_raw_out[i, 0], u_raw_out[i, 1] = uv, uw
-        if joint[i] > 0.5:  # one factor on both: the path's curvature u_ω/u_v is kept
-            scale = max(1.0, abs(uv) / vmax[i], abs(uw) / wmax[i], (abs(uv) + b * abs(uw)) / vmax_model)
+        flags[i, F_KICK] = kick
+        uw = gains[i, G_KA] * ea + ta_dot
+        out[i, O_UV_RAW], out[i, O_UW_RAW] = uv, uw
+        vmax, wmax = gains[i, G_V_MAX], gains[i, G_W_MAX]
+        if gains[i, G_JOINT] > 0.5:  # one factor on both: the path's curvature u_ω/u_v is kept
+            scale = max(1.0, abs(uv) / vmax, abs(uw) / wmax, (abs(uv) + b * abs(uw)) / vmax_model)
             u0, u1 = uv / scale, uw / scale
             sv = sw = 1.0 / scale
         else:  # each channel saturated alone (the derivative of a saturated channel is zero)
-            u0, u1 = min(max(uv, -vmax[i]), vmax[i]), min(max(uw, -wmax[i]), wmax[i])
-            sv = 1.0 if abs(uv) < vmax[i] else 0.0
-            sw = 1.0 if abs(uw) < wmax[i] else 0.0
-        u_out[i, 0], u_out[i, 1] = u0, u1
+            u0, u1 = min(max(uv, -vmax), vmax), min(max(uw, -wmax), wmax)
+            sv = 1.0 if abs(uv) < vmax else 0.0
+            sw = 1.0 if abs(uw) < wmax else 0.0
+        out[i, O_UV], out[i, O_UW] = u0, u1
         if not dynamic:
-            wheels[i, 0] = Tinv[0, 0] * u0 + Tinv[0, 1] * u1
-            wheels[i, 1] = Tinv[1, 0] * u0 + Tinv[1, 1] * u1
+            out[i, O_WHEEL_L] = Ti00 * u0 + Ti01 * u1
+            out[i, O_WHEEL_R] = Ti10 * u0 + Ti11 * u1
         else:
             duv = hdx * c + hdy * s + wm * (-hx * s + hy * c)
-            av = duv * sv + k1[i] * (u0 - vm)
+            av = duv * sv + gains[i, G_K1] * (u0 - vm)
             qddx = c * av - s * vm * wm
             qddy = s * av + c * vm * wm
             # pass 3: G̈ (the other robots' accelerations taken as zero)
@@ -376,25 +420,25 @@ def vfo_kernel(
                 cf = phi2 * ldot * ldot + phi1 * lddot
                 gddx += phi * qddx + 2 * phi1 * ldot * rvx + cf * dx
                 gddy += phi * qddy + 2 * phi1 * ldot * rvy + cf * dy
-            eddx, eddy = ddqd[i, 0] - qddx, ddqd[i, 1] - qddy
-            hddx = kp[i] * (ca * eddx - sa * eddy - gddx) + d3qd[i, 0]
-            hddy = kp[i] * (sa * eddx + ca * eddy - gddy) + d3qd[i, 1]
+            eddx, eddy = ref[i, R_DDQ, 0] - qddx, ref[i, R_DDQ, 1] - qddy
+            hddx = gains[i, G_KP] * (ca * eddx - sa * eddy - gddx) + ref[i, R_D3Q, 0]
+            hddy = gains[i, G_KP] * (sa * eddx + ca * eddy - gddy) + ref[i, R_D3Q, 1]
             ta_ddot = (hx * hddy - hy * hddx) / nh2 - 2 * cross_d * (hx * hdx + hy * hdy) / (nh2 * nh2) if ok else 0.0
-            aux_out[i, 2] = ta_ddot
-            duw = ka[i] * (ta_dot - wm) + ta_ddot
-            aw = duw * sw + k1[i] * (u1 - wm)
+            out[i, O_THETA_A_DDOT] = ta_ddot
+            duw = gains[i, G_KA] * (ta_dot - wm) + ta_ddot
+            aw = duw * sw + gains[i, G_K1] * (u1 - wm)
             # τ = M̄ T⁻¹ [a_v, a_w] + Tᵀ [−m_c d ω², m_c d v ω] + D T⁻¹ η
-            wdl = Tinv[0, 0] * av + Tinv[0, 1] * aw
-            wdr = Tinv[1, 0] * av + Tinv[1, 1] * aw
-            wl = Tinv[0, 0] * vm + Tinv[0, 1] * wm
-            wr = Tinv[1, 0] * vm + Tinv[1, 1] * wm
+            wdl = Ti00 * av + Ti01 * aw
+            wdr = Ti10 * av + Ti11 * aw
+            wl = Ti00 * vm + Ti01 * wm
+            wr = Ti10 * vm + Ti11 * wm
             cf_, cn_ = -mcd * wm * wm, mcd * vm * wm
-            wheels[i, 0] = M[0, 0] * wdl + M[0, 1] * wdr + Tm[0, 0] * cf_ + Tm[1, 0] * cn_ + visc * wl
-            wheels[i, 1] = M[1, 0] * wdl + M[1, 1] * wdr + Tm[0, 1] * cf_ + Tm[1, 1] * cn_ + visc * wr
-        inside_out[i] = inside
-        saddle_out[i] = saddle
-        spd = dqd[i, 0] ** 2 + dqd[i, 1] ** 2
-        theta_d_out[i] = np.arctan2(dqd[i, 1], dqd[i, 0]) if spd > 1e-8 else ta
+            out[i, O_WHEEL_L] = M00 * wdl + M01 * wdr + T00 * cf_ + T10 * cn_ + visc * wl
+            out[i, O_WHEEL_R] = M10 * wdl + M11 * wdr + T01 * cf_ + T11 * cn_ + visc * wr
+        flags[i, F_INSIDE] = inside
+        flags[i, F_SADDLE] = saddle
+        spd = ref[i, R_DQ, 0] ** 2 + ref[i, R_DQ, 1] ** 2
+        out[i, O_THETA_D] = np.arctan2(ref[i, R_DQ, 1], ref[i, R_DQ, 0]) if spd > 1e-8 else ta
 
 
 class VFOLaw:
@@ -404,17 +448,14 @@ class VFOLaw:
                  freeze: bool = True, tuning: VFOTuning | None = None) -> None:
         self.apf = apf
         self.tuning = tuning or VFOTuning()
-        self._tuning = self.tuning.kernel()
         self.dynamic = dynamic
         self.model = model
         self.freeze = freeze
         self.name = "vfo_dyn" if dynamic else ("vfo_apf" if apf else "vfo")
-        T = model.T()
-        self.T = T
-        self.T_inv = np.linalg.inv(T)
-        self.M = T.T @ np.diag([model.mass, model.inertia]) @ T + model.wheel_inertia * np.eye(2)
-        self.consts = np.array([model.body_radius, model.half_track, model.v_max, model.body_mass * model.com_offset,
-                                model.viscous])
+        self.T = model.T()
+        self.T_inv = np.linalg.inv(self.T)
+        self.M = self.T.T @ np.diag([model.mass, model.inertia]) @ self.T + model.wheel_inertia * np.eye(2)
+        self.params = kernel_params(model, self.tuning)  # the kernel's constants, one frozen array
 
     def torques_rest(self, eta: np.ndarray) -> np.ndarray:
         """C̄(ω) T⁻¹ η + D T⁻¹ η: the part of the linearizing torque that does not depend on v."""
@@ -432,23 +473,20 @@ class VFOLaw:
         r1 = col(rate)
         r2 = r1 * r1
         dq_d, ddq_d, d3q_d = dp_d * r1, ddp_d * r2, d3p_d * (r2 * r1)
-        wheels = np.empty((n, 2))
-        u = np.empty((n, 2))
-        u_raw = np.empty((n, 2))
-        inside = np.empty(n, dtype=np.bool_)
-        saddle = np.empty(n, dtype=np.bool_)
-        acting = np.empty(n, dtype=np.bool_)
-        kick = np.empty(n, dtype=np.bool_)
-        theta_d = np.empty(n)
-        aux = np.empty((n, 4))
+        ref = np.empty((n, N_REF, 2))
+        ref[:, R_Q], ref[:, R_DQ], ref[:, R_DDQ], ref[:, R_D3Q], ref[:, R_DQ_NOMINAL] = q_d, dq_d, ddq_d, d3q_d, dp_d
+        out = np.empty((n, N_OUT))
+        flags = np.empty((n, N_FLAGS), dtype=np.bool_)
         f = np.ascontiguousarray
-        vfo_kernel(inp.t, f(inp.pose, float), f(inp.vel, float), f(q_d), f(dq_d), f(ddq_d), f(d3q_d), f(dp_d),
-                   f(scene.others, float), f(scene.others_vel, float), f(scene.mask, np.bool_),
-                   f(scene.obstacles, float), f(gains["kp"]), f(gains["ka"]), f(gains["k1"]), f(gains["sigma"]),
-                   f(gains["r"]), f(gains["R"]), f(gains["ro"]), f(gains["Ro"]), f(limits["v_max"]),
-                   f(limits["w_max"]), f(limits.get("joint", np.ones(n))), self.apf, self.dynamic, self.consts,
-                   self.T, self.T_inv, self.M, self._tuning, st.theta_a, st.saddle_until, st.side, wheels, u, u_raw,
-                   inside, saddle, acting, kick, theta_d, aux)
+        vfo_kernel(inp.t, f(inp.pose, float), f(inp.vel, float), ref, f(scene.others, float),
+                   f(scene.others_vel, float), f(scene.mask, np.bool_), f(scene.obstacles, float),
+                   kernel_gains(gains, limits, n), self.params, self.apf, self.dynamic, st.theta_a,
+                   st.saddle_until, st.side, out, flags)
+        wheels, u = out[:, O_WHEEL_L:O_WHEEL_R + 1].copy(), out[:, O_UV:O_UW + 1].copy()
+        u_raw = out[:, O_UV_RAW:O_UW_RAW + 1].copy()
+        inside, saddle, acting, kick = (flags[:, k].copy() for k in (F_INSIDE, F_SADDLE, F_ACTING, F_KICK))
+        theta_d = out[:, O_THETA_D]
+        aux = out[:, O_THETA_A:O_EA + 1].copy()
         self.aux = aux  # θ_a, θ̇_a, θ̈_a, e_a of the last step (tests, diagnostics)
         st.inside = acting  # what freezes the reference at the next step
         e = q_d - inp.pose[:, :2]
