@@ -1,7 +1,7 @@
 """Runs of the live fleet under faults, and what the run's database says about them.
 
-A run is ``lab chaos`` in-process (:func:`mechalab.services.console.demo.run_demo`): router, localizer,
-three robot agents, recorder as separate processes on loopback, the scenario ``faults_3_circle``,
+A run is ``lab chaos`` in-process, built from its parts (:class:`~mechalab.services.console.demo.LiveRun`):
+router, localizer, three robot agents, recorder as separate processes on loopback, the scenario ``faults_3_circle``,
 a fault spec in every service's ``LAB_FAULTS``, timed actions (kill, restart, cut a link) during
 the run.  Measurements come from the recorder's database: state transitions (events, stamped at
 the control tick), ground truth, telemetry, heartbeats' counters; no figures are drawn (~2 s a
@@ -14,6 +14,7 @@ import inspect
 import io
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,21 @@ import yaml
 from rich.console import Console as RichConsole
 from sqlalchemy import Engine, select
 
+from mechalab.protocol.scenario import load_scenario
 from mechalab.services.console import db
 from mechalab.services.console.analysis import Run, load_run
-from mechalab.services.console.demo import ROBOT_FLEET, Action, DemoOptions, DemoResult, LiveContext, run_demo
+from mechalab.services.console.demo import (
+    ROBOT_FLEET,
+    Action,
+    DemoOptions,
+    DemoResult,
+    LiveContext,
+    LiveRun,
+    Schedule,
+    fleet_for,
+    summarize_run,
+)
+from mechalab.services.console.launcher import Fleet
 from mechalab.services.robot_agent.highlevel import HighLevel
 
 REPO = Path(__file__).resolve().parents[2]
@@ -154,13 +167,27 @@ def heartbeat_after(ctx: LiveContext, service: str, instances: list[str], t_lab:
 
 
 def chaos(tmp_path: Path, faults: dict[str, Any] | None = None, duration: float = 12.0,
-          actions: list[Action] | None = None, **kw: Any) -> ChaosRun:
+          actions: list[Action] | None = None, after_start: Callable[[Fleet], None] | None = None,
+          **kw: Any) -> ChaosRun:
+    """``lab chaos``'s run built from its parts, with what a test does to it: ``after_start``
+    once the fleet is live (e.g. a robot agent on another host), ``actions`` on their schedule;
+    no figures (the database is what is measured)."""
     out = RichConsole(file=io.StringIO(), width=160, force_terminal=False)
     opts = DemoOptions(duration=duration, scenario=kw.pop("scenario", SCENARIO), port=kw.pop("port", 0), rerun="off",
                        recordings=tmp_path, live=False, settle=kw.pop("settle", 4.0),
                        faults=yaml.safe_dump(faults) if faults else "", camera=kw.pop("camera", "ideal"),
-                       actions=list(actions or []), only=kw.pop("only", ROBOT_FLEET), figures=False, **kw)
-    res = run_demo(opts, out)
+                       only=kw.pop("only", ROBOT_FLEET), **kw)
+    sc = load_scenario(opts.scenario)
+    fleet = fleet_for(opts, sc, lambda line: out.print(line, highlight=False, markup=False, soft_wrap=True))
+    res = DemoResult(code=1, run_id=fleet.run_id)
+    with LiveRun(opts, sc, fleet, out, res) as run:
+        run.start()
+        if after_start is not None:
+            after_start(fleet)
+        ctx = run.send_task()
+        run.watch(opts.duration, Schedule(list(actions or []), ctx, run.say))
+        run.estop()
+    res = summarize_run(opts, fleet, out, res, figures=False)
     text = out.file.getvalue()  # type: ignore[attr-defined]
     assert res.db_url, text[-3000:]
     engine = db.connect(res.db_url, create=False)

@@ -38,7 +38,8 @@ from mechalab.services.console.status import StatusMonitor
 from mechalab.services.console.summary import summarize
 from mechalab.services.console.views import ack_table, fit, robots_table, services_table, show, summary_tables
 
-__all__ = ["DEMO_SCENARIO", "Action", "DemoOptions", "DemoResult", "LiveContext", "run_demo"]
+__all__ = ["DEMO_SCENARIO", "Action", "DemoOptions", "DemoResult", "LiveContext", "LiveRun", "Schedule", "fleet_for",
+           "run_demo", "summarize_run"]
 
 DEMO_SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "formation_4_obstacle.yaml"
 
@@ -66,14 +67,10 @@ class DemoOptions:
     camera: str | None = None  # LAB_CAMERA: rendered (default) | ideal
     link: str | None = None  # LAB_LINK: rs232 (default) | cc2500
     per_process: int | None = None  # LAB_ROBOTS_PER_PROCESS
-    actions: list[Action] = field(default_factory=list)  # things done to the fleet during the run
-    estop_at_end: bool = True
     robots: str | None = None  # robot ids the robots service hosts (default: the scenario's)
     port_listen: tuple[str, ...] = ()  # more router endpoints (another host's side of a link)
-    after_start: Callable[[Fleet], None] | None = None  # e.g. start a robot agent on another host
     only: tuple[str, ...] = ()  # run only these services (router always); empty: all of compose.yaml
     profiles: tuple[str, ...] = ("rigs",)  # the demo is the whole lab: the rigs' profile too
-    figures: bool = True  # draw the run's report figures (the fault harness reads the database only)
 
 
 @dataclass
@@ -99,6 +96,24 @@ class Action:
     do: Callable[[LiveContext], None]
 
 
+class Schedule:
+    """Timed actions done to the fleet while :meth:`LiveRun.watch` runs (a fault run's kills and
+    restarts, a test's commands): each is noted in the run's log when it is done."""
+
+    def __init__(self, actions: list[Action], ctx: LiveContext, say: Callable[[str], None]) -> None:
+        self.pending = sorted(actions, key=lambda a: a.at)
+        self.ctx, self.say = ctx, say
+
+    def __call__(self, elapsed: float) -> float | None:
+        """Do what is due at ``elapsed`` s of the watch; the seconds until the next (None: none left)."""
+        while self.pending and elapsed >= self.pending[0].at:
+            action = self.pending.pop(0)
+            self.ctx.note(action.name)
+            self.say(f"[chaos] t+{action.at:.1f} s: {action.name}")
+            action.do(self.ctx)
+        return self.pending[0].at - elapsed if self.pending else None
+
+
 @dataclass
 class DemoResult:
     code: int
@@ -113,18 +128,25 @@ class DemoResult:
 
 
 def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
-    """A formation run on a live fleet, in three parts: the fleet it needs (:func:`_fleet_for`),
-    the run observed — start, task, live table and actions, e-stop, stop (:func:`_observe`) — and
-    the run summarized from the recorder's database (:func:`_summarize`)."""
-    say: Callable[[str], None] = lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)  # noqa: E731
+    """``lab demo`` and ``lab chaos``: the fleet the run needs (:func:`fleet_for`), the run
+    observed (:class:`LiveRun`: start, task, live table, e-stop, stop) and summarized from the
+    recorder's database with its figures (:func:`summarize_run`)."""
     sc = load_scenario(opts.scenario)
-    fleet = _fleet_for(opts, sc, say)
+    fleet = fleet_for(opts, sc, _say(out))
     result = DemoResult(code=1, run_id=fleet.run_id)
-    _observe(opts, sc, fleet, out, say, result)
-    return _summarize(opts, fleet, out, result)
+    with LiveRun(opts, sc, fleet, out, result) as run:
+        run.start()
+        run.send_task()
+        run.watch(opts.duration)
+        run.estop()
+    return summarize_run(opts, fleet, out, result, figures=True)
 
 
-def _fleet_for(opts: DemoOptions, sc: Any, say: Callable[[str], None]) -> Fleet:
+def _say(out: RichConsole) -> Callable[[str], None]:
+    return lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)
+
+
+def fleet_for(opts: DemoOptions, sc: Any, say: Callable[[str], None]) -> Fleet:
     """The fleet of the run, configured (not started): every option checked first."""
     ids = [r.id for r in sc.robots]
     env = dict(opts.extra_env)
@@ -145,33 +167,60 @@ def _fleet_for(opts: DemoOptions, sc: Any, say: Callable[[str], None]) -> Fleet:
     return Fleet(lopts, out=say)
 
 
-def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Callable[[str], None],
-             result: DemoResult) -> None:
-    """Start the fleet, send the task, run the live table and the actions for the run's
-    duration, e-stop, stop the fleet; what happened goes into ``result``."""
-    ids = [r.id for r in sc.robots]
-    fleet_name = fleet.opts.fleet
-    lab: Lab | None = None
-    try:
-        fleet.start()
-        if opts.after_start is not None:
-            opts.after_start(fleet)
-        settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{fleet.port}",), fleet=fleet_name)
-        if opts.secure:
+class LiveRun:
+    """One run of a scenario's formation task on a live fleet, step by step — :meth:`start`,
+    :meth:`send_task`, :meth:`watch`, :meth:`estop` — what happened in ``result``. Leaving the
+    ``with`` block closes the console and stops the fleet on every path; a launch or
+    configuration error is said and ends the run there (``result`` tells how far it came)."""
+
+    def __init__(self, opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, result: DemoResult) -> None:
+        self.opts, self.sc, self.fleet, self.out, self.result = opts, sc, fleet, out, result
+        self.say = _say(out)
+        self.lab: Lab | None = None
+        self.monitor: StatusMonitor | None = None
+        self.ctx: LiveContext | None = None
+
+    def __enter__(self) -> LiveRun:
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: object) -> bool:
+        try:
+            if isinstance(exc, (LaunchError, ConfigError)):
+                self.say(f"[demo] {exc}")
+            if self.monitor is not None:
+                self.monitor.close()
+            if self.lab is not None:
+                self.lab.close()
+        finally:
+            self.fleet.stop()
+            self.result.crashed = dict(self.fleet.crashed)
+        return isinstance(exc, (LaunchError, ConfigError))
+
+    def start(self) -> None:
+        """The fleet up and live, and a console on its bus."""
+        self.fleet.start()
+        settings = BusSettings(mode="client", connect=(f"tcp/127.0.0.1:{self.fleet.port}",),
+                               fleet=self.fleet.opts.fleet)
+        if self.opts.secure:
             settings = settings.with_identity("console")
-        faults = faults_from_env({"LAB_FAULTS": opts.faults})  # the console's own receive side (ack loss)
-        lab = Lab(settings, console=Console(settings, sender="demo", faults=faults))
-        con = lab.console
-        mon = StatusMonitor(con.session, fleet_name, con.clock)
+        faults = faults_from_env({"LAB_FAULTS": self.opts.faults})  # the console's own receive side (ack loss)
+        self.lab = Lab(settings, console=Console(settings, sender="demo", faults=faults))
+        self.monitor = StatusMonitor(self.lab.console.session, self.fleet.opts.fleet, self.lab.console.clock)
+
+    def send_task(self) -> LiveContext:
+        """Once the camera sees every robot: the scenario's task, acked by every robot."""
+        assert self.lab is not None and self.monitor is not None, "start() first"
+        lab, sc, result = self.lab, self.sc, self.result
+        ids = [r.id for r in sc.robots]
         try:
             frame = lab.poses(timeout=15.0, robots=ids)
         except LabError:
             raise LaunchError(f"the camera did not see every robot {ids} within 15 s") from None
-        say(f"[demo] camera sees robots {sorted(p.id for p in frame.poses)} (frame {frame.frame}); "
-            f"sending the formation task of {sc.name}")
-        con.wait_for_robots(ids, timeout=5.0)
-        result.t_task = con.clock.now()
-        t0 = result.t_task + opts.start_in  # the formation's reference starts here (s = 0), for everyone
+        self.say(f"[demo] camera sees robots {sorted(p.id for p in frame.poses)} (frame {frame.frame}); "
+                 f"sending the formation task of {sc.name}")
+        lab.console.wait_for_robots(ids, timeout=5.0)
+        result.t_task = lab.console.clock.now()
+        t0 = result.t_task + self.opts.start_in  # the formation's reference starts here (s = 0), for everyone
         # the task must get through: under the fault runs' 30 % command + 30 % ack loss one attempt
         # fails 51 % of the time, so 4 attempts (the console's default) leave a robot unacked in
         # 0.51^4 = 7 % of runs per robot; 11 attempts (6.6 s at most) in 0.06 %
@@ -182,52 +231,51 @@ def _observe(opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, say: Ca
             raise LaunchError(f"task not acked by every robot: {exc}") from None
         finally:
             if result.task is not None:
-                show(out, ack_table(result.task, f"formation ({sc.reference.kind})"))
-        ctx = LiveContext(fleet, con, mon, result.t_task, result.log, sc, t0)
-        pending = sorted(opts.actions, key=lambda a: a.at)
+                show(self.out, ack_table(result.task, f"formation ({sc.reference.kind})"))
+        self.ctx = LiveContext(self.fleet, lab.console, self.monitor, result.t_task, result.log, sc, t0)
+        return self.ctx
+
+    def watch(self, duration: float, on_tick: Callable[[float], float | None] | None = None) -> None:
+        """``duration`` s of the run: the live table (twice a second), a service that exits is the
+        end of the run; ``on_tick(elapsed)`` (a :class:`Schedule`) is called every turn and says how
+        soon it wants the next."""
+        assert self.monitor is not None, "start() first"
         t_start = time.monotonic()
-        t_end = t_start + opts.duration
-        with Live(console=out, refresh_per_second=2, transient=False, auto_refresh=False,
+        t_end = t_start + duration
+        with Live(console=self.out, refresh_per_second=2, transient=False, auto_refresh=False,
                   redirect_stdout=False) as live:
             while (remaining := t_end - time.monotonic()) > 0:
-                while pending and time.monotonic() - t_start >= pending[0].at:
-                    action = pending.pop(0)
-                    ctx.note(action.name)
-                    say(f"[chaos] t+{action.at:.1f} s: {action.name}")
-                    action.do(ctx)
-                if fleet.check():  # a service exited that no action stopped
+                due = on_tick(time.monotonic() - t_start) if on_tick is not None else None
+                if self.fleet.check():  # a service exited that no action stopped
                     raise LaunchError("a service exited during the run")
-                st = mon.snapshot()
-                if opts.live:
+                st = self.monitor.snapshot()
+                if self.opts.live:
                     rate = "-" if st.pose_rate is None else f"{st.pose_rate:.1f}"
-                    live.update(Group(f"run {fleet.run_id} — {remaining:4.0f} s left — camera {rate} Hz",
-                                      *fit([robots_table(st), services_table(st.services)], out.width)),
+                    live.update(Group(f"run {self.fleet.run_id} — {remaining:4.0f} s left — camera {rate} Hz",
+                                      *fit([robots_table(st), services_table(st.services)], self.out.width)),
                                 refresh=True)
-                step = min(0.5, max(0.0, remaining))
-                if pending:
-                    step = min(step, max(0.0, t_start + pending[0].at - time.monotonic()))
+                step = min(0.5, max(0.0, t_end - time.monotonic()))
+                if due is not None:
+                    step = min(step, max(0.0, due))
                 time.sleep(step)  # the table's refresh period, or until the next action is due
-        if opts.estop_at_end:
-            try:
-                result.estop = lab.estop()
-            except LabError as exc:
-                result.estop = exc.result if isinstance(exc.result, SendResult) else None
-                say(f"[demo] {exc}")
-            if result.estop is not None:
-                show(out, ack_table(result.estop, "e-stop"))
-        mon.close()
-    except (LaunchError, ConfigError) as exc:
-        say(f"[demo] {exc}")
-    finally:
-        if lab is not None:
-            lab.close()
-        fleet.stop()
-        result.crashed = dict(fleet.crashed)
+
+    def estop(self) -> None:
+        """E-stop every robot (the run's end), the acks shown."""
+        assert self.lab is not None, "start() first"
+        try:
+            self.result.estop = self.lab.estop()
+        except LabError as exc:
+            self.result.estop = exc.result if isinstance(exc.result, SendResult) else None
+            self.say(f"[demo] {exc}")
+        if self.result.estop is not None:
+            show(self.out, ack_table(self.result.estop, "e-stop"))
 
 
-def _summarize(opts: DemoOptions, fleet: Fleet, out: RichConsole, result: DemoResult) -> DemoResult:
-    """The run from the recorder's database: the summary tables, ``summary.json``, the figures,
-    and the exit code (task and e-stop acked, nothing crashed, no pose frame lost)."""
+def summarize_run(opts: DemoOptions, fleet: Fleet, out: RichConsole, result: DemoResult,
+                  figures: bool = True) -> DemoResult:
+    """The run from the recorder's database: the summary tables, ``summary.json``, the figures
+    (``figures``: a fault run reads the database only), and the exit code (task and e-stop acked,
+    nothing crashed, no pose frame lost)."""
     lopts = fleet.opts
     rs = RecordingSettings(lopts.rerun if lopts.rerun in ("save", "connect", "spawn", "off") else "off",  # type: ignore[arg-type]
                            fleet.run_id, opts.recordings)
@@ -248,7 +296,7 @@ def _summarize(opts: DemoOptions, fleet: Fleet, out: RichConsole, result: DemoRe
     out.print(f"database:  {result.db_url}  (lab report {fleet.run_id}; lab export {fleet.run_id} --csv DIR)",
               highlight=False)
     out.print(f"summary:   {run_dir / 'summary.json'}", highlight=False)
-    if run.robots and opts.figures:
+    if run.robots and figures:
         from mechalab.services.console.fleet_figures import write_fleet_figures
         from mechalab.services.console.fleet_run import fleet_record
 
@@ -259,7 +307,7 @@ def _summarize(opts: DemoOptions, fleet: Fleet, out: RichConsole, result: DemoRe
             out.print(f"figures:   none ({exc})", highlight=False)
     summary["actions"] = [[round(t - result.t_task, 3), what] for t, what in result.log]
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
-    ok = (result.task.ok and (not opts.estop_at_end or (result.estop is not None and result.estop.ok))
+    ok = (result.task.ok and result.estop is not None and result.estop.ok
           and not result.crashed and summary["frames_lost"] == 0)
     result.code = 0 if ok else 1
     engine.dispose()
