@@ -74,7 +74,7 @@ def test_params_list_shows_every_name_with_its_range() -> None:
         (["task", "formation", "--param", "a"], "expected NAME=VALUE"),
         (["task", "formation", "--param", "a=x"], "'x' is not a number"),
         (["task", "formation", "--param", "a=nan"], "value must be finite"),
-        (["task", "formation", "--offset", "0.3,0.2"], "a formation needs ID=X,Y per robot"),
+        (["task", "formation", "--offset", "0.3,0.2"], "--offset: a formation needs one offset per robot"),
         (["task", "formation", "--offset", "1=0.3"], "expected X,Y in metres"),
         (["task", "formation", "--offset", "300=0.3,0"], "not a robot id in [1, 254]"),
         (["task", "trajectory", "--offset", "0,0", "--offset", "1=0,0"], "not both"),

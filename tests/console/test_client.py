@@ -20,7 +20,7 @@ from mechalab.services.console.client import check_task, heli_command, pkm_comma
         ("setpoint", {"targets": (0.5, 0.5), "controller": "do"}, "Do's method needs a moving reference"),
         ("formation", {"shape": "hexagon"}, "formation shape 'hexagon' unknown"),
         ("formation", {"spacing": 9.0}, "spacing 9.0 m outside [0.2, 3.0]"),
-        ("formation", {"offsets": (0.1, 0.2)}, "a formation needs one (x, y) per robot"),
+        ("formation", {"offsets": (0.1, 0.2)}, "offsets: a formation needs one offset per robot"),
         ("formation", {"offsets": {1: (0.0, 0.0)}, "shape": "line"}, "shape: does not apply with explicit offsets"),
         ("trajectory", {"controller": "pid"}, "controller 'pid' unknown"),
         ("trajectory", {"kind": "spiral"}, "'spiral' unknown"),

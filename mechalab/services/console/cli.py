@@ -322,6 +322,10 @@ ParamOpt = Annotated[list[str] | None, typer.Option("--param", "-p", help="refer
 ControllerOpt = Annotated[ControllerName | None, typer.Option(help="the law (default: the robot's)")]
 StartOpt = Annotated[float, typer.Option(help="the reference starts (s = 0) this many seconds from now")]
 RetriesOpt = Annotated[int, typer.Option(help="re-sends to robots that did not ack")]
+# check_task's arguments as these commands take them (its messages name the option)
+TASK_OPTIONS = {"offsets": "--offset", "shape": "--shape", "spacing": "--spacing", "controller": "--controller",
+                "targets": "--target", "params": "--param", "kind": "--kind", "start_in": "--start-in",
+                "retries": "--retries"}
 
 
 def _send_task(router: str | None, fleet: str | None, what: str, send: Callable[[Lab], SendResult]) -> None:
@@ -348,13 +352,9 @@ def task_formation(
     try:
         params = parse_assignments(param, "--param")
         common, per = parse_per_robot(offset, "--offset")
-        if common is not None:
-            raise ConfigError("--offset: a formation needs ID=X,Y per robot")
-        if per and (shape is not None or spacing is not None):
-            raise ConfigError(f"{'--shape' if shape is not None else '--spacing'}: does not apply with explicit "
-                              "--offset ID=X,Y (the offsets are the formation)")
-        check_task("formation", kind=kind, params=params, shape=shape, spacing=spacing, offsets=per or None,
-                   controller=controller, start_in=start_in, retries=retries)
+        check_task("formation", kind=kind, params=params, shape=shape, spacing=spacing,
+                   offsets=common if common is not None else per or None, controller=controller, start_in=start_in,
+                   retries=retries, names=TASK_OPTIONS)
     except ConfigError as exc:
         raise fail(str(exc)) from None
     _send_task(router, fleet, f"formation ({kind})", lambda lab: lab.task(
@@ -379,7 +379,7 @@ def task_trajectory(
         params = parse_assignments(param, "--param")
         common, per = parse_per_robot(offset, "--offset")
         check_task("trajectory", kind=kind, params=params, controller=controller, start_in=start_in,
-                   retries=retries)
+                   retries=retries, names=TASK_OPTIONS)
     except ConfigError as exc:
         raise fail(str(exc)) from None
 
@@ -405,13 +405,10 @@ def task_setpoint(
     fleet: FleetOpt = None,
 ) -> None:
     """Go to a point and stop (the original's Automatic / SetPoint)."""
-    if controller == "do":
-        raise fail("--controller do: Do's method needs a moving reference (u_d > 0), not a set-point; use vfo, "
-                   "vfo_apf or vfo_dyn")
     try:
         common, per = parse_per_robot(target, "--target")
         targets: Any = common if common is not None else per
-        check_task("setpoint", targets=targets, controller=controller, retries=retries)
+        check_task("setpoint", targets=targets, controller=controller, retries=retries, names=TASK_OPTIONS)
     except ConfigError as exc:
         raise fail(str(exc)) from None
     _send_task(router, fleet, "setpoint", lambda lab: lab.task(

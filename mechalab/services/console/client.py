@@ -551,9 +551,14 @@ def _check_retries(retries: int) -> None:
 
 def check_task(mode: str, *, kind: str | None = None, params: Mapping[str, float] | None = None,
                shape: str | None = None, spacing: float | None = None, offsets: object = None, targets: object = None,
-               controller: str | None = None, start_in: float = 1.0, retries: int = 3) -> None:
-    """Everything about a task that can be checked before the bus is touched."""
+               controller: str | None = None, start_in: float = 1.0, retries: int = 3,
+               names: Mapping[str, str] | None = None) -> None:
+    """Everything about a task that can be checked before the bus is touched; a message names an
+    argument as the caller took it (``names``: the CLI's ``{"offsets": "--offset", ...}``)."""
     from mechalab.protocol.gains import CONTROLLER_GAINS
+
+    def n(arg: str) -> str:
+        return (names or {}).get(arg, arg)
 
     modes = ("formation", "trajectory", "setpoint", "joystick", "idle")
     if mode not in modes:
@@ -561,27 +566,27 @@ def check_task(mode: str, *, kind: str | None = None, params: Mapping[str, float
     _check_start(start_in)
     _check_retries(retries)
     if controller is not None and controller not in CONTROLLER_GAINS:
-        raise ConfigError(f"controller {controller!r} unknown; one of {', '.join(CONTROLLER_GAINS)}")
+        raise ConfigError(f"{n('controller')} {controller!r} unknown; one of {', '.join(CONTROLLER_GAINS)}")
     moving = mode in ("formation", "trajectory")
     for name, value, ok in (("kind", kind, moving), ("params", params, moving), ("shape", shape, mode == "formation"),
                             ("spacing", spacing, mode == "formation"), ("offsets", offsets, moving),
                             ("targets", targets, mode == "setpoint"),
                             ("controller", controller, mode in ("formation", "trajectory", "setpoint"))):
         if value is not None and not ok:
-            raise ConfigError(f"{name}: does not apply to a {mode} task")
+            raise ConfigError(f"{n(name)}: does not apply to a {mode} task")
     if mode == "setpoint":
-        if targets is None:
-            raise ConfigError("setpoint: give targets ((x, y) for one robot, or {id: (x, y)})")
         if controller == "do":
-            raise ConfigError("controller do: Do's method needs a moving reference (u_d > 0), not a set-point; "
-                              "use vfo, vfo_apf or vfo_dyn")
+            raise ConfigError(f"{n('controller')} do: Do's method needs a moving reference (u_d > 0), not a "
+                              "set-point; use vfo, vfo_apf or vfo_dyn")
+        if targets is None:
+            raise ConfigError(f"setpoint: give {n('targets')} ((x, y) for one robot, or {{id: (x, y)}})")
     if moving:
         validate_reference_params(kind or ("lemniscate" if mode == "formation" else "circle"),
-                                  {k: float(v) for k, v in (params or {}).items()}, "params")
+                                  {k: float(v) for k, v in (params or {}).items()}, n("params"))
     if mode == "formation":
-        if offsets is not None and (shape is not None or spacing is not None):
-            raise ConfigError(f"{'shape' if shape is not None else 'spacing'}: does not apply with explicit offsets "
-                              "(the offsets are the formation)")
         if offsets is not None and not isinstance(offsets, Mapping):
-            raise ConfigError("offsets: a formation needs one (x, y) per robot")
+            raise ConfigError(f"{n('offsets')}: a formation needs one offset per robot, not one for all")
+        if offsets is not None and (shape is not None or spacing is not None):
+            raise ConfigError(f"{n('shape') if shape is not None else n('spacing')}: does not apply with explicit "
+                              f"{n('offsets')} (the offsets are the formation)")
         formation_offsets(shape or "square", [1], 0.7 if spacing is None else spacing)  # shape and spacing
