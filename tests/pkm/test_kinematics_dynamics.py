@@ -185,3 +185,23 @@ def test_plant_conserves_energy_without_friction_and_torque() -> None:
     drift = abs(energy(x) - e0)
     print(f"energy drift over 0.2 s of free motion: {drift:.1e} J")
     assert drift < 1e-9
+
+
+@settings(max_examples=40, deadline=None)
+@given(ws_point, vec3, vec3, vec3, vec3)
+def test_the_joint_law_gives_the_error_dynamics_it_is_tuned_for(p: np.ndarray, dq: np.ndarray, e: np.ndarray,
+                                                                 de: np.ndarray, ddq_d: np.ndarray) -> None:
+    """The joint loop in the protocol: with the model right, the plant's joint acceleration under
+    the law's torque is θ̈_d + K_d ė + K_p e (so ë + K_d ė + K_p e = 0, critically damped at ω_n)."""
+    from mechalab.protocol.control import Controller
+    from mechalab.services.pkm.dynamics import joint_rates
+    from mechalab.services.pkm.joint import JointLaw
+
+    law = JointLaw(P)
+    assert isinstance(law, Controller) and law.kp == law.omega_n ** 2 and law.kd == 2 * law.omega_n
+    q = _ik(p)
+    e, de = 1e-3 * e, 1e-2 * de  # a small error: the reference stays inside the workspace
+    state, tau = law.step(law.init(), (q, dq), (q + e, dq + de, ddq_d), 1 / 2000)
+    assert state is None
+    ddq = joint_rates(0.0, np.concatenate([q, dq]), (tau, np.zeros(3)), P)[3:]
+    assert np.allclose(ddq, ddq_d + law.kd * de + law.kp * e, rtol=1e-7, atol=1e-6)

@@ -5,13 +5,18 @@ computed-torque controller plus a PD controller", Santibañez & Kelly 2001).
     θ_d = IK(p_d),  θ̇_d = J⁻¹ ṗ_d,  θ̈_d = J⁻¹ (p̈_d − w(θ_d, θ̇_d))
     τ = ID(θ, θ̇, θ̈_d + K_d (θ̇_d − θ̇) + K_p (θ_d − θ))
 
-with the model's parameters (not the plant's). Gains: ω_n = 2π·25 Hz, critically damped: the
-error dynamics are ë + K_d ė + K_p e = 0 where the model is right.
+with the model's parameters (not the plant's). Gains (:class:`JointLaw`, frozen): ω_n = 2π·25 Hz,
+critically damped: the error dynamics are ë + K_d ė + K_p e = 0 where the model is right.
+
+:class:`JointLaw` is the law in the controller protocol (``init``/``step``, stateless); the rig's
+2 kHz loop runs its compiled back end inside one call a period (:func:`joint_step`: encoders,
+reference, law, plant step), with the law's gains as :meth:`JointLaw.kernel_gains`.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -20,9 +25,40 @@ from mechalab.services.pkm.dynamics import actuated_step, ee_state, inverse_dyna
 from mechalab.services.pkm.kinematics import accel_bias, ik, jacobian, solve3
 from mechalab.services.pkm.planner import segment_at
 
-OMEGA_N = 2.0 * math.pi * 25.0  # [rad/s]
-KP = OMEGA_N ** 2
-KD = 2.0 * OMEGA_N
+Obs = tuple[np.ndarray, np.ndarray]  # (θ, θ̇) measured
+Ref = tuple[np.ndarray, np.ndarray, np.ndarray]  # (θ_d, θ̇_d, θ̈_d)
+
+
+@dataclass(frozen=True)
+class JointLaw:
+    """Computed torque + PD on the joints (:class:`mechalab.protocol.control.Controller`),
+    stateless: its state is ``None``; the observation (θ, θ̇), the reference (θ_d, θ̇_d, θ̈_d), the
+    command the joint torques τ (zero where the model has no inverse dynamics). ``model`` is the
+    controller's belief of the robot (``PkmParams.pack()``), not the plant's."""
+
+    model: np.ndarray
+    omega_n: float = 2.0 * math.pi * 25.0  # [rad/s] the error dynamics' natural frequency, critically damped
+
+    @property
+    def kp(self) -> float:
+        return self.omega_n ** 2
+
+    @property
+    def kd(self) -> float:
+        return 2.0 * self.omega_n
+
+    def kernel_gains(self) -> np.ndarray:
+        """(K_p, K_d), as the compiled loop takes them."""
+        return np.array([self.kp, self.kd])
+
+    def init(self, p: None = None) -> None:
+        return None
+
+    def step(self, state: None, obs: Obs, ref: Ref, dt: float) -> tuple[None, np.ndarray]:
+        tau = np.empty(3)
+        if not computed_torque(obs[0], obs[1], ref[0], ref[1], ref[2], self.model, self.kernel_gains(), tau):
+            tau[:] = 0.0
+        return None, tau
 
 
 @njit(cache=True)
@@ -44,8 +80,8 @@ def joint_reference(p: np.ndarray, v: np.ndarray, a: np.ndarray, q: np.ndarray, 
 
 @njit(cache=True)
 def computed_torque(q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray,
-                    model: np.ndarray, tau: np.ndarray) -> bool:
-    ddq_ref = ddqd + KD * (dqd - dq) + KP * (qd - q)
+                    model: np.ndarray, gains: np.ndarray, tau: np.ndarray) -> bool:
+    ddq_ref = ddqd + gains[1] * (dqd - dq) + gains[0] * (qd - q)
     lam = np.empty(3)
     return inverse_dynamics(q, dq, ddq_ref, model, np.zeros(3), tau, lam)
 
@@ -53,17 +89,18 @@ def computed_torque(q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarr
 @njit(cache=True)
 def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.ndarray, q_prev: np.ndarray,
                dq_meas: np.ndarray, seg: tuple[float, float, np.ndarray, np.ndarray, np.ndarray],
-               qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, model: np.ndarray, P: np.ndarray,
-               f_ext: np.ndarray, tau_max: float, geometry: np.ndarray, tau: np.ndarray, pp: np.ndarray,
-               pv: np.ndarray) -> int:
+               qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, model: np.ndarray, gains: np.ndarray,
+               P: np.ndarray, f_ext: np.ndarray, tau_max: float, geometry: np.ndarray, tau: np.ndarray,
+               pp: np.ndarray, pv: np.ndarray) -> int:
     """One period of the joint loop at ``t``, in place: encoders (resolution ``enc_res``) of the
     plant's joint state ``x`` into ``q_meas`` (the last into ``q_prev``) and a 2-tap smoothed rate
     ``dq_meas``; the joint reference of the planned segment ``seg`` = (t0, T, p0, v0, amax) into
-    (qd, dqd, ddqd), kept where the reference has no inverse kinematics; computed torque with the
-    model's parameters, saturated at ±``tau_max`` into ``tau``; one RK4 step of the plant (``P``,
-    external force ``f_ext``); the platform's position and velocity after it into ``pp``, ``pv``.
-    Returns the flags of :func:`dynamics.actuated_step`. Compiled as one: the 2 kHz loop costs
-    a call a period, not twenty."""
+    (qd, dqd, ddqd), kept where the reference has no inverse kinematics; :class:`JointLaw`'s
+    computed torque (the model's parameters, the law's ``gains``: :meth:`JointLaw.kernel_gains`),
+    saturated at ±``tau_max`` into ``tau``; one RK4 step of the plant (``P``, external force
+    ``f_ext``); the platform's position and velocity after it into ``pp``, ``pv``. Returns the
+    flags of :func:`dynamics.actuated_step`. Compiled as one: the 2 kHz loop costs a call a
+    period, not twenty."""
     for k in range(3):
         q_prev[k] = q_meas[k]
     q_meas[:] = np.round(x[:3] / enc_res) * enc_res
@@ -75,7 +112,7 @@ def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.nd
         qd[:] = q_r
         dqd[:] = dq_r
         ddqd[:] = ddq_r
-    if not computed_torque(q_meas, dq_meas, qd, dqd, ddqd, model, tau):
+    if not computed_torque(q_meas, dq_meas, qd, dqd, ddqd, model, gains, tau):
         tau[:] = 0.0
     flags = actuated_step(x, tau, tau_max, P, f_ext, dt)
     ee_state(x, geometry, pp, pv)

@@ -26,7 +26,7 @@ from mechalab.services.pkm.calibration import Geometry
 from mechalab.services.pkm.camera import FOCAL, R_CW, Camera, Detection, detect, to_camera, to_world
 from mechalab.services.pkm.dynamics import BROKEN, SATURATED, PkmParams, PkmPlant
 from mechalab.services.pkm.estimator import BallFilter, LinearPredictor, make_estimator
-from mechalab.services.pkm.joint import joint_step
+from mechalab.services.pkm.joint import JointLaw, joint_step
 from mechalab.services.pkm.kinematics import HOME, condition_index, fk, jacobian, safe
 from mechalab.services.pkm.planner import Planner, Segment
 from mechalab.services.pkm.visual import HitPlan, VisualController
@@ -164,6 +164,8 @@ class PkmRig:
     def __post_init__(self) -> None:
         self.plant = PkmPlant(self.plant_params, geometry=None if self.geometry is None else self.geometry.g)
         self.model = self.model_params.pack()
+        self.joint_law = JointLaw(self.model)  # frozen: computed torque + PD with the model's parameters
+        self._joint_gains = self.joint_law.kernel_gains()
         self.ball = Ball()
         self.camera = Camera(self.seed, self.camera_noise)
         self.rng = np.random.default_rng(self.seed)
@@ -321,7 +323,7 @@ class PkmRig:
         pp, pv = np.empty(3), np.empty(3)
         flags = joint_step(self.t, dt, pl.x, ENCODER_RES, self.q_meas, self.q_prev, self.dq_meas,
                            (seg.t0, seg.T, seg.p0, seg.v0, seg.amax), self.qd, self.dqd, self.ddqd, self.model,
-                           pl.P, pl.f_ext, pl.params.tau_max, pl.geometry_array, self.tau, pp, pv)
+                           self._joint_gains, pl.P, pl.f_ext, pl.params.tau_max, pl.geometry_array, self.tau, pp, pv)
         pl.t += dt
         pl.broken |= bool(flags & BROKEN)
         self.saturated += bool(flags & SATURATED)
