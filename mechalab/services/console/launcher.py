@@ -209,7 +209,15 @@ class Fleet:
         if unknown:
             raise ConfigError(f"unknown service(s) {unknown}; compose.yaml has {sorted(all_specs)}")
         agents = self._agent_services()
-        named = [s for s in self.opts.only if s in agents]
+        foreign = [n for n, s in all_specs.items() if not s.launch]
+        asked = [n for n in self.opts.only if n in foreign] + [
+            p for p in self.opts.profiles if any(p in all_specs[n].profiles for n in foreign)]
+        if asked:
+            raise ConfigError(f"{asked[0]}: the Dask cluster of sweeps on a cluster, not a lab service: lab sweep "
+                              "starts a local one (--workers N); docker compose --profile sweep up runs it in "
+                              "containers (lab sweep --scheduler tcp://127.0.0.1:8786)")
+        agents |= set(foreign)  # never started by lab up
+        named = [s for s in self.opts.only if s in self._agent_services()]
         if named:
             raise ConfigError(f"{named[0]} runs the robots of a {named[0]} scenario, one process each: "
                               "pass --scenario (it replaces 'robots')")
@@ -451,6 +459,9 @@ class Fleet:
         services = {n for n in names if n not in self.robot_processes}
         robots = {keys.alive(self.opts.fleet, svc, str(i)) for n in names if n in self.robot_processes
                   for svc, ids in [self.robot_processes[n]] for i in ids}
+        # and a fleet's host process itself (its token, instance its ids, comes after its robots')
+        robots |= {keys.alive(self.opts.fleet, ROBOTS, format_id_ranges(list(ids), "_")) for n in names
+                   if n in self.robot_processes for svc, ids in [self.robot_processes[n]] if svc == "robot_agent"}
 
         def missing(alive: set[str]) -> tuple[set[str], set[str]]:
             return services - {keys.parse_alive(k)[0] for k in alive}, robots - alive
@@ -466,8 +477,8 @@ class Fleet:
             if remaining <= 0:
                 detail = "; ".join(f"{n}: {_describe_status(self.children[n].proc.poll())}" for n in sorted(ms))
                 if mr:
-                    detail += ("; " if detail else "") + "robots " + ", ".join(
-                        sorted((keys.parse_alive(k)[1] for k in mr), key=int)) + " not live"
+                    detail += ("; " if detail else "") + ", ".join(
+                        sorted(f"{svc} {inst}" for svc, inst in map(keys.parse_alive, mr))) + " not live"
                 raise LaunchError(f"not live after {self.opts.ready_timeout:.0f} s: {detail}")
             # until all are live, or a quarter second to look for a process that died
             self.presence.wait_until(lambda alive: not any(missing(alive)), min(remaining, 0.25))
