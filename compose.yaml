@@ -118,3 +118,25 @@ services:
       LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
       LAB_NICE: ${LAB_NICE_RIGS:-10}
     depends_on: [router]
+
+  # Sweeps on a Dask cluster, the profile `sweep`: a scheduler and workers from this image
+  # (`docker compose --profile sweep up`, then `lab sweep ... --scheduler tcp://127.0.0.1:8786`;
+  # the workers: LAB_SWEEP_WORKERS processes of one thread each). Not lab services: `lab up` does
+  # not run them (x-lab-launch), and `lab sweep` without --scheduler starts a local cluster of its
+  # own. A user's law a sweep runs must be importable on the workers (installed in the image).
+  scheduler:
+    <<: *lab-service
+    profiles: [sweep]
+    x-lab-launch: false
+    command: ["python", "-m", "distributed.cli.dask_scheduler", "--host", "${LAB_SWEEP_HOST:-0.0.0.0}",
+              "--port", "${LAB_SWEEP_PORT:-8786}", "--no-dashboard"]
+    ports:
+      - "127.0.0.1:8786:8786"  # this machine only
+
+  sweep-worker:
+    <<: *lab-service
+    profiles: [sweep]
+    x-lab-launch: false
+    command: ["python", "-m", "distributed.cli.dask_worker", "tcp://${LAB_SWEEP_SCHEDULER:-scheduler}:${LAB_SWEEP_PORT:-8786}",
+              "--nworkers", "${LAB_SWEEP_WORKERS:-2}", "--nthreads", "1", "--no-dashboard"]
+    depends_on: [scheduler]

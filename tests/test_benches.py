@@ -34,6 +34,7 @@ OFFLINE = {
     "pkm_loops": ["--seconds", "0.2", "--repeats", "1"],
     "pkm_study": ["--balls", "1", "--geometries", "1", "--workers", "1", "--seconds", "1.5", "--scales", "1"],
     "recorder_rate": ["--seconds", "0.5", "--repeats", "1"],
+    "sweep_scale": ["--runs", "2", "--duration", "1"],
 }
 LIVE = {  # these start processes of their own (router, fleet, swarm agents)
     "bus_latency": ["--n", "20"],

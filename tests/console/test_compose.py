@@ -25,8 +25,14 @@ def _module_of(cmd: tuple[str, ...]) -> str:
 
 @pytest.mark.parametrize("name", list(RAW["services"]))
 def test_every_command_resolves_to_a_runnable_module_of_this_project(name: str) -> None:
+    """A lab service runs a module of this project; the sweeps' Dask cluster (``x-lab-launch:
+    false``) runs distributed's own, installed with it."""
     spec = load_compose()[name]
     module = _module_of(spec.command)
+    if not spec.launch:
+        assert module.split(".")[:2] == ["distributed", "cli"] and "sweep" in spec.profiles, spec
+        assert importlib.util.find_spec(module) is not None, module
+        return
     assert module.split(".")[:2] in (["mechalab", "protocol"], ["mechalab", "services"])
     found = importlib.util.find_spec(module)
     assert found is not None, f"{name}: module {module} not found"
@@ -41,7 +47,7 @@ def test_launcher_runs_exactly_the_compose_commands_and_environment(tmp_path: Pa
     fleet._vars = fleet.variables()
     specs = {s.name: s for s in fleet.specs()}
     raw = load_compose(COMPOSE_FILE, fleet._vars)
-    assert list(specs) == [n for n in raw if n != "manipulator"]  # all but the swarm agents (--scenario)
+    assert list(specs) == [n for n in raw if raw[n].launch and n != "manipulator"]  # not the swarm's, the sweeps'
     assert next(iter(specs)) == "router"
     for name, spec in specs.items():
         cmd = local_command(spec)
@@ -68,7 +74,8 @@ def test_lab_up_honours_composes_profiles(tmp_path: Path) -> None:
     assert names() == ["router", "localizer", "robots", "recorder"]
     assert names(profiles=("rigs",)) == ["router", "localizer", "robots", "recorder", "heli", "pkm"]
     assert names(only=("heli",)) == ["router", "heli"]
-    with pytest.raises(ConfigError, match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs', 'swarm'\]"):
+    with pytest.raises(ConfigError,
+                       match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs', 'swarm', 'sweep'\]"):
         names(profiles=("gpu",))
 
 
@@ -101,6 +108,8 @@ def test_the_launcher_runs_the_robots_in_processes_of_its_own(tmp_path: Path) ->
         fleet(robots=4, extra_env={"LAB_ROBOTS_PER_PROCESS": "0"}).specs()
     with pytest.raises(ConfigError, match="manipulator runs the robots of a manipulator scenario"):
         fleet(robots=4, only=("manipulator",)).specs()
+    with pytest.raises(ConfigError, match="sweep: the Dask cluster of sweeps on a cluster, not a lab service"):
+        fleet(robots=4, profiles=("sweep",)).specs()
 
 
 def test_compose_defaults_are_the_container_network() -> None:
@@ -111,7 +120,7 @@ def test_compose_defaults_are_the_container_network() -> None:
     for name, svc in RAW["services"].items():
         assert svc["image"] == "mechalab:latest", name
         assert svc["build"] == ".", name
-        if name != "router":
+        if name != "router" and svc.get("x-lab-launch", True):  # the lab's services, not the sweeps' cluster
             assert "router" in svc["depends_on"], name
 
 
@@ -131,7 +140,8 @@ def test_every_variable_compose_uses_is_one_the_launcher_sets() -> None:
     set_by_launcher = set(fleet.variables())
     optional = {"LAB_ZENOH_CONFIG", "LAB_FAULTS", "LAB_LOG",  # passed through when the user sets them
                 "LAB_NICE_RIGS", "LAB_NICE_RECORDER",
-                "LAB_ROBOT"}  # set per swarm member (Fleet._robot_processes)
+                "LAB_ROBOT",  # set per swarm member (Fleet._robot_processes)
+                "LAB_SWEEP_HOST", "LAB_SWEEP_PORT", "LAB_SWEEP_SCHEDULER", "LAB_SWEEP_WORKERS"}  # compose only
     assert used - optional <= set_by_launcher, used - optional - set_by_launcher
 
 
@@ -188,7 +198,7 @@ def test_compose_identities_are_the_routers_and_the_acl_names_them() -> None:
     creds = all_credentials()
     doc = yaml.safe_load(COMPOSE_FILE.read_text())
     for name, svc in doc["services"].items():
-        if name == "router":
+        if name == "router" or not svc.get("x-lab-launch", True):  # the sweeps' cluster is not on the bus
             continue
         env = svc["environment"]
         user = env["LAB_ZENOH_USER"]

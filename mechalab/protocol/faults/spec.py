@@ -157,7 +157,8 @@ class FaultRule:
             raise ConfigError(f"{where}: {exc}") from None
         return rule
 
-    def stages(self) -> list[Stage]:
+    def stages(self, clock: Any = None) -> list[Stage]:
+        """The rule's fault models in chain order; a window judged on ``clock`` (None: the run's)."""
         out: list[Stage] = []
         if self.loss:
             out.append(BernoulliLoss(self.loss))
@@ -170,7 +171,7 @@ class FaultRule:
         if self.delay_ms or self.jitter_ms or self.reorder:
             out.append(DelayJitter(self.delay_ms / 1e3, self.jitter_ms / 1e3, self.distribution, self.reorder))  # type: ignore[arg-type]
         if self.window_s is not None:
-            out = [Windowed(st, *self.window_s) for st in out]
+            out = [Windowed(st, *self.window_s, clock=clock) for st in out]
         return out
 
 
@@ -239,8 +240,9 @@ class FaultSpec:
             rules.append(d)
         return {"seed": self.seed, "rules": rules}
 
-    def chain_for(self, key: str, receiver: str) -> FaultChain | None:
-        """The chain for samples on ``key`` received by ``receiver``; None when no rule applies."""
+    def chain_for(self, key: str, receiver: str, clock: Any = None) -> FaultChain | None:
+        """The chain for samples on ``key`` received by ``receiver``; None when no rule applies.
+        ``clock`` (``now()`` in lab s) judges the rules' windows: ``lab sim`` passes its own."""
         if not self.rules:
             return None
         ke = zenoh.KeyExpr.autocanonize(key)
@@ -250,7 +252,7 @@ class FaultSpec:
             if rule.receiver and not any(fnmatch.fnmatchcase(receiver, pat) for pat in rule.receiver):
                 continue
             if zenoh.KeyExpr.autocanonize(rule.key).intersects(ke):
-                stages.extend(rule.stages())
+                stages.extend(rule.stages(clock))
                 first = i if first is None else first
         if first is None:
             return None

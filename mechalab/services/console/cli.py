@@ -1012,6 +1012,59 @@ def chaos(
     raise typer.Exit(res.code)
 
 
+# --- lab sweep ----------------------------------------------------------------------------------
+SweepMode = Literal["sim", "live"]
+
+
+@app.command()
+def sweep(
+    scenario: Annotated[Path, typer.Argument(help="fleet scenario YAML")],
+    grid: Annotated[list[str] | None, typer.Option(help="KEY=V1,V2,... (repeat): a gain (kp), a limit, controller, "
+                                                        "params.NAME, or a path (faults.rules[0].loss)")] = None,
+    seeds: Annotated[str, typer.Option(help="seeds: N, A-B, or a list of them (0-99, 0,5,7)")] = "0",
+    mode: Annotated[SweepMode, typer.Option(help="sim: lab sim's code; live: lab chaos on a fleet of its own")
+                    ] = "sim",
+    workers: Annotated[int | None, typer.Option(help="local Dask workers (default: one per core; live: 1)")
+                       ] = None,
+    scheduler: Annotated[str | None, typer.Option(help="a Dask scheduler, tcp://HOST:PORT (instead of a local "
+                                                       "cluster)")] = None,
+    out: Annotated[Path | None, typer.Option(help="results directory (default: sweeps/<scenario>)")] = None,
+    db_url: Annotated[str | None, typer.Option("--db", help="SQLAlchemy URL of the database (default: "
+                                                            "$LAB_DB or OUT/lab.db)")] = None,
+    duration: Annotated[float | None, typer.Option(help="seconds of each run (default: the scenario's)")] = None,
+    timeout: Annotated[float, typer.Option(help="wall seconds a run may take; then it is a 'timeout' row")
+                       ] = 600.0,
+    report: Annotated[bool, typer.Option(help="write the figures to OUT/report")] = False,
+    retry_failed: Annotated[bool, typer.Option(help="run again the rows that failed or timed out")] = False,
+    quiet: Annotated[bool, typer.Option(help="no progress bar")] = False,
+) -> None:
+    """Every combination of the grid x every seed, each run one row (Parquet and the database's
+    sweep_runs); a rerun skips the rows it has."""
+    from mechalab.services.console.sweep.command import run_command
+
+    try:
+        run_command(scenario, grid or [], seeds, mode, workers, scheduler, out, db_url or os.environ.get("LAB_DB"),
+                    duration, timeout, report, retry_failed, quiet, console)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+
+@app.command("sweep-report")
+def sweep_report(
+    results: Annotated[list[Path], typer.Argument(help="results files (Parquet) of one or more sweeps")],
+    out: Annotated[Path | None, typer.Option(help="figures directory (default: next to the first file, "
+                                                  "report/)")] = None,
+) -> None:
+    """The figures of sweep results: each figure against each numeric grid key (median, quartiles,
+    worst over the seeds) and the robustness curve for each controller."""
+    from mechalab.services.console.sweep.command import report_command
+
+    try:
+        report_command(results, out, console)
+    except ConfigError as exc:
+        raise fail(str(exc)) from None
+
+
 # --- lab compare --------------------------------------------------------------------------------
 @app.command()
 def compare(

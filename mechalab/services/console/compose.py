@@ -108,6 +108,7 @@ class ServiceSpec:
     environment: dict[str, str] = field(default_factory=dict)
     depends_on: tuple[str, ...] = ()
     profiles: tuple[str, ...] = ()  # compose's: run only when one of these is asked for (empty: always)
+    launch: bool = True  # x-lab-launch: false: not a lab service (the sweeps' Dask cluster), lab up leaves it be
 
 
 def _environment(raw: Any, where: str) -> dict[str, str]:
@@ -154,8 +155,11 @@ def load_compose(path: Path = COMPOSE_FILE, variables: Mapping[str, str] | None 
         profiles = svc.get("profiles", [])
         if not isinstance(profiles, list) or not all(isinstance(p, str) for p in profiles):
             raise ConfigError(f"{where}.profiles: must be a list of names")
+        launch = svc.get("x-lab-launch", True)
+        if not isinstance(launch, bool):
+            raise ConfigError(f"{where}.x-lab-launch: true or false")
         out[name] = ServiceSpec(name, tuple(cmd), _environment(svc.get("environment"), f"{where}.environment"),
-                                tuple(deps), tuple(profiles))
+                                tuple(deps), tuple(profiles), launch)
     return out
 
 

@@ -19,6 +19,9 @@ events         stamp, level, text, fields (JSON)
 rig_states     rig (heli | pkm | manip), stamp, state (JSON; manip: one swarm member's ManipulatorState)
 service_stats  one heartbeat (1 Hz) of a service: service, instance, cpu, rss, loops, counters (JSON)
 gaps           the recorder was not recording: start, end (lab s), reason
+sweeps         one per ``lab sweep``: sweep (its id), created, spec (JSON: scenario text, grid, seeds, mode)
+sweep_runs     one per run of a sweep: run_key, sweep, scenario, mode, seed, params (JSON), status
+               (ok | failed | timeout), error, figures (JSON: the row's metrics), finished
 =============  ================================================================================
 
 Indexes serve the usual queries: a robot's time series in a run, a frame by number, a command's
@@ -95,6 +98,14 @@ service_stats = Table("service_stats", metadata, Column("id", Integer, primary_k
 gaps = Table("gaps", metadata, Column("id", Integer, primary_key=True, autoincrement=True),
              Column("run", String(64), nullable=False), Column("start", Float), Column("end", Float),
              Column("reason", Text))
+# sweeps (``lab sweep``): one row a sweep (what was asked), one row a run (its figures); a run is
+# named by its key (a hash of its scenario, parameters, seed and mode), so sweeps share runs
+sweeps = Table("sweeps", metadata, Column("sweep", String(32), primary_key=True), Column("created", Float),
+               Column("spec", JSON))
+sweep_runs = Table("sweep_runs", metadata, Column("run_key", String(40), primary_key=True),
+                   Column("sweep", String(32)), Column("scenario", String(64)), Column("mode", String(8)),
+                   Column("seed", Integer), Column("params", JSON), Column("status", String(16)),
+                   Column("error", Text), Column("figures", JSON), Column("finished", Float))
 
 Index("ix_pose_frames_run_frame", pose_frames.c.run, pose_frames.c.frame)
 Index("ix_poses_run_robot_t", poses.c.run, poses.c.robot, poses.c.capture_time)
@@ -108,7 +119,7 @@ Index("ix_service_stats_run_svc_t", service_stats.c.run, service_stats.c.service
       service_stats.c.stamp)
 Index("ix_rig_states_run_rig_t", rig_states.c.run, rig_states.c.rig, rig_states.c.stamp)
 
-TABLES = {t.name: t for t in metadata.sorted_tables}
+TABLES = {t.name: t for t in metadata.sorted_tables if "run" in t.c}  # a run's tables (the sweeps' are not)
 
 
 def default_url(run_dir: Path) -> str:

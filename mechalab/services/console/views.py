@@ -274,6 +274,31 @@ def gallery_view(columns: tuple[str, ...], rows: list[list[str]]) -> Table:
     return t
 
 
+def sweep_table(rows: list[dict[str, Any]], axes: list[str]) -> Table:
+    """One row per combination of a sweep's grid: runs, converged without collision, failed, and
+    the median and worst over the seeds of the final error and the least robot distance."""
+    groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(tuple(r["params"].get(a) for a in axes), []).append(r)
+    table = Table(title="sweep", title_justify="left")
+    for col in (*axes, "runs", "ok", "failed", "final err. median / worst [mm]", "least distance median / worst [m]"):
+        table.add_column(escape(col), justify="left" if col in axes else "right")
+
+    def finite(key: str, members: list[dict[str, Any]]) -> list[float]:
+        return [float(m[key]) for m in members if m.get(key) is not None and math.isfinite(m[key])]
+
+    for combo, members in groups.items():
+        err = finite("final_position_error_m", members)
+        dist = finite("min_robot_distance_m", members)
+        ok = sum(1 for m in members if m["status"] == "ok" and m.get("ok"))
+        failed = sum(1 for m in members if m["status"] != "ok")
+        e = f"{1e3 * sorted(err)[len(err) // 2]:.1f} / {1e3 * max(err):.1f}" if err else "-"
+        d = f"{sorted(dist)[len(dist) // 2]:.3f} / {min(dist):.3f}" if dist else "-"
+        table.add_row(*(f"{v:g}" if isinstance(v, float) else str(v) for v in combo), str(len(members)),
+                      f"{ok}/{len(members)}", str(failed), e, d)
+    return table
+
+
 def compare_table(summary: dict[str, Any]) -> Table:
     t = Table(title=f"{summary['scenario']}: offline vs live, RMS after {summary['settle_s']:.0f} s (run "
                     f"{summary['run']})", title_justify="left")

@@ -21,6 +21,7 @@ from __future__ import annotations
 import heapq
 import math
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from mechalab.protocol import keys
 from mechalab.protocol.scenario import ROBOT_RADIUS, Scenario
 from mechalab.services.robot_agent.camera_model import IdealCamera, NoisyCamera, PoseSource
 from mechalab.services.robot_agent.commands import StartTask
@@ -42,6 +44,9 @@ __all__ = ["FleetSim", "SimResult", "Trace"]
 CONTROL_PERIOD_MS = 20  # 50 Hz high-level loop
 TELEMETRY_PERIOD_MS = 10  # 100 Hz low-level reports
 CAMERA_PERIOD_MS = 40  # 25 Hz camera
+# an encoded pose frame (envelope, CRC, msgpack) is FRAME_BYTES + POSE_BYTES per robot found
+# (measured with mechalab.protocol.codec.encode: 137 + 42 k bytes for k = 0, 1, 4, 16)
+FRAME_BYTES, POSE_BYTES = 137, 42
 CONVERGE_THRESHOLD = 0.02  # [m] "converged": the position error stays below this
 
 
@@ -81,6 +86,62 @@ class SimResult:
     record: FleetRecord | None = None
 
 
+class RunClock:
+    """A run's lab time [s] as a clock (``now()``): what a fault rule's ``window_s`` is judged on."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+
+class PoseFaults:
+    """The scenario's ``faults:`` on the camera's pose frames, offline: every rule whose key meets
+    the pose key (``lab/<fleet>/poses``) and whose receiver pattern a robot's agent matches
+    (``robot_agent.<id>``) acts on that robot's own copy of each frame, with the live bus's fault
+    chains (:mod:`mechalab.protocol.faults`, the same seeds, windows on the run's lab time): a frame
+    lost (Bernoulli, Gilbert–Elliott), corrupted (its CRC fails: lost), duplicated, delayed,
+    reordered. Rules on other keys (commands, the serial links) act live only."""
+
+    FLEET = "lab"  # the fleet a scenario's rules name (``lab/*/poses`` meets it)
+
+    def __init__(self, scenario: Scenario, ids: list[int], clock: Any) -> None:
+        spec = scenario.fault_spec
+        key = keys.poses(self.FLEET)
+        self.chains = [spec.chain_for(key, f"robot_agent.{rid}", clock=clock) for rid in ids] if spec else []
+        self._active = any(c is not None for c in self.chains)
+
+    def __bool__(self) -> bool:
+        return self._active
+
+    def deliveries(self, found: int) -> tuple[np.ndarray, list[tuple[int, float]]]:
+        """One frame of ``found`` poses: the robots that get it now, and (robot, delay [s]) of the later copies."""
+        payload = bytes(FRAME_BYTES + POSE_BYTES * found)  # the encoded frame's size: what bit errors hit
+        now: list[int] = []
+        later: list[tuple[int, float]] = []
+        for i, chain in enumerate(self.chains):
+            if chain is None:
+                now.append(i)
+                continue
+            for d in chain.process(payload):
+                if d.payload != payload:
+                    chain.counts["crc_rejected"] += 1  # the receiver's decoder refuses it
+                elif d.delay > 0.0:
+                    later.append((i, d.delay))
+                elif i not in now:
+                    now.append(i)
+        return np.array(now, dtype=np.int64), later
+
+    def counts(self) -> dict[str, int]:
+        """What the chains did, summed over the robots (packets, dropped, delayed, ...)."""
+        total: Counter[str] = Counter()
+        for c in self.chains:
+            if c is not None:
+                total.update(c.counts)
+        return dict(total)
+
+
 class FleetSim:
     def __init__(self, scenario: Scenario, seed: int | None = None, camera: PoseSource | None = None,
                  pose_latency: float = 0.008) -> None:
@@ -111,6 +172,8 @@ class FleetSim:
             self.offsets = np.array([scenario.offset(i) for i in self.ids], float)
         self.seq = np.zeros(n, dtype=np.int64)
         self.trace = Trace()
+        self.clock = RunClock()  # the run's lab time, as the fault windows read it
+        self.pose_faults = PoseFaults(scenario, self.ids, self.clock)
 
     # --- the task, as the console would send it -----------------------------------------------------
     def _send_task(self, t: float) -> None:
@@ -172,7 +235,7 @@ class FleetSim:
             if at > now_ms:
                 plant.advance(at - now_ms)
                 now_ms = at
-            t = now_ms * 1e-3
+            t = self.clock.t = now_ms * 1e-3
             if kind == "telemetry":
                 push(now_ms + _ms(self.up_delay), "uplink", plant.sense())
                 if data is not None:
@@ -217,7 +280,17 @@ class FleetSim:
                     next_progress += 1.0
             elif kind == "poses":
                 t_cap, cap = data
-                hl.on_poses(everyone, t_cap, cap.ids, cap.poses)
+                if not self.pose_faults:
+                    hl.on_poses(everyone, t_cap, cap.ids, cap.poses)
+                else:  # each robot's own subscription: lost, delayed, duplicated as the live bus would
+                    now, later = self.pose_faults.deliveries(len(cap.ids))
+                    if now.size:
+                        hl.on_poses(now, t_cap, cap.ids, cap.poses)
+                    for i, delay in later:
+                        push(now_ms + _ms(delay), "pose_late", (i, t_cap, cap))
+            elif kind == "pose_late":
+                i, t_cap, cap = data
+                hl.on_poses(np.array([i]), t_cap, cap.ids, cap.poses)
         wall = time.perf_counter() - wall0
         metrics = self._metrics(np.array(err_t), np.array(errs), np.array(herrs), min_pair, min_clear, collisions,
                                 plant.effort.copy(), wall, duration)
@@ -226,6 +299,8 @@ class FleetSim:
         for rid, ev in metrics["evaluation"]["robots"].items():
             metrics["robots"][rid]["apf_active_s"] = ev["apf_active_s"]
         metrics["controller_stopped"] = {str(rid): why for rid, why in hl.law_faults}  # a user's law that misbehaved
+        if self.pose_faults:
+            metrics["pose_faults"] = self.pose_faults.counts()
         return SimResult(metrics, self.trace, self.ids, record)
 
     def record(self) -> FleetRecord:
