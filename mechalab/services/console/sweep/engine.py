@@ -43,10 +43,10 @@ class SweepOutcome:
 
 def check_scheduler(address: str) -> None:
     """The scheduler answers (exit 2 otherwise, before any run)."""
-    from distributed import Client
-
     import socket
     from urllib.parse import urlsplit
+
+    from distributed import Client
 
     parts = urlsplit(address)
     if parts.scheme not in ("tcp", "tls") or not parts.hostname or parts.port is None:
