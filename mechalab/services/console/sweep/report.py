@@ -96,9 +96,9 @@ def write_report(rows: list[dict[str, Any]], out: Path) -> list[Path]:
     numbers: dict[str, Any] = {"figures": {}, "robustness": {}}
     axes = sorted({a for r in rows for a in r.get("axes", [])}, key=lambda a: (a != "controller", a))
     numeric = [a for a in axes if all(isinstance(r.get(a), int | float) for r in rows if r.get(a) is not None)
-               and len({r.get(a) for r in rows}) > 1]
+               and len({r.get(a) for r in rows} - {None}) > 1]
     for x in numeric:
-        groups = _groups(rows, x, axes)
+        groups = _groups([r for r in rows if r.get(x) is not None], x, axes)  # the rows that have the key
         fig, panels = plt.subplots(len(FIGURES), 1, figsize=(7, 2.4 * len(FIGURES)), sharex=True, squeeze=False)
         numbers["figures"][x] = {}
         for ax, (metric, (label, worst)) in zip(panels[:, 0], FIGURES.items(), strict=True):
@@ -123,21 +123,28 @@ def write_report(rows: list[dict[str, Any]], out: Path) -> list[Path]:
         fig.savefig(f, dpi=110)
         plt.close(fig)
         files.append(f)
-    if len(numeric) == 2:
-        files += _heatmaps(rows, numeric, axes, out, plt)
+    both = [r for r in rows if all(r.get(a) is not None for a in numeric)]
+    if len(numeric) == 2 and both:
+        files += _heatmaps(both, numeric, axes, out, plt)
     curves = robustness(rows)
     if curves and any(len(p) > 1 for p in curves.values()):
         numbers["robustness"] = curves
-        fig, ax = plt.subplots(figsize=(7, 4))
+        fig, ax = plt.subplots(figsize=(8, 5.2))
+        laws = sorted({name.split(", ")[0] for name in curves})
+        styles = {"bernoulli": "-", "gilbert-elliott": "--"}
         for name, pts in sorted(curves.items()):
+            law, _, model = name.partition(", ")
             xs = [100 * p["level"] for p in pts]
-            line = ax.plot(xs, [p["fraction"] for p in pts], marker="o", label=f"{name} (n={pts[0]['n']} a level)")[0]
-            ax.fill_between(xs, [p["lo"] for p in pts], [p["hi"] for p in pts], alpha=0.15, color=line.get_color())
+            color = f"C{laws.index(law)}"  # a colour a law, a line style a fault model
+            ax.plot(xs, [p["fraction"] for p in pts], marker="o", color=color, ls=styles.get(model, "-"),
+                    label=f"{name} (n={pts[0]['n']} a level)")
+            ax.fill_between(xs, [p["lo"] for p in pts], [p["hi"] for p in pts], alpha=0.12, color=color)
         ax.set_xlabel("pose frames lost (stationary rate of the fault model) [%]")
         ax.set_ylabel("converged without collision")
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, title="95 % Wilson interval (band)", title_fontsize=7)
+        ax.legend(fontsize=7, title="95 % Wilson interval (band)", title_fontsize=7, loc="upper center",
+                  bbox_to_anchor=(0.5, -0.14), ncol=2)
         fig.tight_layout()
         f = out / "robustness.png"
         fig.savefig(f, dpi=110)
@@ -149,33 +156,39 @@ def write_report(rows: list[dict[str, Any]], out: Path) -> list[Path]:
 
 
 def _heatmaps(rows: list[dict[str, Any]], numeric: list[str], axes: list[str], out: Path, plt: Any) -> list[Path]:
-    """Two numeric keys: the median of each figure over the seeds on their grid (one map for each
-    value of the other keys)."""
+    """Two numeric keys: on their grid, the fraction of runs converged without collision and the
+    median and worst final error over the seeds (one set of maps for each value of the other keys)."""
     a, b = numeric
     files = []
     for g, members in _groups(rows, "", [x for x in axes if x not in numeric]).items():
         xs = sorted({r[a] for r in members})
         ys = sorted({r[b] for r in members})
         fig, panels = plt.subplots(1, 3, figsize=(13, 3.8), squeeze=False)
-        for ax, metric in zip(panels[0], ("final_position_error_m", "rms_position_error_m", "min_robot_distance_m"),
-                              strict=True):
+        panes = (("ok", "fraction converged without collision"),
+                 ("final_position_error_m", f"median {FIGURES['final_position_error_m'][0]}"),
+                 ("final_position_error_m", f"worst {FIGURES['final_position_error_m'][0]}"))
+        for k, (ax, (metric, title)) in enumerate(zip(panels[0], panes, strict=True)):
             grid = np.full((len(ys), len(xs)), np.nan)
             for i, yv in enumerate(ys):
                 for j, xv in enumerate(xs):
-                    grid[i, j] = spread((r.get(metric) for r in members if r[a] == xv and r[b] == yv
-                                         and r.get("status") == "ok"), FIGURES[metric][1])["median"]
+                    cell = [r for r in members if r[a] == xv and r[b] == yv]
+                    if metric == "ok":
+                        grid[i, j] = sum(1 for r in cell if r.get("status") == "ok" and r.get("ok")) / len(cell)
+                    else:
+                        grid[i, j] = spread((r.get(metric) for r in cell if r.get("status") == "ok"),
+                                            "max")["median" if k == 1 else "worst"]
             im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis")
             ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs])
             ax.set_yticks(range(len(ys)), [f"{v:g}" for v in ys])
             ax.set_xlabel(a)
             ax.set_ylabel(b)
-            ax.set_title(f"median {FIGURES[metric][0]}", fontsize=8)
+            ax.set_title(title, fontsize=8)
             for i in range(len(ys)):
                 for j in range(len(xs)):
                     if math.isfinite(grid[i, j]):
                         ax.text(j, i, f"{grid[i, j]:.3g}", ha="center", va="center", fontsize=6, color="w")
             fig.colorbar(im, ax=ax)
-        name = "_".join(f"{_slug(k)}-{_slug(str(v))}" for k, v in g) or "all"
+        name = "_".join(f"{_slug(key)}-{_slug(str(v))}" for key, v in g) or "all"
         fig.tight_layout()
         f = out / f"map_{_slug(a)}_{_slug(b)}_{name}.png"
         fig.savefig(f, dpi=110)
