@@ -178,6 +178,9 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         publish(100, 5, 100.0)
         wait_queued(10)
         rec.flush()
+        with engine.connect() as conn:  # 0.16 s of recording since the restart: frames the cache may
+            assert conn.execute(select(db.gaps)).all() == []  # still send would fall in it: not yet written
+        rec.flush(final=True)  # the last flush writes it (a running recorder: GAP_SETTLE_S after resuming)
         with engine.connect() as conn:
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
         assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 100))]

@@ -237,3 +237,21 @@ def test_a_sweep_runs_on_a_dask_scheduler_and_workers_of_their_own(tmp_path: Pat
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
+
+
+@pytest.mark.live
+@pytest.mark.timeout(240)
+def test_a_live_sweep_runs_lab_chaos_on_a_fleet_of_its_own(tmp_path: Path) -> None:
+    """``--mode live``: each run the live fleet (router, localizer, robots, recorder as processes,
+    the scenario's faults on every service), its row from the recorder's database — the same
+    figures as offline, within what the live timing changes."""
+    path = _scenario(tmp_path, duration=6.0, camera="ideal", faults={"rules": [{"key": "lab/*/poses", "loss": 0.2}]})
+    spec = SweepSpec.build(path, ["kp=1"], "0", mode="live")
+    res = run_sweep(spec, tmp_path / "live", workers=1)
+    (row,) = _rows(res.results)
+    assert row["status"] == "ok", row["error"]
+    assert row["robots"] == 2 and row["collisions"] == 0 and row["min_robot_distance_m"] > 0.17
+    assert row["pose_loss_nominal"] == pytest.approx(0.2)
+    offline = run_one(SweepSpec.build(path, ["kp=1"], "0").runs()[0])
+    # the same task live and offline: both robots cross 1.2 m to their targets
+    assert abs(row["final_position_error_m"] - offline["final_position_error_m"]) < 0.05, (row, offline)

@@ -77,7 +77,12 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
     frames = [t for _, t in rows]
     assert len(gaps) == len(KILLS) == len(live), (gaps, killed, live)
     for (start, end, reason), t_kill, t_live in zip(gaps, killed, live, strict=True):
-        assert start <= t_kill + 0.3 and end >= t_kill + DOWN_S - 0.05, (start, end, t_kill)  # covers the outage
+        # covers the outage, but for the frames the new recorder recovered from the localizer's cache
+        # (its advanced subscriber may query it when a heartbeat comes before the first frame): then
+        # the gap ends at the first of them, a frame captured while the recorder was down
+        recovered = [t for t in frames if t_kill < t < t_kill + DOWN_S]
+        assert start <= t_kill + 0.3, (start, t_kill)
+        assert end >= t_kill + DOWN_S - 0.05 or (recovered and end == recovered[0]), (start, end, t_kill, recovered[:3])
         # and ends with the new recorder's first message: a frame period (40 ms) after it went live,
         # plus the launcher's poll of the token (0.1 s) and 0.25 s of a loaded machine's scheduling
         assert end <= t_live + 0.04 + 0.1 + 0.25, (start, end, t_live)

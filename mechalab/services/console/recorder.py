@@ -23,6 +23,7 @@ from typing import Any
 from sqlalchemy import Engine, func, insert, select
 
 from mechalab.protocol import keys
+from mechalab.protocol.bus import MISS_HEARTBEAT_S
 from mechalab.protocol.errors import ConfigError
 from mechalab.protocol.messages import (
     Ack,
@@ -46,6 +47,7 @@ __all__ = ["Recorder", "main", "to_rows"]
 
 log = logging.getLogger("mechalab.recorder")
 FLUSH_S = 0.25  # [s wall]
+GAP_SETTLE_S = 3 * MISS_HEARTBEAT_S  # [s lab] recovered frames come within a heartbeat and a query
 
 
 def to_rows(run: str, table: str, envs: list[Any]) -> dict[str, list[dict[str, Any]]]:
@@ -139,6 +141,8 @@ class Recorder:
         self.last_stamp: float | None = None
         self._pending: dict[str, list[Any]] = {}  # table -> envelopes not yet written
         self._gap_open = self._previous_end()
+        self._gap_end: float | None = None  # the earliest row stored since the restart
+        self._resumed: float | None = None  # the newest stamp when recording resumed
         # a restarted recorder recovers the frames it missed from the localizer's cache of recent
         # ones — with them, the ones its predecessor stored: those are skipped, not stored twice
         self._stored_frames = self._recent_frames()
@@ -179,9 +183,10 @@ class Recorder:
             out.update({f"rec.{k}.received": v for k, v in self.received.items()})
         return out
 
-    def flush(self) -> int:
+    def flush(self, final: bool = False) -> int:
         """Write everything queued, one transaction; returns the rows written.  What a failed
-        transaction did not write stays pending for the next flush (nothing is dropped)."""
+        transaction did not write stays pending for the next flush (nothing is dropped).
+        ``final``: the last flush (an open gap is written now)."""
         got: Counter[str] = Counter()
         for table, sub in self.subs.items():
             envs = sub.drain()
@@ -198,17 +203,26 @@ class Recorder:
             self.skipped_frames += len(frames) - len(new)
             if new:
                 self._pending["pose_frames"] = new
-        if not self._pending:
+        if not self._pending and not (final and self._gap_open is not None and self._gap_end is not None):
             return 0
         batches: dict[str, list[dict[str, Any]]] = {}
         for table, envs in self._pending.items():
             for name, rows in to_rows(self.run, table, envs).items():
                 batches.setdefault(name, []).extend(rows)
+        gap_written = False
         if self._gap_open is not None and self.last_stamp is not None:
-            first = min(r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values()
-                        for r in rows)
-            batches.setdefault("gaps", []).append({"run": self.run, "start": self._gap_open, "end": first,
-                                                   "reason": "recorder was not running"})
+            # the gap ends at the earliest row stored since the restart: the frames recovered from the
+            # localizer's cache may arrive a flush or more after the first (a heartbeat, then a query),
+            # so the row is written once GAP_SETTLE_S of recorded time has passed, or at the end
+            stamps = [r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values() for r in rows]
+            later = [t for t in stamps if t > self._gap_open]
+            if later:
+                self._gap_end = min(later) if self._gap_end is None else min(self._gap_end, min(later))
+                self._resumed = self.last_stamp if self._resumed is None else self._resumed
+            if self._gap_end is not None and (final or self.last_stamp - (self._resumed or 0.0) >= GAP_SETTLE_S):
+                batches.setdefault("gaps", []).append({"run": self.run, "start": self._gap_open, "end": self._gap_end,
+                                                       "reason": "recorder was not running"})
+                gap_written = True
         n = 0
         with self.engine.begin() as conn:
             for name, rows in batches.items():
@@ -224,7 +238,8 @@ class Recorder:
                 self.node.event("error", f"recorder: Write To File stopped: {exc}")
                 self.text.close()
                 self.text = None
-        self._gap_open = None
+        if gap_written:
+            self._gap_open = self._gap_end = self._resumed = None
         with self._lock:
             for name, rows in batches.items():
                 self.rows[name] += len(rows)
@@ -264,7 +279,7 @@ class Recorder:
                 self._serve_commands()
             except Exception:  # a database hiccup must not lose what is queued: retry next round
                 log.exception("flush failed; retrying")
-        self.flush()
+        self.flush(final=True)
         if self.text is not None:
             self.text.close()
 
