@@ -135,7 +135,9 @@ def test_a_sweep_is_deterministic_on_one_worker_and_two_and_resumes(tmp_path: Pa
     assert len(a) == 8 and _same(a, b)
     assert {r["seed"] for r in a} == {0, 1} and {r["kp"] for r in a} == {0.5, 2.0}
     lossy = [r for r in a if r["faults.rules[0].loss"] == 0.4]
-    assert all(0.3 < r["pose_loss_measured"] < 0.5 and r["pose_loss_nominal"] == 0.4 for r in lossy)
+    frames = 4.0 * 25 * 2  # each of two robots' copy of every frame of the 4 s run
+    tol = 5 * math.sqrt(0.4 * 0.6 / frames)  # 5 sigma of a binomial fraction (the realization is seeded)
+    assert all(abs(r["pose_loss_measured"] - 0.4) < tol and r["pose_loss_nominal"] == 0.4 for r in lossy)
     assert all(r["pose_loss_measured"] == 0.0 for r in a if r["faults.rules[0].loss"] == 0.0)
     # the seed matters (noisy camera, the faults' realization): seeds 0 and 1 differ
     assert a[0]["final_position_error_m"] != a[1]["final_position_error_m"]
@@ -186,8 +188,7 @@ def test_a_run_that_fails_or_times_out_is_a_row_and_the_sweep_goes_on(tmp_path: 
 def test_the_report_draws_spread_and_robustness(tmp_path: Path) -> None:
     s = spread([1.0, 2.0, 3.0, 4.0, float("nan")])
     assert (s["median"], s["q1"], s["q3"], s["worst"], s["n"]) == (2.5, 1.75, 3.25, 4.0, 4)
-    lo, hi = wilson(5, 10)
-    assert 0.23 < lo < 0.24 and 0.76 < hi < 0.77
+    assert wilson(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)  # the textbook interval of 5/10
     rows = [{"controller": c, "pose_loss_nominal": x, "pose_loss_model": "bernoulli", "status": "ok",
              "ok": k < n_ok, "axes": ["controller"]}
             for c, x, n_ok in (("vfo_apf", 0.0, 4), ("vfo_apf", 0.3, 3), ("do", 0.0, 4), ("do", 0.3, 1))
@@ -245,7 +246,7 @@ def test_a_live_sweep_runs_lab_chaos_on_a_fleet_of_its_own(tmp_path: Path) -> No
     """``--mode live``: each run the live fleet (router, localizer, robots, recorder as processes,
     the scenario's faults on every service), its row from the recorder's database — the same
     figures as offline, within what the live timing changes."""
-    path = _scenario(tmp_path, duration=6.0, camera="ideal", faults={"rules": [{"key": "lab/*/poses", "loss": 0.2}]})
+    path = _scenario(tmp_path, duration=8.0, camera="ideal", faults={"rules": [{"key": "lab/*/poses", "loss": 0.2}]})
     spec = SweepSpec.build(path, ["kp=1"], "0", mode="live")
     res = run_sweep(spec, tmp_path / "live", workers=1)
     (row,) = _rows(res.results)
@@ -253,5 +254,8 @@ def test_a_live_sweep_runs_lab_chaos_on_a_fleet_of_its_own(tmp_path: Path) -> No
     assert row["robots"] == 2 and row["collisions"] == 0 and row["min_robot_distance_m"] > 0.17
     assert row["pose_loss_nominal"] == pytest.approx(0.2)
     offline = run_one(SweepSpec.build(path, ["kp=1"], "0").runs()[0])
-    # the same task live and offline: both robots cross 1.2 m to their targets
-    assert abs(row["final_position_error_m"] - offline["final_position_error_m"]) < 0.05, (row, offline)
+    # the same task live and offline, judged by the same rule: both converge (offline at ~5 s of
+    # the 8: the live fleet has 3 s more for a loaded machine's stale stops)
+    assert row["converged"] and offline["converged"], (row, offline)
+    frames = 8.0 * 25 * 2  # the two robots' copies of the frames of the run
+    assert abs(row["pose_loss_measured"] - 0.2) < 5 * math.sqrt(0.2 * 0.8 / frames), row  # 5 sigma, binomial

@@ -36,6 +36,7 @@ from mechalab.services.console.demo import (
     LiveRun,
     Schedule,
     fleet_for,
+    say_to,
     summarize_run,
 )
 from mechalab.services.console.launcher import Fleet
@@ -178,7 +179,7 @@ def chaos(tmp_path: Path, faults: dict[str, Any] | None = None, duration: float 
                        faults=yaml.safe_dump(faults) if faults else "", camera=kw.pop("camera", "ideal"),
                        only=kw.pop("only", ROBOT_FLEET), **kw)
     sc = load_scenario(opts.scenario)
-    fleet = fleet_for(opts, sc, lambda line: out.print(line, highlight=False, markup=False, soft_wrap=True))
+    fleet = fleet_for(opts, sc, say_to(out))
     res = DemoResult(code=1, run_id=fleet.run_id)
     with LiveRun(opts, sc, fleet, out, res) as run:
         run.start()

@@ -23,16 +23,7 @@ from mechalab.protocol.errors import ConfigError
 from mechalab.protocol.scenario import Scenario, dump_scenario
 from mechalab.services.console import db
 from mechalab.services.console.analysis import load_run
-from mechalab.services.console.demo import (
-    ROBOT_FLEET,
-    Action,
-    DemoOptions,
-    DemoResult,
-    LiveRun,
-    Schedule,
-    fleet_for,
-    summarize_run,
-)
+from mechalab.services.console.demo import ROBOT_FLEET, Action, DemoOptions, run_live
 from mechalab.services.console.fleet_run import fleet_record
 from mechalab.services.console.sim import make_camera
 from mechalab.services.robot_agent.record import FleetRecord, evaluate
@@ -92,14 +83,7 @@ def compare(sc: Scenario, camera: str, link: str, duration: float, recordings: P
     opts = DemoOptions(duration=duration + START_IN + 0.5, scenario=_scenario_file(sc, recordings), port=port,
                        rerun="off", recordings=recordings, live=False, camera=camera, link=link, start_in=START_IN,
                        only=ROBOT_FLEET)
-    fleet = fleet_for(opts, sc, lambda line: out.print(line, highlight=False, markup=False, soft_wrap=True))
-    res = DemoResult(code=1, run_id=fleet.run_id)
-    with LiveRun(opts, sc, fleet, out, res) as run:
-        run.start()
-        ctx = run.send_task()
-        run.watch(opts.duration, Schedule(list(actions or []), ctx, run.say))
-        run.estop()
-    res = summarize_run(opts, fleet, out, res, figures=False)
+    res = run_live(opts, sc, out, actions)
     if res.task is None or not res.task.ok or res.summary is None:
         raise ConfigError(f"the live run {res.run_id} did not complete (task acked: "
                           f"{res.task.ok if res.task else 'no'}; crashed: {res.crashed or 'none'})")

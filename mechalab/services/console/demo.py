@@ -39,7 +39,7 @@ from mechalab.services.console.summary import summarize
 from mechalab.services.console.views import ack_table, fit, robots_table, services_table, show, summary_tables
 
 __all__ = ["DEMO_SCENARIO", "Action", "DemoOptions", "DemoResult", "LiveContext", "LiveRun", "Schedule", "fleet_for",
-           "run_demo", "summarize_run"]
+           "run_demo", "run_live", "say_to", "summarize_run"]
 
 DEMO_SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "formation_4_obstacle.yaml"
 
@@ -131,18 +131,26 @@ def run_demo(opts: DemoOptions, out: RichConsole) -> DemoResult:
     """``lab demo`` and ``lab chaos``: the fleet the run needs (:func:`fleet_for`), the run
     observed (:class:`LiveRun`: start, task, live table, e-stop, stop) and summarized from the
     recorder's database with its figures (:func:`summarize_run`)."""
-    sc = load_scenario(opts.scenario)
-    fleet = fleet_for(opts, sc, _say(out))
+    return run_live(opts, load_scenario(opts.scenario), out, figures=True)
+
+
+def run_live(opts: DemoOptions, sc: Any, out: RichConsole, actions: list[Action] | None = None,
+             figures: bool = False) -> DemoResult:
+    """Scenario ``sc``'s formation task on a fleet of its own, from start to summary, ``actions``
+    done on their schedule (``lab compare``'s commands, a live sweep's run; the fault harness,
+    which also acts between start and task, composes :class:`LiveRun` itself)."""
+    fleet = fleet_for(opts, sc, say_to(out))
     result = DemoResult(code=1, run_id=fleet.run_id)
     with LiveRun(opts, sc, fleet, out, result) as run:
         run.start()
-        run.send_task()
-        run.watch(opts.duration)
+        ctx = run.send_task()
+        run.watch(opts.duration, Schedule(list(actions or []), ctx, run.say))
         run.estop()
-    return summarize_run(opts, fleet, out, result, figures=True)
+    return summarize_run(opts, fleet, out, result, figures=figures)
 
 
-def _say(out: RichConsole) -> Callable[[str], None]:
+def say_to(out: RichConsole) -> Callable[[str], None]:
+    """A line printed to ``out`` as given (no markup, no highlighting)."""
     return lambda s: out.print(s, highlight=False, markup=False, soft_wrap=True)
 
 
@@ -175,7 +183,7 @@ class LiveRun:
 
     def __init__(self, opts: DemoOptions, sc: Any, fleet: Fleet, out: RichConsole, result: DemoResult) -> None:
         self.opts, self.sc, self.fleet, self.out, self.result = opts, sc, fleet, out, result
-        self.say = _say(out)
+        self.say = say_to(out)
         self.lab: Lab | None = None
         self.monitor: StatusMonitor | None = None
         self.ctx: LiveContext | None = None

@@ -208,7 +208,7 @@ class Fleet:
         unknown = [s for s in (*self.opts.only, *self.opts.without) if s not in all_specs]
         if unknown:
             raise ConfigError(f"unknown service(s) {unknown}; compose.yaml has {sorted(all_specs)}")
-        agents = self._agent_services()
+        agent_services = self._agent_services()
         foreign = [n for n, s in all_specs.items() if not s.launch]
         asked = [n for n in self.opts.only if n in foreign] + [
             p for p in self.opts.profiles if any(p in all_specs[n].profiles for n in foreign)]
@@ -216,8 +216,8 @@ class Fleet:
             raise ConfigError(f"{asked[0]}: the Dask cluster of sweeps on a cluster, not a lab service: lab sweep "
                               "starts a local one (--workers N); docker compose --profile sweep up runs it in "
                               "containers (lab sweep --scheduler tcp://127.0.0.1:8786)")
-        agents |= set(foreign)  # never started by lab up
-        named = [s for s in self.opts.only if s in self._agent_services()]
+        agents = agent_services | set(foreign)  # never started as they are by lab up
+        named = [s for s in self.opts.only if s in agent_services]
         if named:
             raise ConfigError(f"{named[0]} runs the robots of a {named[0]} scenario, one process each: "
                               "pass --scenario (it replaces 'robots')")

@@ -76,9 +76,8 @@ def _sim(run: Run) -> dict[str, Any]:
 
     result = run_scenario(sc, seed=run.seed, duration=run.duration, progress=progress)
     m = result.metrics
-    states = result.trace.states
-    stale = sum(1 for k in range(1, len(states)) for a, b in zip(states[k - 1], states[k], strict=True)
-                if b == "STALE" and a != "STALE")
+    states = np.array(result.trace.states)  # (T, N) state names at the camera's instants
+    stale = int(((states[1:] == "STALE") & (states[:-1] != "STALE")).sum())
     pf = m.get("pose_faults") or {}
     lost = pf.get("packets", 0) - pf.get("delivered", 0) + pf.get("crc_rejected", 0)
     measured = lost / pf["packets"] if pf.get("packets") else float("nan")
@@ -97,14 +96,7 @@ def _live(run: Run) -> dict[str, Any]:
     from mechalab.protocol.scenario import parse_scenario
     from mechalab.services.console import db
     from mechalab.services.console.analysis import load_run
-    from mechalab.services.console.demo import (
-        ROBOT_FLEET,
-        DemoOptions,
-        DemoResult,
-        LiveRun,
-        fleet_for,
-        summarize_run,
-    )
+    from mechalab.services.console.demo import ROBOT_FLEET, DemoOptions, run_live
     from mechalab.services.console.fleet_run import fleet_record
     from mechalab.services.robot_agent.record import evaluate
 
@@ -116,18 +108,11 @@ def _live(run: Run) -> dict[str, Any]:
         data["import_path"] = [str((base / d).resolve()) for d in data.get("import_path", [])] + [str(base)]
         path.write_text(yaml.safe_dump(data))
         duration = run.duration or sc.duration
+        settle = min(10.0, duration / 2)  # lab sim's evaluation window
         out = RichConsole(file=io.StringIO(), width=160)
         opts = DemoOptions(duration=duration, scenario=path, rerun="off", recordings=Path(tmp), live=False,
-                           faults=yaml.safe_dump(sc.faults) if sc.faults else "", only=ROBOT_FLEET,
-                           settle=min(10.0, duration / 2))
-        fleet = fleet_for(opts, sc, lambda _line: None)
-        res = DemoResult(code=1, run_id=fleet.run_id)
-        with LiveRun(opts, sc, fleet, out, res) as live:
-            live.start()
-            live.send_task()
-            live.watch(duration)
-            live.estop()
-        res = summarize_run(opts, fleet, out, res, figures=False)
+                           faults=yaml.safe_dump(sc.faults) if sc.faults else "", only=ROBOT_FLEET, settle=settle)
+        res = run_live(opts, sc, out)
         if res.summary is None:
             raise RuntimeError(f"the live run did not complete: {out.file.getvalue()[-500:]}")  # type: ignore[attr-defined]
         engine = db.connect(res.db_url, create=False)
@@ -141,7 +126,7 @@ def _live(run: Run) -> dict[str, Any]:
         packets = sum(v for k, v in c.items() if k.startswith("poses.fault.packets"))
         delivered = sum(v for k, v in c.items() if k.startswith("poses.fault.delivered"))
         measured = (packets - delivered) / packets if packets else float("nan")
-        return _figures(run, rec, evaluate(rec, settle=min(10.0, duration / 2)), stale, 0, measured)
+        return _figures(run, rec, evaluate(rec, settle=settle), stale, 0, measured)
 
 
 def _figures(run: Run, rec: Any, ev: dict[str, Any], stale: int, stopped: int, measured: float) -> dict[str, Any]:
