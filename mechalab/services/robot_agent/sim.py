@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from mechalab.protocol import keys
+from mechalab.protocol.clock import VirtualClock
 from mechalab.protocol.scenario import ROBOT_RADIUS, Scenario
 from mechalab.services.robot_agent.camera_model import IdealCamera, NoisyCamera, PoseSource
 from mechalab.services.robot_agent.commands import StartTask
@@ -84,16 +85,6 @@ class SimResult:
     trace: Trace
     ids: list[int]
     record: FleetRecord | None = None
-
-
-class RunClock:
-    """A run's lab time [s] as a clock (``now()``): what a fault rule's ``window_s`` is judged on."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
 
 
 class PoseFaults:
@@ -172,7 +163,7 @@ class FleetSim:
             self.offsets = np.array([scenario.offset(i) for i in self.ids], float)
         self.seq = np.zeros(n, dtype=np.int64)
         self.trace = Trace()
-        self.clock = RunClock()  # the run's lab time, as the fault windows read it
+        self.clock = VirtualClock()  # the run's lab time, as the fault windows read it
         self.pose_faults = PoseFaults(scenario, self.ids, self.clock)
 
     # --- the task, as the console would send it -----------------------------------------------------
