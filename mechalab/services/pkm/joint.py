@@ -86,21 +86,28 @@ def computed_torque(q: np.ndarray, dq: np.ndarray, qd: np.ndarray, dqd: np.ndarr
     return inverse_dynamics(q, dq, ddq_ref, model, np.zeros(3), tau, lam)
 
 
+# the rows of the joint loop's state (7, 3), written in place by joint_step (a packed array, not a
+# tuple: numba types a tuple argument in Python, ~2 µs a call at 2 kHz)
+L_Q, L_QPREV, L_DQ, L_QD, L_DQD, L_DDQD, L_TAU = range(7)  # encoders, the last, smoothed rate, reference, torque
+L_ROWS = 7
+
+
 @njit(cache=True)
-def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.ndarray, q_prev: np.ndarray,
-               dq_meas: np.ndarray, seg: tuple[float, float, np.ndarray, np.ndarray, np.ndarray],
-               qd: np.ndarray, dqd: np.ndarray, ddqd: np.ndarray, model: np.ndarray, gains: np.ndarray,
-               P: np.ndarray, f_ext: np.ndarray, tau_max: float, geometry: np.ndarray, tau: np.ndarray,
-               pp: np.ndarray, pv: np.ndarray) -> int:
-    """One period of the joint loop at ``t``, in place: encoders (resolution ``enc_res``) of the
-    plant's joint state ``x`` into ``q_meas`` (the last into ``q_prev``) and a 2-tap smoothed rate
-    ``dq_meas``; the joint reference of the planned segment ``seg`` = (t0, T, p0, v0, amax) into
-    (qd, dqd, ddqd), kept where the reference has no inverse kinematics; :class:`JointLaw`'s
-    computed torque (the model's parameters, the law's ``gains``: :meth:`JointLaw.kernel_gains`),
-    saturated at ±``tau_max`` into ``tau``; one RK4 step of the plant (``P``, external force
-    ``f_ext``); the platform's position and velocity after it into ``pp``, ``pv``. Returns the
-    flags of :func:`dynamics.actuated_step`. Compiled as one: the 2 kHz loop costs a call a
-    period, not twenty."""
+def joint_step(t: float, dt: float, loop: np.ndarray, x: np.ndarray, P: np.ndarray, f_ext: np.ndarray,
+               geometry: np.ndarray, drive: np.ndarray, seg: tuple[float, float, np.ndarray, np.ndarray, np.ndarray],
+               model: np.ndarray, gains: np.ndarray, ee: np.ndarray) -> int:
+    """One period of the joint loop at ``t``, in place: the encoders (resolution ``drive[1]``) of
+    the plant's joint state ``x`` into ``loop[L_Q]`` (the last into ``L_QPREV``) and a 2-tap
+    smoothed rate ``L_DQ``; the joint reference of the planned segment ``seg`` = (t0, T, p0, v0,
+    amax) into ``L_QD``, ``L_DQD``, ``L_DDQD``, kept where the reference has no inverse kinematics;
+    :class:`JointLaw`'s computed torque (the model's parameters, the law's ``gains``:
+    :meth:`JointLaw.kernel_gains`), saturated at ±``drive[0]`` into ``L_TAU``; one RK4 step of the
+    plant (``P``, external force ``f_ext``); the platform's position and velocity after it into
+    ``ee`` (2, 3). Returns the flags of :func:`dynamics.actuated_step`. Compiled as one: the 2 kHz
+    loop costs a call a period, not twenty."""
+    q_meas, q_prev, dq_meas, qd, dqd, ddqd, tau = (loop[L_Q], loop[L_QPREV], loop[L_DQ], loop[L_QD], loop[L_DQD],
+                                                   loop[L_DDQD], loop[L_TAU])
+    tau_max, enc_res = drive[0], drive[1]
     for k in range(3):
         q_prev[k] = q_meas[k]
     q_meas[:] = np.round(x[:3] / enc_res) * enc_res
@@ -115,5 +122,5 @@ def joint_step(t: float, dt: float, x: np.ndarray, enc_res: float, q_meas: np.nd
     if not computed_torque(q_meas, dq_meas, qd, dqd, ddqd, model, gains, tau):
         tau[:] = 0.0
     flags = actuated_step(x, tau, tau_max, P, f_ext, dt)
-    ee_state(x, geometry, pp, pv)
+    ee_state(x, geometry, ee[0], ee[1])
     return flags

@@ -26,7 +26,7 @@ from mechalab.services.pkm.calibration import Geometry
 from mechalab.services.pkm.camera import FOCAL, R_CW, Camera, Detection, detect, to_camera, to_world
 from mechalab.services.pkm.dynamics import BROKEN, SATURATED, PkmParams, PkmPlant
 from mechalab.services.pkm.estimator import BallFilter, LinearPredictor, make_estimator
-from mechalab.services.pkm.joint import JointLaw, joint_step
+from mechalab.services.pkm.joint import L_DDQD, L_DQ, L_DQD, L_Q, L_QD, L_QPREV, L_ROWS, L_TAU, JointLaw, joint_step
 from mechalab.services.pkm.kinematics import HOME, condition_index, fk, jacobian, safe
 from mechalab.services.pkm.planner import Planner, Segment
 from mechalab.services.pkm.visual import HitPlan, VisualController
@@ -185,10 +185,12 @@ class PkmRig:
         self.visual_ticks = 0
         self.next_frame = 0.0
         self.pending: deque[PendingFrame] = deque()
-        self.q_meas = self._encoders()
-        self.q_prev = self.q_meas.copy()
-        self.dq_meas = np.zeros(3)
-        self.tau = np.zeros(3)
+        # the joint loop's state, one array its compiled step writes in place (rows: joint.L_*)
+        self.loop = np.zeros((L_ROWS, 3))
+        self.q_meas, self.q_prev, self.dq_meas = self.loop[L_Q], self.loop[L_QPREV], self.loop[L_DQ]
+        self.qd, self.dqd, self.ddqd, self.tau = self.loop[L_QD], self.loop[L_DQD], self.loop[L_DDQD], self.loop[L_TAU]
+        self.q_meas[:] = self._encoders()
+        self.q_prev[:] = self.q_meas
         self.saturated = 0  # joint periods with a torque at its limit
         self.guard = 0  # visual periods the guard braked
         self.guarded = False
@@ -208,9 +210,8 @@ class PkmRig:
         self.true_error = np.zeros(3)  # the same with the true ball (for the figures)
         self.lam = 0.0
         self.limited = 0  # visual periods λ was lowered by the joint velocity limit
-        self.qd = self.q_meas.copy()
-        self.dqd = np.zeros(3)
-        self.ddqd = np.zeros(3)
+        self.qd[:] = self.q_meas
+        self._drive = np.array([self.plant.params.tau_max, ENCODER_RES])
         self.braked = False
         self.idle_since = 0.0
 
@@ -285,14 +286,16 @@ class PkmRig:
         self.braked = True
         self.pending.clear()  # frames of an empty scene
         self.plant.x[3:] = 0.0
-        self.tau = np.zeros(3)
-        self.dq_meas = np.zeros(3)
+        self.tau[:] = 0.0
+        self.dq_meas[:] = 0.0
 
     def _release(self) -> None:
         self.braked = False
-        self.q_meas = self._encoders()
-        self.q_prev = self.q_meas.copy()  # the joint step writes both in place
-        self.qd, self.dqd, self.ddqd = self.q_meas.copy(), np.zeros(3), np.zeros(3)
+        self.q_meas[:] = self._encoders()
+        self.q_prev[:] = self.q_meas
+        self.qd[:] = self.q_meas
+        self.dqd[:] = 0.0
+        self.ddqd[:] = 0.0
         p, _v = self.plant.ee()
         self.planner.reset(p, self.t)
         self.next_frame = self.t
@@ -320,10 +323,10 @@ class PkmRig:
 
     def _joint(self) -> None:
         dt, pl, seg = JOINT_DT, self.plant, self.seg
-        pp, pv = np.empty(3), np.empty(3)
-        flags = joint_step(self.t, dt, pl.x, ENCODER_RES, self.q_meas, self.q_prev, self.dq_meas,
-                           (seg.t0, seg.T, seg.p0, seg.v0, seg.amax), self.qd, self.dqd, self.ddqd, self.model,
-                           self._joint_gains, pl.P, pl.f_ext, pl.params.tau_max, pl.geometry_array, self.tau, pp, pv)
+        ee = np.empty((2, 3))
+        flags = joint_step(self.t, dt, self.loop, pl.x, pl.P, pl.f_ext, pl.geometry_array, self._drive,
+                           (seg.t0, seg.T, seg.p0, seg.v0, seg.amax), self.model, self._joint_gains, ee)
+        pp, pv = ee[0], ee[1]
         pl.t += dt
         pl.broken |= bool(flags & BROKEN)
         self.saturated += bool(flags & SATURATED)

@@ -11,6 +11,8 @@ control tick (20 ms) a robot whose poses stop is STALE within 200 ms of the last
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit
 
@@ -33,11 +35,25 @@ def se2_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([c * dx + s * dy, -s * dx + c * dy, b[..., 2] - a[..., 2]], axis=-1)
 
 
+class Odometry(NamedTuple):
+    """The dead reckoning of N robots, written in place by :func:`_odometry`."""
+
+    odo: np.ndarray  # (N, 3) the odometry pose in its own (drifting) frame
+    last_enc: np.ndarray  # (N, 2) the last encoder counts
+    have_enc: np.ndarray  # (N,) whether there are any
+    t_odo: np.ndarray  # (N,) [s] their time
+    hist: np.ndarray  # (N, H, 4) ring of (t, x, y, θ)
+    k: np.ndarray  # (N,) the ring's write index
+    vel: np.ndarray  # (N, 2) v [m/s], ω [rad/s] measured from the wheels
+
+
 @njit(cache=True)
-def _odometry(idx: np.ndarray, t: np.ndarray, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, odo: np.ndarray,
-              last_enc: np.ndarray, have_enc: np.ndarray, t_odo: np.ndarray, hist: np.ndarray, k: np.ndarray,
-              vel: np.ndarray, r: float, b: float, cpr: float, gw: float) -> None:
-    """Dead reckoning: midpoint integration of the encoder increments, heading blended with the gyro."""
+def _odometry(idx: np.ndarray, t: np.ndarray, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, state: Odometry,
+              wheels: np.ndarray) -> None:
+    """Dead reckoning: midpoint integration of the encoder increments, heading blended with the gyro
+    (``wheels`` = wheel radius, half track, encoder counts per turn, gyro weight)."""
+    odo, last_enc, have_enc, t_odo, hist, k, vel = state
+    r, b, cpr, gw = wheels[0], wheels[1], wheels[2], wheels[3]
     nh = hist.shape[1]
     for j in range(idx.size):
         i = idx[j]
@@ -186,6 +202,9 @@ class PoseEstimator:
         self.t_cam = np.full(n, -np.inf)  # its capture time
         self.odo_at_cam = np.zeros((n, 3))
         self.vel = np.zeros((n, 2))  # measured v, ω from the wheels
+        # the same arrays, as the compiled dead reckoning takes them (never rebound)
+        self._odometry = Odometry(self.odo, self.last_enc, self.have_enc, self.t_odo, self.hist, self.k, self.vel)
+        self._wheels = np.array([p.wheel_radius, p.half_track, float(p.encoder_counts), gyro_weight])
 
     def on_odometry(self, idx: np.ndarray, t: np.ndarray | float, enc: np.ndarray, gyro: np.ndarray,
                     speed: np.ndarray) -> None:
@@ -193,14 +212,11 @@ class PoseEstimator:
         encoders (K, 2; 32-bit wrapping), gyro (K,) [rad/s], wheel speeds (K, 2) [rad/s].  ``t`` is
         when the board measured (sent) them — the arrival less the frame's wire time — so that the
         odometry at a camera frame's capture instant is taken from the right sample."""
-        p = self.p
         idx = np.asarray(idx, dtype=np.int64)
         t = np.full(idx.shape, float(t)) if np.ndim(t) == 0 else np.ascontiguousarray(np.broadcast_to(t, idx.shape),
                                                                                        dtype=float)
-        _odometry(idx, t, np.asarray(enc, dtype=np.int64),
-                  np.asarray(gyro, dtype=float), np.asarray(speed, dtype=float), self.odo, self.last_enc,
-                  self.have_enc, self.t_odo, self.hist, self.k, self.vel, p.wheel_radius, p.half_track,
-                  float(p.encoder_counts), self.gyro_weight)
+        _odometry(idx, t, np.asarray(enc, dtype=np.int64), np.asarray(gyro, dtype=float),
+                  np.asarray(speed, dtype=float), self._odometry, self._wheels)
 
     def _odo_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Odometry poses of robots ``idx`` at times ``t`` (K,), interpolated in their histories, or

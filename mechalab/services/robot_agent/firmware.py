@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum, IntFlag
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -34,7 +35,7 @@ from mechalab.services.robot_agent.dynamics import P_B, P_IEL, P_KT, P_R, PHL, W
 from mechalab.services.robot_agent.motor import battery_voltage, brake_current, driver_current
 from mechalab.services.robot_agent.params import RobotParams
 
-__all__ = ["Firmware", "FirmwareParams", "Mode", "Status", "board_substeps"]
+__all__ = ["Boards", "Bodies", "Firmware", "FirmwareParams", "Mode", "Status", "board_substeps"]
 
 
 class Mode(IntEnum):
@@ -59,19 +60,46 @@ class FirmwareParams:
     speed_window: int = 10  # [samples] encoder differencing window
 
 
+class Boards(NamedTuple):
+    """The boards' state, written in place by the compiled loop (one row per robot)."""
+
+    mode: np.ndarray  # (N,) Mode
+    setpoint: np.ndarray  # (N, 2) the accepted command's a, b
+    t_valid: np.ndarray  # (N,) [s] when it was accepted (-inf: never)
+    integ: np.ndarray  # (N, 2) the PI's integrators
+    hist: np.ndarray  # (window+1, N, 2) ring of encoder counts
+    kk: np.ndarray  # (1,) the ring's write index
+    speed: np.ndarray  # (N, 2) [rad/s] the estimated wheel speeds
+    status: np.ndarray  # (N,) Status
+    ir: np.ndarray  # (N, K) [m] the IR readings the proximity stop sees
+    ir_cos: np.ndarray  # (K,) cosine of each IR sensor's bearing
+    wd_trips: np.ndarray  # (N,) watchdog trips
+    last_seq: np.ndarray  # (N,) the last accepted command's sequence number (-1: none)
+    accepted: np.ndarray  # (N,) commands taken
+    stale: np.ndarray  # (N,) commands refused (not fresh, or invalid values)
+
+
+class Bodies(NamedTuple):
+    """The bodies the boards drive, written in place (one row per robot)."""
+
+    x: np.ndarray  # (N, NX) the plant's state
+    tau: np.ndarray  # (N, 2) [N·m] the wheel torques applied
+    used_mah: np.ndarray  # (N,) [mAh] drawn from the battery
+    v_bat: np.ndarray  # (N,) [V] the battery's terminal voltage
+    gyro_acc: np.ndarray  # (N,) ∑ yaw rate over substeps since the last sample
+    effort: np.ndarray  # (N,) ∫ τ_l² + τ_r² dt
+
+
 @njit(cache=True)
-def board_substeps(
-    n_sub: int, t0: float, dt: float, x: np.ndarray, mode: np.ndarray, setpoint: np.ndarray, t_valid: np.ndarray,
-    integ: np.ndarray, hist: np.ndarray, kk: np.ndarray, speed: np.ndarray, status: np.ndarray, ir: np.ndarray,
-    ir_cos: np.ndarray, tau_out: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray, gyro_acc: np.ndarray,
-    wd_trips: np.ndarray, P: np.ndarray, F: np.ndarray, kinematic: np.ndarray, effort: np.ndarray,
-) -> float:
+def board_substeps(n_sub: int, t0: float, dt: float, boards: Boards, bodies: Bodies, P: np.ndarray, F: np.ndarray,
+                   kinematic: np.ndarray) -> float:
     """Run ``n_sub`` substeps of every robot from time ``t0``; returns the new time.
 
     ``P`` (N, NP) the robots' packed parameters; ``F`` = [kp, ki, watchdog, cpr, torque_limit,
-    ir_stop]; ``kinematic`` (N,) which bodies are unicycles; ``hist`` is the (window+1, N, 2) ring
-    of encoder counts, ``kk[0]`` its write index; ``effort`` (N,) accumulates ∫ τ_l² + τ_r² dt.
+    ir_stop]; ``kinematic`` (N,) which bodies are unicycles.
     """
+    mode, setpoint, t_valid, integ, hist, kk, speed, status, ir, ir_cos, wd_trips, _seq, _taken, _refused = boards
+    x, tau_out, used_mah, v_bat, gyro_acc, effort = bodies
     kp, ki, wd, cpr, tmax, ir_stop = F[0], F[1], F[2], F[3], F[4], F[5]
     n = x.shape[0]
     w = hist.shape[0] - 1
@@ -169,10 +197,12 @@ def _as(v: np.ndarray | float, dtype: type, shape: tuple[int, ...]) -> np.ndarra
 
 @njit(cache=True)
 def _accept(idx: np.ndarray, seq: np.ndarray, mode: np.ndarray, a: np.ndarray, b: np.ndarray, t: float,
-            last_seq: np.ndarray, t_valid: np.ndarray, mode_now: np.ndarray, integ: np.ndarray, setpoint: np.ndarray,
-            accepted: np.ndarray, stale: np.ndarray, speed_lim: float, torque_lim: float, take: np.ndarray) -> None:
+            boards: Boards, limits: np.ndarray, take: np.ndarray) -> None:
     """Command acceptance, robot by robot: a fresh sequence number and valid values; a mode change
-    clears the PI integrators; set-points clipped to the mode's limit."""
+    clears the PI integrators; set-points clipped to the mode's limit (``limits`` = speed, torque)."""
+    mode_now, setpoint, t_valid, integ = boards.mode, boards.setpoint, boards.t_valid, boards.integ
+    last_seq, accepted, stale = boards.last_seq, boards.accepted, boards.stale
+    speed_lim, torque_lim = limits[0], limits[1]
     for k in range(idx.size):
         i = idx[k]
         last = last_seq[i]
@@ -226,6 +256,11 @@ class Firmware:
         self.stale = np.zeros(n, dtype=np.int64)
         self.watchdog_trips = np.zeros(n, dtype=np.int64)
         self._effort = np.zeros(n)  # where run() accumulates the effort when not asked for it
+        # the same arrays, as the compiled loop takes them (never rebound: written in place)
+        self.boards = Boards(self.mode, self.setpoint, self.t_valid, self.integ, self.hist, self.kk, self.speed,
+                             self.status, self.ir, self.ir_cos, self.watchdog_trips, self.last_seq, self.accepted,
+                             self.stale)
+        self._limits = np.array([p.wheel_speed_max * 1.2, p.torque_limit])  # what a set-point is clipped to
 
     def command(self, idx: np.ndarray | int, seq: np.ndarray | int, mode: np.ndarray | int, a: np.ndarray | float,
                 b: np.ndarray | float, t: float) -> np.ndarray:
@@ -235,15 +270,12 @@ class Firmware:
         shape = idx.shape
         take = np.empty(shape, dtype=np.bool_)
         _accept(idx, _as(seq, np.int64, shape), _as(mode, np.int64, shape), _as(a, np.float64, shape),
-                _as(b, np.float64, shape), float(t), self.last_seq, self.t_valid, self.mode, self.integ, self.setpoint,
-                self.accepted, self.stale, self.p.wheel_speed_max * 1.2, self.p.torque_limit, take)
+                _as(b, np.float64, shape), float(t), self.boards, self._limits, take)
         return take
 
     def run(self, n_sub: int, t: float, x: np.ndarray, tau: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray,
             gyro_acc: np.ndarray, effort: np.ndarray | None = None) -> float:
         """``n_sub`` substeps of boards and bodies (compiled); returns the new time.  ``effort``
         (N,), if given, accumulates ∫ τ_l² + τ_r² dt."""
-        return board_substeps(n_sub, t, self.fw.dt, x, self.mode, self.setpoint, self.t_valid, self.integ, self.hist,
-                              self.kk, self.speed, self.status, self.ir, self.ir_cos, tau, used_mah, v_bat, gyro_acc,
-                              self.watchdog_trips, self.P, self.F, self.kinematic,
-                              self._effort if effort is None else effort)
+        bodies = Bodies(x, tau, used_mah, v_bat, gyro_acc, self._effort if effort is None else effort)
+        return board_substeps(n_sub, t, self.fw.dt, self.boards, bodies, self.P, self.F, self.kinematic)
