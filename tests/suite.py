@@ -19,6 +19,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -37,6 +38,18 @@ def _idle() -> None:
         os.nice(19)
 
 
+def warm_kernels() -> None:
+    """The services' numba kernels compiled before the first fleet starts, in parallel on both cores
+    (``mechalab.services.console.kernels``: ~30 s on a fresh clone, nothing once warm). Left to the
+    fleets, each package compiled inside the first live test that starts it, one after the other
+    (~55 s of CPU on the live tests' path); a fleet that starts while a package is still compiling
+    waits for its lock. A failure here is the launcher's to report, in the test that meets it."""
+    t0 = time.monotonic()
+    res = subprocess.run([sys.executable, "-m", "mechalab.services.console.kernels",
+                          "--swarm", str(REPO / "scenarios" / "manip_x_5.yaml")], cwd=REPO)
+    print(f"[suite] kernels warmed in {time.monotonic() - t0:.0f} s (exit {res.returncode})", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--offline-log", type=Path, default=REPO / ".pytest-offline.log")
@@ -47,6 +60,7 @@ def main(argv: list[str] | None = None) -> int:
         offline = subprocess.Popen([*pytest, *OFFLINE, *extra], cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, preexec_fn=_idle, start_new_session=True)
         try:
+            warm_kernels()
             live = subprocess.run([*pytest, *LIVE, *extra], cwd=REPO).returncode
             off = offline.wait()
         finally:

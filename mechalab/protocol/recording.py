@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
@@ -59,14 +60,19 @@ SAVE_FLUSH_S = 1.0  # [s] how long a saving recording batches its rows into one 
 
 
 def start_recording(
-    service: str, settings: RecordingSettings | None = None, blueprint: Any = None, save_flush_s: float = SAVE_FLUSH_S
+    service: str, settings: RecordingSettings | None = None, blueprint: Callable[[], Any] | None = None,
+    save_flush_s: float = SAVE_FLUSH_S,
 ) -> rr.RecordingStream | None:
     """A :class:`rerun.RecordingStream` for ``service`` (None when ``LAB_RERUN=off``); a saved one
-    batches its rows for ``save_flush_s`` (a service logging many entities asks for longer)."""
+    batches its rows for ``save_flush_s`` (a service logging many entities asks for longer).
+    ``blueprint`` makes the recording's default blueprint: called only when there is a recording,
+    so a service that records nothing never imports rerun (0.6 s of CPU and ~40 MB at its start)."""
     settings = settings or RecordingSettings.from_env()
     if settings.mode == "off":
         return None
     import rerun as rr
+
+    bp = blueprint() if blueprint is not None else None
 
     if settings.mode == "save":  # a file: batch for a second (5x fewer chunks than the 0.2 s default:
         # a chunk's schema outweighs the few rows a service logs in 0.2 s — 230 kB/s became the figure in
@@ -80,12 +86,12 @@ def start_recording(
     if settings.mode == "save":
         path = settings.path_for(service)
         path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(path, default_blueprint=blueprint)
+        rec.save(path, default_blueprint=bp)
     elif settings.mode == "connect":
-        rec.connect_grpc(settings.url, default_blueprint=blueprint) if settings.url else rec.connect_grpc(
-            default_blueprint=blueprint
+        rec.connect_grpc(settings.url, default_blueprint=bp) if settings.url else rec.connect_grpc(
+            default_blueprint=bp
         )
     else:
-        rec.spawn(default_blueprint=blueprint)
+        rec.spawn(default_blueprint=bp)
     rec.log(f"mechalab/services/{service}", rr.TextLog(f"{service} started", level=rr.TextLogLevel.INFO))
     return rec

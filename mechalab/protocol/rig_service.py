@@ -40,7 +40,7 @@ class RigService(ABC, Generic[C, S]):
     """One rig on the bus; subclasses bind the rig (see the module docstring)."""
 
     def __init__(self, node: ServiceNode, name: str, command_type: type[C], state_type: type[S], tick_hz: float,
-                 steps_per_tick: int, rerun_every: int, blueprint: Any = None) -> None:
+                 steps_per_tick: int, rerun_every: int, blueprint: Callable[[], Any] | None = None) -> None:
         self.node = node
         self.name = name
         self.tick_hz = tick_hz

@@ -221,7 +221,7 @@ def test_a_missing_calibration_is_computed_before_the_services_and_the_lab_clock
 def test_the_kernel_stamp_follows_the_sources_numba_caches_by(tmp_path: Path) -> None:
     """``lab up`` compiles a service's kernels before the fleet starts only when this stamp moved:
     a changed, added or removed source moves it, nothing else does."""
-    from mechalab.services.console.launcher import kernel_stamp
+    from mechalab.services.console.kernels import kernel_stamp
 
     pkg = tmp_path / "svc"
     pkg.mkdir()

@@ -15,7 +15,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from collections import deque
@@ -32,6 +31,7 @@ from mechalab.protocol.node import STACKS_HEADER, STACKS_SIGNAL
 from mechalab.protocol.priority import hold_startup, startup_env
 from mechalab.protocol.recording import new_run_id
 from mechalab.services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
+from mechalab.services.console.kernels import KERNEL_WARMERS, warm_packages, warm_swarm
 
 if TYPE_CHECKING:
     from mechalab.protocol.scenario import ScenarioKind
@@ -62,43 +62,6 @@ def _describe_status(code: int | None) -> str:
         except ValueError:
             return f"killed by signal {-code}"
     return f"exit status {code}"
-
-
-KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm"}  # service -> package with a ``warm`` module
-
-
-def kernel_stamp(pkg: str, services: Path | None = None) -> str:
-    """What numba's cache of ``mechalab.services.<pkg>`` depends on: its sources (path, mtime, size — numba
-    invalidates an entry by its file's stamp), numba's and Python's versions."""
-    import hashlib
-    from importlib.metadata import version
-
-    root = (services or Path(__file__).resolve().parents[1]) / pkg
-    h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
-    for f in sorted(root.rglob("*.py")):
-        st = f.stat()
-        h.update(f"{f.relative_to(root)} {st.st_mtime_ns} {st.st_size}\n".encode())
-    return h.hexdigest()
-
-
-def _stamp_path(pkg: str) -> Path:
-    return Path(__file__).resolve().parents[1] / pkg / "__pycache__" / "kernels.stamp"
-
-
-def _read_stamp(pkg: str) -> str | None:
-    try:
-        return _stamp_path(pkg).read_text()
-    except OSError:
-        return None
-
-
-def _write_stamp(pkg: str, stamp: str) -> None:
-    try:
-        path = _stamp_path(pkg)
-        path.parent.mkdir(exist_ok=True)
-        path.write_text(stamp)
-    except OSError:  # a read-only install: warmed again next time, nothing lost
-        pass
 
 
 @dataclass
@@ -401,13 +364,8 @@ class Fleet:
         2-core VM, all at once) would outlast the wait for them."""
         if not any(s.name in self.robot_processes for s in specs) or self._manipulator_ids() is None:
             return False
-        from mechalab.services.manipulator.kernel import warm
-        from mechalab.services.manipulator.scenario import load_manipulator_scenario
-
         assert self.opts.scenario is not None
-        t0 = time.monotonic()
-        warm(load_manipulator_scenario(self.opts.scenario).params_())
-        took = time.monotonic() - t0
+        took = warm_swarm(self.opts.scenario)
         if took > 3.0:
             self.out(f"[lab] compiled the swarm's closed loop in {took:.0f} s (once; numba caches it)")
         return took > 3.0
@@ -419,29 +377,10 @@ class Fleet:
         the fleet starting) they outlasted the wait for the services to go live."""
         names = {ROBOTS if s.name in self.robot_processes else s.name for s in specs}
         todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names
-                and not (svc == "robots" and self._manipulator_ids() is not None)  # a swarm: its own kernel
-                and _read_stamp(pkg) != kernel_stamp(pkg)]
-        if not todo:
-            return False
-        t0 = time.monotonic()
-        procs = [(pkg, subprocess.Popen([sys.executable, "-m", f"mechalab.services.{pkg}.warm"], stdout=subprocess.PIPE,
-                                        stderr=subprocess.STDOUT, text=True)) for _, pkg in todo]
-        failed = []
-        try:
-            for pkg, proc in procs:
-                out, _ = proc.communicate()
-                if proc.returncode != 0:
-                    failed.append(f"mechalab.services.{pkg}.warm exited {proc.returncode}: {out.strip()[-500:]}")
-                else:
-                    _write_stamp(pkg, kernel_stamp(pkg))
-        finally:  # interrupted (Ctrl-C, an error): none of them outlives the launcher
-            for _, proc in procs:
-                if proc.poll() is None:
-                    proc.kill()
-                    proc.wait()
+                and not (svc == "robots" and self._manipulator_ids() is not None)]  # a swarm: its own kernel
+        failed, took = warm_packages([pkg for _, pkg in todo])
         if failed:
             raise LaunchError("; ".join(failed))
-        took = time.monotonic() - t0
         if took > 3.0:
             self.out(f"[lab] compiled the kernels of {', '.join(s for s, _ in todo)} in {took:.0f} s "
                      "(once; numba caches them)")

@@ -46,7 +46,7 @@ class HeliService(RigService[HeliCommand, HeliState]):
 
     def __init__(self, node: ServiceNode, rig: HeliRig | None = None) -> None:
         super().__init__(node, "heli", HeliCommand, HeliState, TICK_HZ, round(1.0 / (TICK_HZ * DT)), RERUN_EVERY,
-                         rerun_blueprint())
+                         rerun_blueprint)
         self.rig = rig or HeliRig(HeliPlant())
         if rig is None:  # the rig rests on its stops, motors off, until an experiment asks for it
             self.rig.running = False

@@ -74,10 +74,11 @@ class Localizer:
         """``calibration`` None: the ideal camera (poses = truth, no pixels)."""
         self.node = node
         self.camera = "ideal" if calibration is None else "rendered"
-        self.renderer = Renderer(seed=seed, failures=dict(failures or {}))
         self.occluders = occluders
         self.detector: Detector | None = None
+        self.renderer: Renderer | None = None  # the ideal camera renders nothing
         if calibration is not None:
+            self.renderer = Renderer(seed=seed, failures=dict(failures or {}))
             node.info["calibration_rms_px"] = f"{calibration.rms_px:.3f}"
             self.detector = Detector(calibration.camera)
             self.detector.detect(self.renderer.render([]))  # compile the kernels before keeping time
@@ -90,7 +91,7 @@ class Localizer:
         self.latency: deque[float] = deque(maxlen=250)
         self.frame = 0
         self.last_capture: float | None = None
-        self.rec = start_recording("localizer", blueprint=rerun_blueprint())
+        self.rec = start_recording("localizer", blueprint=rerun_blueprint)
         node.add_stats_hook(self._stats)
 
     def _stats(self) -> dict[str, int]:
@@ -114,7 +115,7 @@ class Localizer:
         t0 = time.perf_counter()
         bodies = bodies_at([e.body for e in self.truth.latest_per_key().values()], t_capture)
         img = None
-        if self.detector is None:
+        if self.detector is None or self.renderer is None:
             found = [Detection(b.robot, b.x, b.y, float(np.angle(np.exp(1j * b.theta))), 0.0, 0, (0.0, 0.0))
                      for b in bodies if 0 <= b.robot <= MAX_ID]
         else:

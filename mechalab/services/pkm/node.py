@@ -93,7 +93,7 @@ class PkmService(RigService[PkmCommand, PkmState]):
 
     def __init__(self, node: ServiceNode, rig: PkmRig | None = None) -> None:
         super().__init__(node, "pkm", PkmCommand, PkmState, TICK_HZ, round(1.0 / (TICK_HZ * JOINT_DT)), RERUN_EVERY,
-                         rerun_blueprint())
+                         rerun_blueprint)
         self.rig = rig or PkmRig(brake_when_idle=True)
         self.reported = 0
         node.add_stats_hook(lambda: {"cmd.executed": self.executed, "pkm.frames": self.rig.frames,

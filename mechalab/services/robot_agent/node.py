@@ -172,7 +172,7 @@ class RobotHost:
         self.truth = self.host.publisher(keys.truth(self.host.fleet, host_instance), GroundTruth, express=False)
         self.others = self.host.subscriber(keys.truth(self.host.fleet), GroundTruth, mode="latest_per_key",
                                            name="truth")
-        self.rec = start_recording(f"robots-{host_instance}", blueprint=rerun_blueprint(),
+        self.rec = start_recording(f"robots-{host_instance}", blueprint=rerun_blueprint,
                                    save_flush_s=rerun_flush_s(len(self.ids)))
         if self.rec is not None:
             log_scene(self.rec, list(self.plant.arena), self.plant.obstacles, self.ids)

@@ -1,0 +1,150 @@
+"""The services' numba kernels compiled ahead of a run, once per checkout, one compiler at a time.
+
+numba caches a compiled kernel beside its module (``__pycache__``) and recompiles it when its
+source file changes. Compiled inside a starting service — ~11 s of CPU for the robots' kernels,
+~12 s for the pkm's, ~30 s for the swarm's on a 2-core VM, beside the rest of the fleet starting —
+a cold cache outlasted the launcher's wait for the services to go live, so ``lab up`` compiles
+them first (:func:`warm_packages`, one process a package, at once) when a package's sources
+changed since its last warm-up (:func:`kernel_stamp`).
+
+Every warm-up holds its package's lock (:func:`kernel_lock`, ``flock`` on a file beside the
+cache): a second ``lab up``, or a test's fleet starting while the test suite warms the kernels up
+front (``python -m mechalab.services.console.kernels``, what ``tests/suite.py`` runs before its
+live tests), waits for the one compiling and then finds the cache warm instead of compiling the
+same kernels beside it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import fcntl
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+__all__ = ["KERNEL_WARMERS", "kernel_lock", "kernel_stamp", "warm_packages", "warm_swarm"]
+
+SERVICES = Path(__file__).resolve().parents[1]
+KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm"}  # service -> package with a ``warm`` module
+
+
+def kernel_stamp(pkg: str, services: Path | None = None) -> str:
+    """What numba's cache of ``mechalab.services.<pkg>`` depends on: its sources (path, mtime, size — numba
+    invalidates an entry by its file's stamp), numba's and Python's versions."""
+    import hashlib
+    from importlib.metadata import version
+
+    root = (services or SERVICES) / pkg
+    h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
+    for f in sorted(root.rglob("*.py")):
+        st = f.stat()
+        h.update(f"{f.relative_to(root)} {st.st_mtime_ns} {st.st_size}\n".encode())
+    return h.hexdigest()
+
+
+def _stamp_path(pkg: str) -> Path:
+    return SERVICES / pkg / "__pycache__" / "kernels.stamp"
+
+
+def read_stamp(pkg: str) -> str | None:
+    try:
+        return _stamp_path(pkg).read_text()
+    except OSError:
+        return None
+
+
+def _write_stamp(pkg: str, stamp: str) -> None:
+    try:
+        path = _stamp_path(pkg)
+        path.parent.mkdir(exist_ok=True)
+        path.write_text(stamp)
+    except OSError:  # a read-only install: warmed again next time, nothing lost
+        pass
+
+
+def is_warm(pkg: str) -> bool:
+    return read_stamp(pkg) == kernel_stamp(pkg)
+
+
+@contextlib.contextmanager
+def kernel_lock(*pkgs: str) -> Iterator[None]:
+    """Hold the warm-up lock of each package (taken in name order: two holders never wait on each
+    other). Where the lock file cannot be written (a read-only install) there is nothing to
+    guard: numba cannot write its cache there either."""
+    with contextlib.ExitStack() as stack:
+        for pkg in sorted(set(pkgs)):
+            path = _stamp_path(pkg).with_name("kernels.lock")
+            try:
+                path.parent.mkdir(exist_ok=True)
+                f = stack.enter_context(path.open("a"))
+            except OSError:
+                continue
+            fcntl.flock(f, fcntl.LOCK_EX)  # released when the file closes
+        yield
+
+
+def warm_packages(pkgs: list[str]) -> tuple[list[str], float]:
+    """Compile the kernels of the packages whose cache may be cold, one process each, at once;
+    returns what failed and the seconds it took (0 when every cache was warm)."""
+    todo = [p for p in pkgs if not is_warm(p)]
+    if not todo:
+        return [], 0.0
+    t0 = time.monotonic()
+    failed: list[str] = []
+    with kernel_lock(*todo):
+        todo = [p for p in todo if not is_warm(p)]  # warmed by whoever held the lock before us
+        procs = [(pkg, subprocess.Popen([sys.executable, "-m", f"mechalab.services.{pkg}.warm"],
+                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)) for pkg in todo]
+        try:
+            for pkg, proc in procs:
+                out, _ = proc.communicate()
+                if proc.returncode != 0:
+                    failed.append(f"mechalab.services.{pkg}.warm exited {proc.returncode}: {out.strip()[-500:]}")
+                else:
+                    _write_stamp(pkg, kernel_stamp(pkg))
+        finally:  # interrupted (Ctrl-C, an error): none of them outlives the caller
+            for _, proc in procs:
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait()
+    return failed, time.monotonic() - t0
+
+
+def warm_swarm(scenario: Path) -> float:
+    """Compile (or load) the swarm's closed loop for a manipulator scenario; returns the seconds."""
+    from mechalab.services.manipulator.kernel import warm
+    from mechalab.services.manipulator.scenario import load_manipulator_scenario
+
+    params = load_manipulator_scenario(scenario).params_()
+    t0 = time.monotonic()
+    with kernel_lock("manipulator"):
+        warm(params)
+    return time.monotonic() - t0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m mechalab.services.console.kernels",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--swarm", type=Path, action="append", default=[],
+                    help="a manipulator scenario whose kernel to warm too")
+    args = ap.parse_args(argv)
+    with contextlib.ExitStack() as stack:
+        swarm = None
+        if args.swarm:  # beside the packages' warm-ups: its own process
+            swarm = subprocess.Popen([sys.executable, "-c", "import sys; from pathlib import Path; "
+                                      "from mechalab.services.console.kernels import warm_swarm; "
+                                      "[warm_swarm(Path(p)) for p in sys.argv[1:]]", *map(str, args.swarm)])
+            stack.callback(lambda: swarm.poll() is None and (swarm.kill(), swarm.wait()))
+        failed, took = warm_packages(list(KERNEL_WARMERS.values()))
+        code = swarm.wait() if swarm is not None else 0
+    for f in failed:
+        print(f, file=sys.stderr)
+    print(f"kernels warm ({took:.0f} s)", flush=True)
+    return 1 if failed or code else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
