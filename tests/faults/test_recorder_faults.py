@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from mechalab.services.console import db
 from mechalab.services.console.demo import Action, LiveContext
 from tests.faults.harness import chaos, report
 
@@ -72,17 +73,30 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
                            (run.run.run,)).fetchall()
         rows = con.execute("SELECT frame, capture_time FROM pose_frames WHERE run = ? ORDER BY capture_time",
                            (run.run.run,)).fetchall()
+        # per gap, the first row of any table stamped after its start, and the rows inside it — lab
+        # time as the recorder stamps a row: a frame's capture time, else the message's stamp
+        first_after, inside = [], []
+        stamped = [(name, "capture_time" if "capture_time" in t.c else "stamp") for name, t in db.TABLES.items()
+                   if name != "gaps" and ("capture_time" in t.c or "stamp" in t.c)]
+        for start, end, _reason in gaps:
+            firsts = [con.execute(f'SELECT min("{col}") FROM "{name}" WHERE run = ? AND "{col}" > ?',
+                                  (run.run.run, start)).fetchone()[0] for name, col in stamped]
+            first_after.append(min(t for t in firsts if t is not None))
+            inside.append(sum(con.execute(f'SELECT count(*) FROM "{name}" WHERE run = ? AND "{col}" > ? '
+                                          f'AND "{col}" < ?', (run.run.run, start, end)).fetchone()[0]
+                              for name, col in stamped))
     finally:
         con.close()
     frames = [t for _, t in rows]
     assert len(gaps) == len(KILLS) == len(live), (gaps, killed, live)
-    for (start, end, reason), t_kill, t_live in zip(gaps, killed, live, strict=True):
-        # covers the outage, but for the frames the new recorder recovered from the localizer's cache
-        # (its advanced subscriber may query it when a heartbeat comes before the first frame): then
-        # the gap ends at the first of them, a frame captured while the recorder was down
-        recovered = [t for t in frames if t_kill < t < t_kill + DOWN_S]
+    for (start, end, reason), t_kill, t_live, first, n_inside in zip(gaps, killed, live, first_after, inside,
+                                                                      strict=True):
+        # the gap covers the outage: it ends at the first row stored after it began — the new
+        # recorder's first message, or earlier where it recovered rows captured while it was down
+        # (the localizer's cache of recent frames, which its advanced subscriber queries; a
+        # publisher's cache of telemetry): nothing is stored inside a gap, and it is no longer
         assert start <= t_kill + 0.3, (start, t_kill)
-        assert end >= t_kill + DOWN_S - 0.05 or (recovered and end == recovered[0]), (start, end, t_kill, recovered[:3])
+        assert end == first and n_inside == 0, (start, end, t_kill, first, n_inside)
         # and ends with the new recorder's first message: a frame period (40 ms) after it went live,
         # plus the launcher's poll of the token (0.1 s) and 0.25 s of a loaded machine's scheduling
         assert end <= t_live + 0.04 + 0.1 + 0.25, (start, end, t_live)

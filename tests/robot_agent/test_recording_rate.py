@@ -27,7 +27,7 @@ def test_a_robots_recording_stays_within_the_budget(tmp_path: Path, n: int) -> N
     settings = RecordingSettings("save", "rate", tmp_path)
     # flushed by hand below, on simulated time: the batcher's own tick is on the wall clock, and a
     # slow run (at idle priority beside the live tests) crossed it within a simulated tick (211 kB/s)
-    host.rec = start_recording("robots", settings, blueprint=rerun_blueprint(), save_flush_s=3600.0)
+    host.rec = start_recording("robots", settings, blueprint=rerun_blueprint, save_flush_s=3600.0)
     for k in range(round(seconds * CONTROL_HZ)):
         if k % TELEMETRY_EVERY == 0:
             host._log_rerun(k / CONTROL_HZ)

@@ -157,11 +157,15 @@ class Recorder:
                                                 "scenario": scenario_text, "info": {"db": str(self.engine.url)}}])
 
     def _previous_end(self) -> float | None:
-        """Lab time of the last thing this run recorded before (a restart), else None."""
+        """Lab time of the last thing this run recorded before (a restart), else None: the newest
+        stamp of any table, as :meth:`flush` stamps rows (a frame's capture time, else the message's
+        stamp) — a gap then holds no row of any table."""
+        ends = []
         with self.engine.begin() as conn:
-            ends = [conn.execute(select(func.max(db.pose_frames.c.capture_time)).where(
-                        db.pose_frames.c.run == self.run)).scalar(),
-                    conn.execute(select(func.max(db.telemetry.c.stamp)).where(db.telemetry.c.run == self.run)).scalar()]
+            for name, table in db.TABLES.items():
+                col = table.c.get("capture_time", table.c.get("stamp"))
+                if name != "gaps" and col is not None:
+                    ends.append(conn.execute(select(func.max(col)).where(table.c.run == self.run)).scalar())
         ends = [e for e in ends if e is not None]
         return max(ends) if ends else None
 
