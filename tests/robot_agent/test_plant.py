@@ -192,3 +192,20 @@ def test_ir_rays_in_a_crowd_match_a_brute_force_reference(seed: int) -> None:
     got = ir_ranges(poses, circles, ARENA, MTV3, np.arange(n))
     assert np.allclose(got, _ray_reference(poses, circles, np.arange(n)), rtol=0, atol=1e-12)
     assert (got < MTV3.ir_range).any()  # the crowd is dense enough that some rays see something
+
+
+def test_the_compiled_loops_take_their_state_in_the_named_tuples_order() -> None:
+    """The boards' and the odometry's kernels take their state spread (``*boards``): their
+    parameters after the leading ones must be the named tuple's fields, in its order — a field
+    added or moved in one place and not the other would hand a kernel the wrong array."""
+    import inspect
+
+    from mechalab.services.robot_agent import estimator, firmware
+
+    def params(fn: object) -> list[str]:
+        return list(inspect.signature(fn.py_func).parameters)  # type: ignore[attr-defined]
+
+    boards = list(firmware.Boards._fields)
+    assert params(firmware.board_substeps)[6:6 + len(boards)] == boards
+    assert params(firmware._accept)[8:] == ["mode_now", *boards[1:]]  # its own ``mode`` is the command's
+    assert params(estimator._odometry)[6:] == list(estimator.Odometry._fields)

@@ -48,11 +48,12 @@ class Odometry(NamedTuple):
 
 
 @njit(cache=True)
-def _odometry(idx: np.ndarray, t: np.ndarray, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, state: Odometry,
-              wheels: np.ndarray) -> None:
+def _odometry(idx: np.ndarray, t: np.ndarray, enc: np.ndarray, gyro: np.ndarray, speed: np.ndarray, wheels: np.ndarray,
+              odo: np.ndarray, last_enc: np.ndarray, have_enc: np.ndarray, t_odo: np.ndarray, hist: np.ndarray,
+              k: np.ndarray, vel: np.ndarray) -> None:
     """Dead reckoning: midpoint integration of the encoder increments, heading blended with the gyro
-    (``wheels`` = wheel radius, half track, encoder counts per turn, gyro weight)."""
-    odo, last_enc, have_enc, t_odo, hist, k, vel = state
+    (``wheels`` = wheel radius, half track, encoder counts per turn, gyro weight; then the fields
+    of :class:`Odometry`, spread: numba types each array in C, a named tuple in Python)."""
     r, b, cpr, gw = wheels[0], wheels[1], wheels[2], wheels[3]
     nh = hist.shape[1]
     for j in range(idx.size):
@@ -216,7 +217,7 @@ class PoseEstimator:
         t = np.full(idx.shape, float(t)) if np.ndim(t) == 0 else np.ascontiguousarray(np.broadcast_to(t, idx.shape),
                                                                                        dtype=float)
         _odometry(idx, t, np.asarray(enc, dtype=np.int64), np.asarray(gyro, dtype=float),
-                  np.asarray(speed, dtype=float), self._odometry, self._wheels)
+                  np.asarray(speed, dtype=float), self._wheels, *self._odometry)
 
     def _odo_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
         """Odometry poses of robots ``idx`` at times ``t`` (K,), interpolated in their histories, or

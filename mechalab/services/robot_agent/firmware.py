@@ -35,7 +35,7 @@ from mechalab.services.robot_agent.dynamics import P_B, P_IEL, P_KT, P_R, PHL, W
 from mechalab.services.robot_agent.motor import battery_voltage, brake_current, driver_current
 from mechalab.services.robot_agent.params import RobotParams
 
-__all__ = ["Boards", "Bodies", "Firmware", "FirmwareParams", "Mode", "Status", "board_substeps"]
+__all__ = ["Boards", "Firmware", "FirmwareParams", "Mode", "Status", "board_substeps"]
 
 
 class Mode(IntEnum):
@@ -79,27 +79,22 @@ class Boards(NamedTuple):
     stale: np.ndarray  # (N,) commands refused (not fresh, or invalid values)
 
 
-class Bodies(NamedTuple):
-    """The bodies the boards drive, written in place (one row per robot)."""
-
-    x: np.ndarray  # (N, NX) the plant's state
-    tau: np.ndarray  # (N, 2) [N·m] the wheel torques applied
-    used_mah: np.ndarray  # (N,) [mAh] drawn from the battery
-    v_bat: np.ndarray  # (N,) [V] the battery's terminal voltage
-    gyro_acc: np.ndarray  # (N,) ∑ yaw rate over substeps since the last sample
-    effort: np.ndarray  # (N,) ∫ τ_l² + τ_r² dt
-
-
 @njit(cache=True)
-def board_substeps(n_sub: int, t0: float, dt: float, boards: Boards, bodies: Bodies, P: np.ndarray, F: np.ndarray,
-                   kinematic: np.ndarray) -> float:
+def board_substeps(n_sub: int, t0: float, dt: float, P: np.ndarray, F: np.ndarray, kinematic: np.ndarray,
+                   mode: np.ndarray, setpoint: np.ndarray, t_valid: np.ndarray, integ: np.ndarray, hist: np.ndarray,
+                   kk: np.ndarray, speed: np.ndarray, status: np.ndarray, ir: np.ndarray, ir_cos: np.ndarray,
+                   wd_trips: np.ndarray, last_seq: np.ndarray, accepted: np.ndarray, stale: np.ndarray,
+                   x: np.ndarray, tau_out: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray, gyro_acc: np.ndarray,
+                   effort: np.ndarray) -> float:
     """Run ``n_sub`` substeps of every robot from time ``t0``; returns the new time.
 
     ``P`` (N, NP) the robots' packed parameters; ``F`` = [kp, ki, watchdog, cpr, torque_limit,
-    ir_stop]; ``kinematic`` (N,) which bodies are unicycles.
+    ir_stop]; ``kinematic`` (N,) which bodies are unicycles; then the boards' state, the fields of
+    :class:`Boards` in its order (the caller spreads it: ``*boards``; a named tuple argument would
+    be typed in Python, ~2 µs a call at the sim's 250 calls a second), then the bodies': the
+    plant's state ``x`` (N, NX), the wheel torques applied (N, 2), the battery's drawn mAh and
+    voltage, the yaw rate summed since the last sample, ∫ τ_l² + τ_r² dt (each (N,)).
     """
-    mode, setpoint, t_valid, integ, hist, kk, speed, status, ir, ir_cos, wd_trips, _seq, _taken, _refused = boards
-    x, tau_out, used_mah, v_bat, gyro_acc, effort = bodies
     kp, ki, wd, cpr, tmax, ir_stop = F[0], F[1], F[2], F[3], F[4], F[5]
     n = x.shape[0]
     w = hist.shape[0] - 1
@@ -197,11 +192,13 @@ def _as(v: np.ndarray | float, dtype: type, shape: tuple[int, ...]) -> np.ndarra
 
 @njit(cache=True)
 def _accept(idx: np.ndarray, seq: np.ndarray, mode: np.ndarray, a: np.ndarray, b: np.ndarray, t: float,
-            boards: Boards, limits: np.ndarray, take: np.ndarray) -> None:
+            limits: np.ndarray, take: np.ndarray, mode_now: np.ndarray, setpoint: np.ndarray, t_valid: np.ndarray,
+            integ: np.ndarray, hist: np.ndarray, kk: np.ndarray, speed: np.ndarray, status: np.ndarray,
+            ir: np.ndarray, ir_cos: np.ndarray, wd_trips: np.ndarray, last_seq: np.ndarray, accepted: np.ndarray,
+            stale: np.ndarray) -> None:
     """Command acceptance, robot by robot: a fresh sequence number and valid values; a mode change
-    clears the PI integrators; set-points clipped to the mode's limit (``limits`` = speed, torque)."""
-    mode_now, setpoint, t_valid, integ = boards.mode, boards.setpoint, boards.t_valid, boards.integ
-    last_seq, accepted, stale = boards.last_seq, boards.accepted, boards.stale
+    clears the PI integrators; set-points clipped to the mode's limit (``limits`` = speed, torque;
+    then the fields of :class:`Boards`, spread, as :func:`board_substeps` takes them)."""
     speed_lim, torque_lim = limits[0], limits[1]
     for k in range(idx.size):
         i = idx[k]
@@ -270,12 +267,12 @@ class Firmware:
         shape = idx.shape
         take = np.empty(shape, dtype=np.bool_)
         _accept(idx, _as(seq, np.int64, shape), _as(mode, np.int64, shape), _as(a, np.float64, shape),
-                _as(b, np.float64, shape), float(t), self.boards, self._limits, take)
+                _as(b, np.float64, shape), float(t), self._limits, take, *self.boards)
         return take
 
     def run(self, n_sub: int, t: float, x: np.ndarray, tau: np.ndarray, used_mah: np.ndarray, v_bat: np.ndarray,
             gyro_acc: np.ndarray, effort: np.ndarray | None = None) -> float:
         """``n_sub`` substeps of boards and bodies (compiled); returns the new time.  ``effort``
         (N,), if given, accumulates ∫ τ_l² + τ_r² dt."""
-        bodies = Bodies(x, tau, used_mah, v_bat, gyro_acc, self._effort if effort is None else effort)
-        return board_substeps(n_sub, t, self.fw.dt, self.boards, bodies, self.P, self.F, self.kinematic)
+        return board_substeps(n_sub, t, self.fw.dt, self.P, self.F, self.kinematic, *self.boards, x, tau, used_mah,
+                              v_bat, gyro_acc, self._effort if effort is None else effort)
