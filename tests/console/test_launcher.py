@@ -235,3 +235,33 @@ def test_the_kernel_stamp_follows_the_sources_numba_caches_by(tmp_path: Path) ->
     assert changed != first
     (pkg / "b.py").write_text("")
     assert kernel_stamp("svc", tmp_path) != changed
+
+
+def test_a_warm_up_waits_for_the_one_holding_its_package_lock(tmp_path: Path) -> None:
+    """Two compilers of one package's kernels never run at once: a second taker of the lock (another
+    ``lab up``, a test's fleet beside the suite's warm-up) waits until the first lets it go."""
+    import fcntl
+    import subprocess
+    import sys
+
+    (tmp_path / "svc").mkdir()  # a package's folder (its __pycache__ the lock makes)
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from pathlib import Path; "
+         "from mechalab.services.console.kernels import kernel_lock\n"
+         "with kernel_lock('svc', services=Path(sys.argv[1])):\n"
+         "    print('held', flush=True); sys.stdin.readline()", str(tmp_path)],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdin is not None
+        assert holder.stdout.readline().strip() == "held"
+        with (tmp_path / "svc" / "__pycache__" / "kernels.lock").open("a") as f:
+            with pytest.raises(BlockingIOError):
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            holder.stdin.write("\n")
+            holder.stdin.flush()
+            assert holder.wait(timeout=10) == 0
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)  # free now: taken at once
+    finally:
+        if holder.poll() is None:
+            holder.kill()
+            holder.wait()

@@ -21,9 +21,11 @@ import contextlib
 import fcntl
 import subprocess
 import sys
+import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import IO
 
 __all__ = ["KERNEL_WARMERS", "kernel_lock", "kernel_stamp", "warm_packages", "warm_swarm"]
 
@@ -45,8 +47,8 @@ def kernel_stamp(pkg: str, services: Path | None = None) -> str:
     return h.hexdigest()
 
 
-def _stamp_path(pkg: str) -> Path:
-    return SERVICES / pkg / "__pycache__" / "kernels.stamp"
+def _stamp_path(pkg: str, services: Path | None = None) -> Path:
+    return (services or SERVICES) / pkg / "__pycache__" / "kernels.stamp"
 
 
 def read_stamp(pkg: str) -> str | None:
@@ -70,13 +72,13 @@ def is_warm(pkg: str) -> bool:
 
 
 @contextlib.contextmanager
-def kernel_lock(*pkgs: str) -> Iterator[None]:
+def kernel_lock(*pkgs: str, services: Path | None = None) -> Iterator[None]:
     """Hold the warm-up lock of each package (taken in name order: two holders never wait on each
     other). Where the lock file cannot be written (a read-only install) there is nothing to
     guard: numba cannot write its cache there either."""
     with contextlib.ExitStack() as stack:
         for pkg in sorted(set(pkgs)):
-            path = _stamp_path(pkg).with_name("kernels.lock")
+            path = _stamp_path(pkg, services).with_name("kernels.lock")
             try:
                 path.parent.mkdir(exist_ok=True)
                 f = stack.enter_context(path.open("a"))
@@ -86,23 +88,27 @@ def kernel_lock(*pkgs: str) -> Iterator[None]:
         yield
 
 
-def warm_packages(pkgs: list[str]) -> tuple[list[str], float]:
+def warm_packages(pkgs: list[str], beside: Callable[[], object] | None = None) -> tuple[list[str], float]:
     """Compile the kernels of the packages whose cache may be cold, one process each, at once;
-    returns what failed and the seconds it took (0 when every cache was warm)."""
+    returns what failed and the seconds it took (~0 when every cache was warm). ``beside`` runs in
+    this process while they compile (it would only wait for them)."""
     todo = [p for p in pkgs if not is_warm(p)]
-    if not todo:
-        return [], 0.0
     t0 = time.monotonic()
     failed: list[str] = []
-    with kernel_lock(*todo):
+    with kernel_lock(*todo), contextlib.ExitStack() as files:
         todo = [p for p in todo if not is_warm(p)]  # warmed by whoever held the lock before us
+        # their output into files, not pipes: nobody reads a pipe while ``beside`` runs
+        logs: dict[str, IO[bytes]] = {pkg: files.enter_context(tempfile.TemporaryFile()) for pkg in todo}
         procs = [(pkg, subprocess.Popen([sys.executable, "-m", f"mechalab.services.{pkg}.warm"],
-                                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)) for pkg in todo]
+                                        stdout=logs[pkg], stderr=subprocess.STDOUT)) for pkg in todo]
         try:
+            if beside is not None:
+                beside()
             for pkg, proc in procs:
-                out, _ = proc.communicate()
-                if proc.returncode != 0:
-                    failed.append(f"mechalab.services.{pkg}.warm exited {proc.returncode}: {out.strip()[-500:]}")
+                if proc.wait() != 0:
+                    logs[pkg].seek(0)
+                    out = logs[pkg].read().decode(errors="replace").strip()[-500:]
+                    failed.append(f"mechalab.services.{pkg}.warm exited {proc.returncode}: {out}")
                 else:
                     _write_stamp(pkg, kernel_stamp(pkg))
         finally:  # interrupted (Ctrl-C, an error): none of them outlives the caller
@@ -129,21 +135,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mechalab.services.console.kernels",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--swarm", type=Path, action="append", default=[],
-                    help="a manipulator scenario whose kernel to warm too")
+                    help="a manipulator scenario whose kernel to warm too (here, beside the packages')")
     args = ap.parse_args(argv)
-    with contextlib.ExitStack() as stack:
-        swarm = None
-        if args.swarm:  # beside the packages' warm-ups: its own process
-            swarm = subprocess.Popen([sys.executable, "-c", "import sys; from pathlib import Path; "
-                                      "from mechalab.services.console.kernels import warm_swarm; "
-                                      "[warm_swarm(Path(p)) for p in sys.argv[1:]]", *map(str, args.swarm)])
-            stack.callback(lambda: swarm.poll() is None and (swarm.kill(), swarm.wait()))
-        failed, took = warm_packages(list(KERNEL_WARMERS.values()))
-        code = swarm.wait() if swarm is not None else 0
+    failed, took = warm_packages(list(KERNEL_WARMERS.values()),
+                                 beside=lambda: [warm_swarm(path) for path in args.swarm])
     for f in failed:
         print(f, file=sys.stderr)
     print(f"kernels warm ({took:.0f} s)", flush=True)
-    return 1 if failed or code else 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
