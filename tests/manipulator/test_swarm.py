@@ -251,3 +251,24 @@ def test_lock_step_recovers_a_lost_message_from_the_republished_previous_step() 
     assert b.ready
     b.advance()
     assert b.k == a.k == 1
+
+
+@settings(max_examples=10, deadline=None)
+@given(scen, st.integers(0, 10_000), st.floats(0.0, 1.0))
+def test_the_swarm_law_is_a_controller_of_the_protocol_and_is_15(sc, seed: int, spread: float) -> None:  # noqa: ANN001
+    """(15) in the lab's one controller shape: stateless but for the L it reports, its command the
+    accelerations of (15) as the NumPy model writes them, its L the model's (14)."""
+    from mechalab.protocol.control import Controller
+    from mechalab.services.manipulator.law import SwarmLaw
+
+    X = _state(sc, seed, spread)
+    p = sc.params_()
+    law = SwarmLaw(p)
+    assert isinstance(law, Controller)
+    state0 = law.init()
+    state, u = law.step(state0, X, None, sc.dt)
+    pr = partials(X, p)
+    assert np.allclose(u, controls(X, p, pr), rtol=1e-9, atol=1e-12)
+    assert state.lyapunov == pytest.approx(float(pr.terms.lyapunov()), rel=1e-9)
+    again, u2 = law.step(state0, X, None, sc.dt)  # the same state in, the same out: nothing hidden
+    assert again == state and np.array_equal(u, u2)

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mechalab.services.manipulator.kernel import controls_and_lyapunov
+from mechalab.services.manipulator.law import SwarmLaw
 from mechalab.services.manipulator.scenario import STALE_AFTER, ManipulatorScenario
 from mechalab.services.manipulator.stall import Stall, StallDetector
 from mechalab.services.manipulator.swarm import V_, Integrator, LeftDomainError, SwarmParams, rhs, terms
@@ -81,6 +81,8 @@ class FreeMember:
         if self.robot not in self.ids:
             raise ValueError(f"robot {self.robot} is not in scenario {self.sc.name} (ids {self.ids})")
         self.p = self.sc.params_()
+        self.law = SwarmLaw(self.p)  # (15), the controller protocol's shape
+        self.law_state = self.law.init()
         self.i = self.ids.index(self.robot)
         self.X = self.sc.initial_state()
         self.integ = Integrator(self.p, self.sc.dt)
@@ -172,7 +174,8 @@ class FreeMember:
             self._evaluate()
 
     def _evaluate(self) -> None:
-        U, self.L = controls_and_lyapunov(self.X, self.p)
+        self.law_state, U = self.law.step(self.law_state, self.X, None, self.dt)
+        self.L = self.law_state.lyapunov
         self.u = U[self.i]
         X = self.X
         st = self.stalls.update(self.t, X, lambda: terms(X, self.p))

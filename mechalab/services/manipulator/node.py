@@ -30,6 +30,7 @@ from mechalab.protocol.node import ServiceNode, setup_logging
 from mechalab.protocol.recording import start_recording
 from mechalab.services.manipulator.free import FreeMember, row_step
 from mechalab.services.manipulator.kernel import controls_and_lyapunov
+from mechalab.services.manipulator.law import SwarmLaw
 from mechalab.services.manipulator.scenario import ManipulatorScenario, load_manipulator_scenario
 from mechalab.services.manipulator.stall import Stall, StallDetector
 from mechalab.services.manipulator.swarm import Integrator, LeftDomainError, terms
@@ -62,6 +63,8 @@ class SwarmMember:
         self.sc, self.robot, self.ids = sc, robot, ids
         self.i = ids.index(robot)
         self.p = sc.params_()
+        self.law = SwarmLaw(self.p)  # (15), the controller protocol's shape
+        self.law_state = self.law.init()
         self.dt = sc.dt
         self.X = sc.initial_state()  # the others' rows are replaced by what arrives
         self.k = 0
@@ -105,7 +108,8 @@ class SwarmMember:
     def _evaluate(self) -> None:
         """Own accelerations and L at the current step, from one evaluation of the terms of (14)
         (the compiled kernel under ``law: gradient``)."""
-        U, self.L = controls_and_lyapunov(self.X, self.p)
+        self.law_state, U = self.law.step(self.law_state, self.X, None, self.dt)
+        self.L = self.law_state.lyapunov
         self.u = U[self.i]
         X = self.X
         st = self.stalls.update(self.k * self.dt, X, lambda: terms(X, self.p))
