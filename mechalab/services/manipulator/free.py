@@ -66,7 +66,6 @@ class FreeMember:
     X: np.ndarray = field(init=False)  # (N, 9) belief at step k; row i is the own plant
     k: int = 0  # step: swarm time k·dt
     u: np.ndarray = field(init=False)  # own accelerations at step k
-    L: float = 0.0  # L (14) of the belief at step k
     heard: dict[int, int] = field(default_factory=dict)  # peer -> newest step heard
     pending: dict[int, list[tuple[int, np.ndarray]]] = field(default_factory=dict)  # messages ahead of k
     corrections: int = 0  # messages that changed the belief
@@ -97,6 +96,11 @@ class FreeMember:
     @property
     def dt(self) -> float:
         return self.sc.dt
+
+    @property
+    def L(self) -> float:
+        """L (14) of the belief at step k, as the law reported it."""
+        return self.law_state.lyapunov
 
     @property
     def t(self) -> float:
@@ -175,7 +179,6 @@ class FreeMember:
 
     def _evaluate(self) -> None:
         self.law_state, U = self.law.step(self.law_state, self.X, None, self.dt)
-        self.L = self.law_state.lyapunov
         self.u = U[self.i]
         X = self.X
         st = self.stalls.update(self.t, X, lambda: terms(X, self.p))

@@ -71,7 +71,6 @@ class SwarmMember:
         self.inbox: dict[int, dict[int, np.ndarray]] = {r: {} for r in ids if r != robot}
         self.integ = Integrator(self.p, sc.dt)
         self.u = np.zeros(4)  # own accelerations (15) at the current step
-        self.L = 0.0  # L (14) at the current step
         self.stalls = StallDetector(self.p)  # the same detector as lab sim's, over every step
         self.new_stall: Stall | None = None  # set at the step a stall is detected, until taken
         self._evaluate()
@@ -88,6 +87,11 @@ class SwarmMember:
     def ready(self) -> bool:
         """Every other member's state of the current step is here."""
         return all(self.k in box for box in self.inbox.values())
+
+    @property
+    def L(self) -> float:
+        """L (14) at the current step, as the law reported it."""
+        return self.law_state.lyapunov
 
     def message(self) -> tuple[float, np.ndarray, np.ndarray, float]:
         """(swarm time, own state, own accelerations, L) of the current step."""
@@ -109,7 +113,6 @@ class SwarmMember:
         """Own accelerations and L at the current step, from one evaluation of the terms of (14)
         (the compiled kernel under ``law: gradient``)."""
         self.law_state, U = self.law.step(self.law_state, self.X, None, self.dt)
-        self.L = self.law_state.lyapunov
         self.u = U[self.i]
         X = self.X
         st = self.stalls.update(self.k * self.dt, X, lambda: terms(X, self.p))
