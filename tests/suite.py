@@ -40,7 +40,7 @@ def _idle() -> None:
 
 def warm_kernels() -> None:
     """The services' numba kernels compiled before the first fleet starts, in parallel on both cores
-    (``mechalab.services.console.kernels``: ~30 s on a fresh clone, nothing once warm). Left to the
+    (``mechalab.services.console.kernels``: 40–52 s at a fresh clone's start, 1 s once warm). Left to the
     fleets, each package compiled inside the first live test that starts it, one after the other
     (~55 s of CPU on the live tests' path); a fleet that starts while a package is still compiling
     waits for its lock. A failure here is the launcher's to report, in the test that meets it."""

@@ -76,8 +76,7 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
         # per gap, the first row of any table stamped after its start, and the rows inside it — lab
         # time as the recorder stamps a row: a frame's capture time, else the message's stamp
         first_after, inside = [], []
-        stamped = [(name, "capture_time" if "capture_time" in t.c else "stamp") for name, t in db.TABLES.items()
-                   if name != "gaps" and ("capture_time" in t.c or "stamp" in t.c)]
+        stamped = [(name, col.name) for name, col in db.STAMPS.items()]
         for start, end, _reason in gaps:
             firsts = [con.execute(f'SELECT min("{col}") FROM "{name}" WHERE run = ? AND "{col}" > ?',
                                   (run.run.run, start)).fetchone()[0] for name, col in stamped]

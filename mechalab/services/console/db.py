@@ -50,7 +50,7 @@ from sqlalchemy import (
     text,
 )
 
-__all__ = ["TABLES", "connect", "default_url", "metadata"]
+__all__ = ["STAMPS", "TABLES", "connect", "default_url", "metadata"]
 
 metadata = MetaData()
 
@@ -120,6 +120,10 @@ Index("ix_service_stats_run_svc_t", service_stats.c.run, service_stats.c.service
 Index("ix_rig_states_run_rig_t", rig_states.c.run, rig_states.c.rig, rig_states.c.stamp)
 
 TABLES = {t.name: t for t in metadata.sorted_tables if "run" in t.c}  # a run's tables (the sweeps' are not)
+# the lab time each row of a run's table is stamped with (a frame's capture time, else its message's
+# stamp): what the recorder's gaps are judged on — no row of any of these lies inside a gap
+STAMPS = {name: t.c.get("capture_time", t.c.get("stamp")) for name, t in TABLES.items()
+          if name != "gaps" and ("capture_time" in t.c or "stamp" in t.c)}
 
 
 def default_url(run_dir: Path) -> str:

@@ -51,7 +51,7 @@ def _stamp_path(pkg: str, services: Path | None = None) -> Path:
     return (services or SERVICES) / pkg / "__pycache__" / "kernels.stamp"
 
 
-def read_stamp(pkg: str) -> str | None:
+def _read_stamp(pkg: str) -> str | None:
     try:
         return _stamp_path(pkg).read_text()
     except OSError:
@@ -68,7 +68,7 @@ def _write_stamp(pkg: str, stamp: str) -> None:
 
 
 def is_warm(pkg: str) -> bool:
-    return read_stamp(pkg) == kernel_stamp(pkg)
+    return _read_stamp(pkg) == kernel_stamp(pkg)
 
 
 @contextlib.contextmanager

@@ -160,12 +160,9 @@ class Recorder:
         """Lab time of the last thing this run recorded before (a restart), else None: the newest
         stamp of any table, as :meth:`flush` stamps rows (a frame's capture time, else the message's
         stamp) — a gap then holds no row of any table."""
-        ends = []
         with self.engine.begin() as conn:
-            for name, table in db.TABLES.items():
-                col = table.c.get("capture_time", table.c.get("stamp"))
-                if name != "gaps" and col is not None:
-                    ends.append(conn.execute(select(func.max(col)).where(table.c.run == self.run)).scalar())
+            ends = [conn.execute(select(func.max(col)).where(db.TABLES[name].c.run == self.run)).scalar()
+                    for name, col in db.STAMPS.items()]
         ends = [e for e in ends if e is not None]
         return max(ends) if ends else None
 
