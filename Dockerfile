@@ -21,9 +21,10 @@ RUN python3 -m venv /opt/venv \
  && pip install --quiet ${PIP_CERT:+--cert "$PIP_CERT"} -c docker/constraints.txt . \
  && mkdir -p /data/recordings
 # done once here, not at every container start: the camera's calibration (~15 s of a core) and
-# the robots' compiled kernels (numba's cache next to the installed modules)
+# the robots' and pkm's compiled kernels (numba's cache next to the installed modules, and their
+# ahead-of-time extensions where the image has a C compiler: without one, the services run numba's JIT)
 RUN python -c "from mechalab.services.localizer.calibration import load_or_calibrate; load_or_calibrate()" \
- && python -m mechalab.services.robot_agent.warm
+ && python -m mechalab.services.console.kernels || python -m mechalab.services.robot_agent.warm
 
 EXPOSE 7447
 CMD ["python", "-m", "mechalab.protocol.router"]

@@ -5,7 +5,9 @@ source file changes. Compiled inside a starting service — ~11 s of CPU for the
 ~12 s for the pkm's, ~30 s for the swarm's on a 2-core VM, beside the rest of the fleet starting —
 a cold cache outlasted the launcher's wait for the services to go live, so ``lab up`` compiles
 them first (:func:`warm_packages`, one process a package, at once) when a package's sources
-changed since its last warm-up (:func:`kernel_stamp`).
+changed since its last warm-up (:func:`kernel_stamp`). The same process then builds the package's
+ahead-of-time extension from the kernels it compiled (:mod:`mechalab.protocol.compiled`: a live
+service runs them from it and never imports numba — ~20 s more for the robots', ~10 s for the pkm's).
 
 Every warm-up holds its package's lock (:func:`kernel_lock`, ``flock`` on a file beside the
 cache): a second ``lab up``, or a test's fleet starting while the test suite warms the kernels up
@@ -27,24 +29,12 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-__all__ = ["KERNEL_WARMERS", "kernel_lock", "kernel_stamp", "warm_packages", "warm_swarm"]
+from mechalab.protocol.compiled import extension_path, kernel_stamp
+
+__all__ = ["KERNEL_WARMERS", "kernel_lock", "kernel_stamp", "warm_packages", "warm_swarm"]  # kernel_stamp: re-exported
 
 SERVICES = Path(__file__).resolve().parents[1]
 KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm"}  # service -> package with a ``warm`` module
-
-
-def kernel_stamp(pkg: str, services: Path | None = None) -> str:
-    """What numba's cache of ``mechalab.services.<pkg>`` depends on: its sources (path, mtime, size — numba
-    invalidates an entry by its file's stamp), numba's and Python's versions."""
-    import hashlib
-    from importlib.metadata import version
-
-    root = (services or SERVICES) / pkg
-    h = hashlib.sha256(f"{version('numba')} {sys.version}".encode())
-    for f in sorted(root.rglob("*.py")):
-        st = f.stat()
-        h.update(f"{f.relative_to(root)} {st.st_mtime_ns} {st.st_size}\n".encode())
-    return h.hexdigest()
 
 
 def _stamp_path(pkg: str, services: Path | None = None) -> Path:
@@ -68,7 +58,9 @@ def _write_stamp(pkg: str, stamp: str) -> None:
 
 
 def is_warm(pkg: str) -> bool:
-    return _read_stamp(pkg) == kernel_stamp(pkg)
+    """numba's cache warmed and the ahead-of-time extension built for the sources as they are."""
+    stamp = kernel_stamp(pkg)
+    return _read_stamp(pkg) == stamp and extension_path(pkg, stamp).exists()
 
 
 @contextlib.contextmanager
@@ -99,7 +91,7 @@ def warm_packages(pkgs: list[str], beside: Callable[[], object] | None = None) -
         todo = [p for p in todo if not is_warm(p)]  # warmed by whoever held the lock before us
         # their output into files, not pipes: nobody reads a pipe while ``beside`` runs
         logs: dict[str, IO[bytes]] = {pkg: files.enter_context(tempfile.TemporaryFile()) for pkg in todo}
-        procs = [(pkg, subprocess.Popen([sys.executable, "-m", f"mechalab.services.{pkg}.warm"],
+        procs = [(pkg, subprocess.Popen([sys.executable, "-m", "mechalab.protocol.compiled", pkg],
                                         stdout=logs[pkg], stderr=subprocess.STDOUT)) for pkg in todo]
         try:
             if beside is not None:
@@ -108,7 +100,7 @@ def warm_packages(pkgs: list[str], beside: Callable[[], object] | None = None) -
                 if proc.wait() != 0:
                     logs[pkg].seek(0)
                     out = logs[pkg].read().decode(errors="replace").strip()[-500:]
-                    failed.append(f"mechalab.services.{pkg}.warm exited {proc.returncode}: {out}")
+                    failed.append(f"python -m mechalab.protocol.compiled {pkg} exited {proc.returncode}: {out}")
                 else:
                     _write_stamp(pkg, kernel_stamp(pkg))
         finally:  # interrupted (Ctrl-C, an error): none of them outlives the caller

@@ -18,8 +18,8 @@ import math
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.manipulator.swarm import SwarmParams, _weights
 
 Packed = tuple[Any, ...]

@@ -15,7 +15,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+
+from mechalab.protocol.compiled import njit
 
 BALL_RADIUS = 0.020  # [m]
 BALL_MASS = 0.0027  # [kg]

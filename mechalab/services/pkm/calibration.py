@@ -18,8 +18,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.pkm.kinematics import ARM, FOREARM, HOME, PHI, R_BASE, R_PLAT, fk, lower_sphere_intersection
 
 TOLERANCES = {"arm": 0.5e-3, "forearm": 0.5e-3, "r_base": 0.5e-3, "r_plat": 0.5e-3,

@@ -27,8 +27,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.pkm.calibration import ee_geom
 from mechalab.services.pkm.kinematics import ARM, accel_bias, constraint_terms, fk, jacobian, matvec3, solve3
 

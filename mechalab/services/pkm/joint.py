@@ -19,8 +19,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.pkm.dynamics import actuated_step, ee_state, inverse_dynamics
 from mechalab.services.pkm.kinematics import accel_bias, ik, jacobian, solve3
 from mechalab.services.pkm.planner import segment_at

@@ -27,7 +27,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from mechalab.protocol.compiled import njit
 
 R_BASE = 0.20  # [m] base radius (actuator axis from centre)
 R_PLAT = 0.05  # [m] platform radius (forearm joint from platform centre)

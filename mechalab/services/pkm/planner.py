@@ -29,7 +29,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+
+from mechalab.protocol.compiled import njit
 
 MVS = 3.0  # [m/s] maximum allowed end-effector speed
 MAS = 50.0  # [m/s²] maximum allowed acceleration

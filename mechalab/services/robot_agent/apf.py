@@ -25,7 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+
+from mechalab.protocol.compiled import njit
 
 __all__ = ["PairGeometry", "derivs", "pair_geometry", "pair_gradient", "potential", "potential_derivatives"]
 

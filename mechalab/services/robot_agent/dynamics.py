@@ -20,8 +20,8 @@ of a whole fleet runs in one compiled loop (``mechalab/services/robot_agent/firm
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.params import RobotParams
 
 __all__ = ["NX", "WheelDynamics", "pack", "plant_rates", "rates", "rhs", "rk4_step", "unicycle_step"]

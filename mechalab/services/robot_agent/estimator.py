@@ -14,8 +14,8 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.params import MTV3, RobotParams
 
 __all__ = ["NeighborViews", "PoseEstimator", "se2_between", "se2_compose"]

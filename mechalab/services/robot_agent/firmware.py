@@ -29,8 +29,8 @@ from enum import IntEnum, IntFlag
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.dynamics import P_B, P_IEL, P_KT, P_R, PHL, WL, WR, pack, rk4_step, unicycle_step
 from mechalab.services.robot_agent.motor import battery_voltage, brake_current, driver_current
 from mechalab.services.robot_agent.params import RobotParams

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.protocol.errors import ConfigError
 from mechalab.protocol.gains import CONTROLLER_GAINS, GAINS, LIMITS, defaults, validate_gains, validate_limits
 from mechalab.protocol.robot_control import (

@@ -34,8 +34,8 @@ must contain that level.  The bound is then true but loose — it proves bounded
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.apf import potential
 
 __all__ = ["HEADING_TIME_CONSTANTS", "LAMBDA_MARGIN", "bound", "epsilon_needed", "lyapunov", "robot_distances",

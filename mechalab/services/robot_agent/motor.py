@@ -8,8 +8,7 @@ Battery: open-circuit voltage linear in the state of charge, minus the internal 
 
 from __future__ import annotations
 
-from numba import njit
-
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.dynamics import P_CAP, P_IMAX, P_KE, P_RA, P_RINT, P_VEMPTY, P_VFULL
 
 __all__ = ["battery_voltage", "brake_current", "driver_current"]

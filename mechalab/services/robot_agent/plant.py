@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.dynamics import NX, PHL, PHR, TH, WL, WR
 from mechalab.services.robot_agent.firmware import Firmware, FirmwareParams
 from mechalab.services.robot_agent.params import MTV3, RobotParams

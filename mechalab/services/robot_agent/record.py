@@ -15,8 +15,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.protocol.scenario import ROBOT_RADIUS
 from mechalab.services.robot_agent.lyapunov import (
     HEADING_TIME_CONSTANTS,

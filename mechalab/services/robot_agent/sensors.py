@@ -10,8 +10,8 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.params import RobotParams
 
 __all__ = ["encoder_counts", "ir_ranges"]

@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from mechalab.protocol import keys
 from mechalab.protocol.clock import VirtualClock
+from mechalab.protocol.compiled import njit
 from mechalab.protocol.scenario import ROBOT_RADIUS, Scenario
 from mechalab.services.robot_agent.camera_model import IdealCamera, NoisyCamera, PoseSource
 from mechalab.services.robot_agent.commands import StartTask

@@ -48,8 +48,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 
 import numpy as np
-from numba import njit
 
+from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.apf import derivs
 from mechalab.services.robot_agent.params import MTV3, RobotParams
 from mechalab.services.robot_agent.references import Reference
