@@ -182,3 +182,24 @@ def test_the_one_pass_and_the_per_region_blobs_are_the_same(calibration: Calibra
         assert len(a) >= 7 * n  # every LED of every robot (some split in two by motion blur)
         ia, ib = np.lexsort(a[:, :2].T), np.lexsort(b[:, :2].T)
         assert a.shape == b.shape and np.allclose(a[ia], b[ib], rtol=0, atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(n=st.integers(0, 400), seed=st.integers(0, 2**31 - 1), radius=st.sampled_from([0.01, 0.06, 0.3]),
+       grid=st.booleans())
+def test_the_neighbours_of_each_blob_are_those_scipy_finds(n: int, seed: int, radius: float, grid: bool) -> None:
+    """``neighbours_within`` (the detector's pattern search, without scipy.spatial in the service):
+    for every point the same indices, in the same order, as ``cKDTree.query_ball_point`` — also with
+    points on a grid (ties at the radius, duplicates) and spread over a wide arena."""
+    from scipy.spatial import cKDTree
+
+    from mechalab.services.localizer.detect import neighbours_within
+
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-2.0, 2.0, (n, 2))
+    if grid and n:
+        pts[: n // 2] = np.round(pts[: n // 2] / radius) * radius  # on the cells' edges, some the same
+    indptr, indices = neighbours_within(pts, radius)
+    ours = [indices[indptr[c]:indptr[c + 1]].tolist() for c in range(n)]
+    theirs = [list(x) for x in cKDTree(pts).query_ball_point(pts, radius)] if n else []
+    assert ours == theirs

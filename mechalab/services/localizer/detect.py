@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.spatial import cKDTree
 
 from mechalab.services.localizer.camera import MARKER_HEIGHT, CameraModel
 from mechalab.services.localizer.markers import ANCHOR_RADIUS, CODE_RADIUS, SLOT_ANGLES, code_of, id_of
@@ -30,7 +29,41 @@ __all__ = ["Detection", "Detector", "DetectorSettings"]
 CELL = np.ones((4, 4), np.uint8)  # the coarse grid's cell [px]
 
 
+def neighbours_within(points: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """For each of the (N, 2) ``points``, the indices of every point within ``radius`` of it (itself
+    included), ascending: point ``c``'s are ``indices[indptr[c]:indptr[c + 1]]`` — what scipy's
+    ``cKDTree(points).query_ball_point(points, radius)`` gives, without scipy.spatial in the
+    localizer (34 MB of RSS for this one query). A grid of ``radius`` cells: the candidates of a
+    point are those of its cell and the eight around it, kept when within ``radius``."""
+    n = len(points)
+    if n == 0:
+        return np.zeros(1, np.int64), np.zeros(0, np.int64)
+    cell = np.floor(points / radius).astype(np.int64)
+    cell -= cell.min(axis=0) - 1  # a ring of empty cells around: no neighbour wraps to the next row
+    width = int(cell[:, 0].max()) + 2
+    key = cell[:, 1] * width + cell[:, 0]
+    order = np.argsort(key, kind="stable")
+    sorted_keys = key[order]
+    pa, pb = [], []
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            target = key + dy * width + dx
+            lo = np.searchsorted(sorted_keys, target, "left")
+            counts = np.searchsorted(sorted_keys, target, "right") - lo
+            a = np.repeat(np.arange(n), counts)
+            b = order[np.arange(len(a)) + np.repeat(lo - np.cumsum(counts) + counts, counts)]
+            pa.append(a)
+            pb.append(b)
+    a, b = np.concatenate(pa), np.concatenate(pb)
+    d = points[a] - points[b]
+    keep = d[:, 0] ** 2 + d[:, 1] ** 2 <= radius * radius
+    a, b = a[keep], b[keep]
+    by = np.lexsort((b, a))  # grouped by point, each group ascending
+    return np.searchsorted(a[by], np.arange(n + 1)), b[by]
+
+
 @dataclass(frozen=True)
+
 class DetectorSettings:
     threshold: int = 55  # [DN] a pixel above it seeds an LED
     threshold_low: int = 26  # [DN] LED pixels included in the centroid down to this
@@ -162,12 +195,11 @@ class Detector:
         s = self.s
         if len(world) < 7:
             return []
-        tree = cKDTree(world)
-        neighbours = tree.query_ball_point(world, s.pattern_radius)
+        indptr, indices = neighbours_within(world, s.pattern_radius)
         mass = blobs[:, 2]
         found: dict[int, list[tuple[Detection, set[int]]]] = {}
         for c in range(len(world)):
-            near = [j for j in neighbours[c] if j != c]
+            near = [j for j in indices[indptr[c]:indptr[c + 1]].tolist() if j != c]
             if len(near) < 6:
                 continue
             if mass[c] < s.centre_mass_ratio * float(np.median(mass[near])):

@@ -80,13 +80,12 @@ class Renderer:
         self.background = np.clip(bg, 0, 255).astype(np.float32)
         self.pad = 32
         self._background_r = np.floor(self.background + 0.5).astype(np.int16)  # rounded half up
+        # three frames of read noise (integers within ±127), int16: OpenCV adds them to the floor as they are
         self.noise = [np.round(rng.normal(0.0, self.settings.read_noise, (h + self.pad, w + self.pad)))
-                      .clip(-127, 127).astype(np.int8) for _ in range(3)]
-        self._noise16 = [n.astype(np.int16) for n in self.noise]
+                      .clip(-127, 127).astype(np.int16) for _ in range(3)]
         self.rng = rng
         self.frames = 0
         self._placements: dict[tuple[int, int], np.ndarray] = {}
-        self._light = np.zeros(h * w)  # scratch for the LED light, kept zeroed
 
     # --- geometry -------------------------------------------------------------------------------
     def spots(self, bodies: Iterable[Body], occluders: np.ndarray | None = None
@@ -146,7 +145,7 @@ class Renderer:
         h, w = self.camera.height, self.camera.width
         # the floor: round(bg + n) = round(bg) + n for an integer noise n, so the floor is the
         # rounded background plus the shifted noise, saturated (OpenCV, ~1 ms)
-        floor = cv2.add(self._background_r, self._noise16[k][oy:oy + h, ox:ox + w])
+        floor = cv2.add(self._background_r, self.noise[k][oy:oy + h, ox:ox + w])
         out = np.clip(floor, 0, 255).astype(np.uint8)
         if len(px):
             self._draw_spots(out, self.noise[k], oy, ox, px, sig, amp)
@@ -172,9 +171,10 @@ class Renderer:
         d2 = (xx - px[kk, 0]) ** 2 + (yy - px[kk, 1]) ** 2
         flat = yy * w + xx
         light = amp[kk] * self.gain.ravel()[flat] * np.exp(-d2 / (2.0 * sig[kk] ** 2))
-        np.add.at(self._light, flat, light)  # a pixel under several sub-spots sums their light
-        sgl = self._light[flat]  # per entry: a pixel's entries all read its sum (and all write it)
-        self._light[flat] = 0.0  # the scratch stays zeroed
+        # a pixel under several sub-spots sums their light, in their order (as np.add.at into a
+        # zeroed frame would, without a frame-sized scratch); every entry of a pixel reads the sum
+        pixels, entry = np.unique(flat, return_inverse=True)
+        sgl = np.bincount(entry, weights=light, minlength=len(pixels))[entry]
         shot = np.sqrt(self.settings.shot_gain * sgl) * self.rng.standard_normal(len(flat))
         v = self.background.ravel()[flat] + sgl + noise[yy + oy, xx + ox] + shot
         out.ravel()[flat] = (np.clip(v, 0.0, 255.0) + 0.5).astype(np.uint8)
