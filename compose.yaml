@@ -24,12 +24,14 @@ x-lab-env: &lab-env
   LAB_EPOCH: ${LAB_EPOCH:-0}
   LAB_RUN_ID: ${LAB_RUN_ID:-compose}
   LAB_RERUN: ${LAB_RERUN:-save}
+  LAB_RERUN_VIA: ${LAB_RERUN_VIA:-bus}  # the services log over the bus; the `rerun` service writes the .rrd files
   LAB_RECORDINGS: ${LAB_RECORDINGS:-/data/recordings}
   LAB_SCENARIO: ${LAB_SCENARIO:-}
   LAB_FAULTS: ${LAB_FAULTS:-}
   LAB_CAMERA: ${LAB_CAMERA:-rendered}
   LAB_LINK: ${LAB_LINK:-rs232}
   LAB_LOG: ${LAB_LOG:-INFO}
+  LAB_KERNELS: ${LAB_KERNELS:-aot}  # the compiled kernels from their ahead-of-time extension, not numba's JIT
 
 x-lab-service: &lab-service
   image: mechalab:latest
@@ -50,6 +52,20 @@ services:
     ports:
       - "7447:7447"
 
+  # The one process that imports rerun-sdk (~65 MB of RSS): it writes every service's recording
+  # (recordings/<run>/<service>.rrd, or the viewer), replaying what each logged over the bus.
+  # Started before the services that log to it and stopped after them (depends_on).
+  rerun:
+    <<: *lab-service
+    command: ["python", "-m", "mechalab.services.console.rerun_writer"]
+    environment:
+      <<: *lab-env
+      LAB_ZENOH_USER: recorder
+      LAB_ZENOH_PASSWORD: ${LAB_PW_RECORDER:-recorder-lab-secret}
+      LAB_RERUN_VIA: direct
+      LAB_NICE: ${LAB_NICE_RECORDER:-5}  # behind the camera and the robots, as the recorder
+    depends_on: [router]
+
   localizer:
     <<: *lab-service
     command: ["python", "-m", "mechalab.services.localizer"]
@@ -57,7 +73,7 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: localizer
       LAB_ZENOH_PASSWORD: ${LAB_PW_LOCALIZER:-localizer-lab-secret}
-    depends_on: [router]
+    depends_on: [router, rerun]
 
   robots:
     <<: *lab-service
@@ -66,7 +82,7 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: robot
       LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
-    depends_on: [router]
+    depends_on: [router, rerun]
 
   # A manipulator swarm (a `kind: manipulator` scenario): one agent process per member, LAB_ROBOT
   # its id.  `lab up --scenario S` runs this service once per member in place of `robots`; with
@@ -84,7 +100,8 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: robot
       LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
-    depends_on: [router]
+      LAB_KERNELS: jit  # the swarm's kernel is compiled for the scenario's law (numba's cache)
+    depends_on: [router, rerun]
 
   recorder:
     <<: *lab-service
@@ -106,7 +123,7 @@ services:
       LAB_ZENOH_USER: rig
       LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
       LAB_NICE: ${LAB_NICE_RIGS:-10}  # the rigs yield to the camera and the robots on a full machine
-    depends_on: [router]
+    depends_on: [router, rerun]
 
   pkm:
     <<: *lab-service
@@ -117,7 +134,7 @@ services:
       LAB_ZENOH_USER: rig
       LAB_ZENOH_PASSWORD: ${LAB_PW_RIG:-rig-lab-secret}
       LAB_NICE: ${LAB_NICE_RIGS:-10}
-    depends_on: [router]
+    depends_on: [router, rerun]
 
   # Sweeps on a Dask cluster, the profile `sweep`: a scheduler and workers from this image
   # (`docker compose --profile sweep up`, then `lab sweep ... --scheduler tcp://127.0.0.1:8786`;

@@ -132,6 +132,11 @@ def alive(fleet: str, service: str = "*", instance: str = "*") -> str:
     return f"{_fleet(fleet)}/alive/{_wild(service, 'service')}/{_wild(instance, 'instance')}"
 
 
+def rerun(fleet: str, service: str = "*") -> str:
+    """What a service logs for its Rerun recording, to the one process that writes them."""
+    return f"{_fleet(fleet)}/rerun/{_wild(service, 'service')}"
+
+
 def everything(fleet: str) -> str:
     """Every key of one fleet (for the recorder and for fuzzing)."""
     return f"{_fleet(fleet)}/**"

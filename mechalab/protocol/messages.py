@@ -35,6 +35,7 @@ __all__ = [
     "RadioFrame",
     "RecorderCommand",
     "Reference",
+    "RerunBatch",
     "RobotCommand",
     "RobotPose",
     "ServiceStats",
@@ -376,6 +377,23 @@ class Event(Message):
     fields: Annotated[dict[Name, Real | bool | Text], Field(max_length=32)] = {}
 
 
+# --- recordings ------------------------------------------------------------------------------
+RERUN_BATCH_BYTES = 192 * 1024  # [B] a batch's records (a camera frame as JPEG is ~20 kB)
+
+
+class RerunBatch(Message):
+    """A service -> the Rerun writer (``mechalab.services.console.rerun_writer``): what the service
+    logged since its last batch, for the recording ``service`` (``<service>.rrd`` of the run).
+    ``records`` is msgpack of :mod:`mechalab.protocol.rerun_bus`'s records (each checked there:
+    archetype, fields, array dtypes and sizes); the services never import rerun-sdk."""
+
+    TAG: ClassVar[str] = "rerun_batch"
+    service: Name
+    blueprint: Literal["", "fleet", "heli", "pkm"] = ""  # the recording's default blueprint
+    flush_s: Annotated[float, Field(gt=0.0, le=3600.0)] = 1.0  # [s] the writer's batching of this recording
+    records: Annotated[bytes, Field(max_length=RERUN_BATCH_BYTES)]
+
+
 MESSAGE_TYPES: dict[str, type[Message]] = {
     cls.TAG: cls
     for cls in (
@@ -393,5 +411,6 @@ MESSAGE_TYPES: dict[str, type[Message]] = {
         RecorderCommand,
         ServiceStats,
         Event,
+        RerunBatch,
     )
 }

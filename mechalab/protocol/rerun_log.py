@@ -17,14 +17,18 @@ Timelines: ``lab_time`` (seconds of lab time) everywhere; ``frame`` for camera f
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from mechalab.protocol.recording import archetypes
+
 if TYPE_CHECKING:
     import rerun as rr
 
-__all__ = ["TIMELINE", "blueprint", "log_fleet_frame", "log_scene", "send_fleet_trace"]
+__all__ = ["BLUEPRINTS", "TIMELINE", "blueprint", "heli_blueprint", "log_fleet_frame", "log_scene", "pkm_blueprint",
+           "send_fleet_trace"]
 
 TIMELINE = "lab_time"
 ROBOT_RADIUS = 0.085  # [m]
@@ -54,10 +58,41 @@ def blueprint(camera: bool = True, rigs: bool = False) -> Any:
     return rrb.Blueprint(rrb.Horizontal(*main), collapse_panels=True)
 
 
+def heli_blueprint() -> Any:
+    """The helicopter rig's recording: angles against the model, errors, voltages, estimates."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(rrb.Vertical(
+        rrb.TimeSeriesView(origin="/heli/angles", name="angles vs model"),
+        rrb.TimeSeriesView(origin="/heli/error", name="errors e1, e2"),
+        rrb.TimeSeriesView(origin="/heli/voltage", name="motor voltages"),
+        rrb.TimeSeriesView(origin="/heli/params", name="parameter estimates"),
+    ))
+
+
+def pkm_blueprint() -> Any:
+    """The parallel robot's recording: the 3-D scene, the eye-in-hand camera, its error plots."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Spatial3DView(origin="/pkm/world", name="robot, ball, table (base frame, m)"),
+        rrb.Vertical(
+            rrb.Spatial2DView(origin="/pkm/camera", name="eye-in-hand camera"),
+            rrb.TimeSeriesView(origin="/pkm/error", name="visual error e = p* − p_cb [mm]"),
+            rrb.TimeSeriesView(origin="/pkm/speed", name="end-effector speed [m/s]"),
+            rrb.TimeSeriesView(origin="/pkm/condition", name="condition index"),
+        ),
+    ), collapse_panels=True)
+
+
+BLUEPRINTS: dict[str, Callable[[], Any]] = {"fleet": blueprint, "heli": heli_blueprint, "pkm": pkm_blueprint}
+"""A live service's recording names its blueprint (the Rerun writer makes it: no rerun in the service)."""
+
+
 def log_scene(rec: rr.RecordingStream, arena: list[float] | tuple[float, ...], obstacles: np.ndarray,
               ids: list[int]) -> None:
     """Static: the arena outline, the obstacles, the series styling of every robot."""
-    import rerun as rr
+    rr = archetypes(rec)
 
     xmin, ymin, xmax, ymax = arena
     rec.log("world/arena", rr.LineStrips2D([[[xmin, ymin], [xmax, ymin], [xmax, ymax], [xmin, ymax], [xmin, ymin]]],
@@ -80,7 +115,7 @@ def log_fleet_frame(rec: rr.RecordingStream, t: float, ids: list[int], truth: np
     """One instant of the fleet in the world view (live services call this at their own rate).
     Radii, colours and labels go once per entity and robot set; later instants send positions
     only (Rerun's partial updates: the viewer joins the latest style) — 40 % of the bytes."""
-    import rerun as rr
+    rr = archetypes(rec)
 
     rec.set_time(TIMELINE, duration=t)
     styled = _STYLED.setdefault(id(rec), set())

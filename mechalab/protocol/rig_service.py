@@ -40,7 +40,7 @@ class RigService(ABC, Generic[C, S]):
     """One rig on the bus; subclasses bind the rig (see the module docstring)."""
 
     def __init__(self, node: ServiceNode, name: str, command_type: type[C], state_type: type[S], tick_hz: float,
-                 steps_per_tick: int, rerun_every: int, blueprint: Callable[[], Any] | None = None) -> None:
+                 steps_per_tick: int, rerun_every: int, blueprint: str | None = None) -> None:
         self.node = node
         self.name = name
         self.tick_hz = tick_hz
@@ -51,7 +51,7 @@ class RigService(ABC, Generic[C, S]):
                                     name="cmd")
         self.ack = node.publisher(keys.rig_ack(fleet, name), Ack)
         self.state = node.publisher(keys.rig_state(fleet, name), state_type, express=False)
-        self.rec = start_recording(name, blueprint=blueprint)
+        self.rec = start_recording(name, blueprint=blueprint, node=node)
         self.executed = 0
         self.ticks = 0
         self.logged_rest = False  # the resting state is in the recording already

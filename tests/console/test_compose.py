@@ -71,8 +71,8 @@ def test_lab_up_honours_composes_profiles(tmp_path: Path) -> None:
         return [s.name for s in fleet.specs()]
 
     assert {n for n, s in RAW["services"].items() if "rigs" in s.get("profiles", [])} == {"heli", "pkm"}
-    assert names() == ["router", "localizer", "robots", "recorder"]
-    assert names(profiles=("rigs",)) == ["router", "localizer", "robots", "recorder", "heli", "pkm"]
+    assert names() == ["router", "rerun", "localizer", "robots", "recorder"]
+    assert names(profiles=("rigs",)) == ["router", "rerun", "localizer", "robots", "recorder", "heli", "pkm"]
     assert names(only=("heli",)) == ["router", "heli"]
     with pytest.raises(ConfigError,
                        match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs', 'swarm', 'sweep'\]"):
@@ -94,7 +94,7 @@ def test_the_launcher_runs_the_robots_in_processes_of_its_own(tmp_path: Path) ->
     assert [specs[f"robots-{k}"].command[-1] for k in (1, 2, 3)] == ["1-32", "33-64", "65-70"]
     assert f.robot_processes["robots-3"] == ("robot_agent", tuple(range(65, 71)))
     one = fleet(robots=4)
-    assert [s.name for s in one.specs()] == ["router", "localizer", "robots", "recorder"]
+    assert [s.name for s in one.specs()] == ["router", "rerun", "localizer", "robots", "recorder"]
     assert one.robot_processes == {"robots": ("robot_agent", (1, 2, 3, 4))}
 
     swarm = fleet(scenario=REPO / "scenarios" / "manip_arrowhead_4.yaml", only=("robots",))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sqlalchemy import select
+from sqlalchemy import func, select
 from typer.testing import CliRunner
 
 from mechalab.services.console import db
@@ -18,6 +18,7 @@ from mechalab.services.console.fleet_figures import FIGURES
 from mechalab.services.localizer.node import FRAME_HZ
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
+RSS_BOUND_MB = 150.0  # [MB] issue 16: a service's RSS
 
 
 def test_demo_runs_end_to_end(tmp_path: Path) -> None:
@@ -56,6 +57,14 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
                    f"rerun {run_dir}/", "lab.db"):
         assert needle in " ".join(out.split()), needle
     assert {p.name for p in (run_dir / "report").glob("*.png")} >= {f"{name}.png" for name in FIGURES}
+    # issue 16: every service lean, as each reported itself in its heartbeats (the rigs, the rendered
+    # camera, the recorder, the Rerun writer — the one process with rerun-sdk — and the robots,
+    # whose kernels run from their ahead-of-time extension: no numba in the process)
+    with engine.connect() as conn:
+        rss = dict(conn.execute(select(db.service_stats.c.service, func.max(db.service_stats.c.rss_mb))
+                                .group_by(db.service_stats.c.service)).all())
+    assert {"rerun", "localizer", "robots", "recorder", "heli", "pkm", "robot_agent"} <= set(rss), rss
+    assert max(rss.values()) <= RSS_BOUND_MB, rss
     rrds = sorted(run_dir.glob("*.rrd"))
     assert [p.name for p in rrds] == ["heli.rrd", "localizer.rrd", "pkm.rrd", "robots-1-4.rrd"]
     seconds = summary["frames_published"] / FRAME_HZ  # of camera; every service ran at least that long

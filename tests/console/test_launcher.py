@@ -48,7 +48,7 @@ def test_start_live_stop_leaves_no_process(tmp_path: Path) -> None:
     try:
         fleet.start()
         pids = fleet.pids()
-        assert set(pids) == {"router", "localizer", "robots", "recorder", "heli", "pkm"}
+        assert set(pids) == {"router", "localizer", "robots", "recorder", "heli", "pkm"}  # --rerun off: no writer
         live = {k.split("/")[3] for k in fleet.presence.alive()}
         assert {"router", "localizer", "robots", "heli", "pkm", "robot_agent"} <= live
     finally:
@@ -155,6 +155,51 @@ def test_a_service_that_does_not_stop_on_sigterm_leaves_its_stacks_in_its_log_an
     assert "in stuck_in_a_call_that_never_returns" in log, log[-2000:]
     assert any("wedged did not stop on SIGTERM (its threads' stacks are in" in line for line in lines), lines
     assert _pgids_alive(set(pids.values())) == []
+
+
+_STOPPING = """
+import os, sys
+from pathlib import Path
+from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
+name, other = sys.argv[1], Path(sys.argv[2])
+setup_logging(name)
+stop = stop_on_signals(StopEvent(), name)
+Path(sys.argv[3]).write_text(str(os.getpid()))  # before it is live: the launcher's start waits for that
+node = ServiceNode(name, stop_event=stop)
+stop.wait()
+pid = int(other.read_text())
+print(f"{name} stopping; {other.stem} still running: {Path(f'/proc/{pid}').exists()}", flush=True)
+node.close()
+"""
+
+
+def test_a_service_stops_after_the_services_that_depend_on_it(tmp_path: Path) -> None:
+    """As ``docker compose stop``: the dependents first (a service logging to the Rerun writer
+    sends its last batch), then what they depend on, the router last. The dependency sees its
+    dependent gone (reaped) when its own SIGTERM comes; the dependent saw it running."""
+    compose = tmp_path / "compose.yaml"
+    env = ("    environment: {LAB_FLEET: '${LAB_FLEET}', LAB_ZENOH_MODE: client, "
+           "LAB_ZENOH_CONNECT: '${LAB_ZENOH_CONNECT}', LAB_ZENOH_LISTEN: '${LAB_ZENOH_LISTEN}', LAB_SECURE: '0'}\n")
+    sink, source = tmp_path / "sink.pid", tmp_path / "source.pid"
+    compose.write_text(
+        "services:\n"
+        "  router:\n    command: [python, -m, mechalab.protocol.router]\n"
+        "    environment: {LAB_ROUTER_LISTEN: '${LAB_ROUTER_LISTEN}'}\n"
+        f"  source:\n    command: [python, -c, {json.dumps(_STOPPING)}, source, '{sink}', '{source}']\n" + env +
+        "    depends_on: [router, sink]\n"
+        f"  sink:\n    command: [python, -c, {json.dumps(_STOPPING)}, sink, '{source}', '{sink}']\n" + env +
+        "    depends_on: [router]\n"
+    )
+    fleet = Fleet(_opts(tmp_path, compose_file=compose), out=lambda s: None)
+    try:
+        fleet.start()
+        assert [w and [c.name for c in w] for w in fleet._stop_waves()] == [["source"], ["sink"], ["router"]]
+    finally:
+        codes = fleet.stop()
+    assert codes == {"router": 0, "sink": 0, "source": 0}, codes
+    logs = tmp_path / fleet.run_id / "logs"
+    assert "source stopping; sink still running: True" in (logs / "source.log").read_text()
+    assert "sink stopping; source still running: False" in (logs / "sink.log").read_text()
 
 
 def test_lab_up_stops_everything_on_ctrl_c(tmp_path: Path) -> None:

@@ -22,6 +22,7 @@ from mechalab.protocol.messages import (
     RadioFrame,
     RecorderCommand,
     Reference,
+    RerunBatch,
     RobotCommand,
     RobotPose,
     ServiceStats,
@@ -64,6 +65,7 @@ def samples() -> dict[str, Message]:
                      loops=[LoopStats(name="frame", nominal_hz=25.0, achieved_hz=24.9, jitter_ms=0.4, missed=0)],
                      counters={"rx.poses.rejected": 2}, info={"camera": "uEye"}),
         Event(level="warning", text="robot 3 not found", fields={"robot": 3, "ok": False}),
+        RerunBatch(service="robots-1-4", blueprint="fleet", flush_s=1.0, records=b"\x91\x97\x90\xa1e"),
     ]
     by_name = {f"{m.TAG}:{i}": m for i, m in enumerate(out)}
     missing = set(MESSAGE_TYPES) - {m.TAG for m in out}

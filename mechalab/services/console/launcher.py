@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 __all__ = ["Fleet", "LaunchError", "LaunchOptions", "free_port"]
 
 ROUTER = "router"
+RERUN_WRITER = "rerun"  # the service that writes the recordings (none with --rerun off)
 ROBOTS = "robots"  # the compose service of a fleet's robots: run as one process or several (Fleet._robot_processes)
 
 
@@ -126,6 +127,7 @@ class Fleet:
         self.presence: Presence | None = None
         self._lock = threading.Lock()
         self._stopping = False
+        self._depends: dict[str, tuple[str, ...]] = {}
 
     # --- configuration ------------------------------------------------------------------------
     def variables(self) -> dict[str, str]:
@@ -149,6 +151,8 @@ class Fleet:
                 "LAB_FAULTS": os.environ.get("LAB_FAULTS", ""),
                 "LAB_CAMERA": os.environ.get("LAB_CAMERA", "rendered"),
                 "LAB_LINK": os.environ.get("LAB_LINK", "rs232"),
+                "LAB_KERNELS": os.environ.get("LAB_KERNELS", "aot"),
+                "LAB_RERUN_VIA": os.environ.get("LAB_RERUN_VIA", "bus"),
                 "LAB_ROBOTS_PER_PROCESS": os.environ.get("LAB_ROBOTS_PER_PROCESS", "32"),
                 "PYTHONUNBUFFERED": "1",
             }
@@ -193,7 +197,8 @@ class Fleet:
             return not s.profiles or any(p in self.opts.profiles for p in s.profiles)
 
         chosen = [n for n, s in all_specs.items() if n not in agents and (n == ROUTER or (
-            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without))]
+            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without))
+            and not (n == RERUN_WRITER and self._vars.get("LAB_RERUN") == "off")]  # nothing to write
         ordered: list[str] = []
 
         def visit(n: str, path: tuple[str, ...]) -> None:
@@ -266,6 +271,7 @@ class Fleet:
     def start(self) -> None:
         self._vars = self.variables()
         specs = self.specs()
+        self._depends = {s.name: s.depends_on for s in specs}
         self.log_dir.mkdir(parents=True, exist_ok=True)
         prepared = self._ensure_calibration(specs)
         prepared = self._ensure_swarm_kernel(specs) or prepared
@@ -371,10 +377,11 @@ class Fleet:
         return took > 3.0
 
     def _ensure_kernels(self, specs: list[ServiceSpec]) -> bool:
-        """Compile the robots' and the pkm's numba kernels here, in one process each and at once,
-        when their cache may be cold (a fresh checkout, changed sources: see :func:`kernel_stamp`)
-        — compiled inside the services (~12 s and ~21 s of CPU on a 2-core VM, beside the rest of
-        the fleet starting) they outlasted the wait for the services to go live."""
+        """Compile the robots' and the pkm's numba kernels here and build their ahead-of-time
+        extensions (what the services run), one process a package and at once, when they may be
+        stale (a fresh checkout, changed sources: see :func:`kernel_stamp`) — compiled inside the
+        services (~12 s and ~21 s of CPU on a 2-core VM, beside the rest of the fleet starting)
+        they outlasted the wait for the services to go live."""
         names = {ROBOTS if s.name in self.robot_processes else s.name for s in specs}
         todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names
                 and not (svc == "robots" and self._manipulator_ids() is not None)]  # a swarm: its own kernel
@@ -383,7 +390,7 @@ class Fleet:
             raise LaunchError("; ".join(failed))
         if took > 3.0:
             self.out(f"[lab] compiled the kernels of {', '.join(s for s, _ in todo)} in {took:.0f} s "
-                     "(once; numba caches them)")
+                     "(once: numba's cache and the services' ahead-of-time extensions)")
         return took > 3.0
 
     def _live_services(self) -> set[str]:
@@ -529,11 +536,14 @@ class Fleet:
             self.presence.undeclare()
         if self._session is not None:
             close_session(self._session, timeout=1.0)
-        services = [c for n, c in self.children.items() if n != ROUTER]
+        waves = self._stop_waves()
         router = self.children.get(ROUTER)
-        for c in services:
-            _signal_group(c.proc, signal.SIGTERM)
-        _wait_all(services, t_end - 1.5)
+        services = [w for w in waves if router is None or router not in w]
+        budget = t_end - 1.5 - time.monotonic()
+        for k, wave in enumerate(services):  # dependents first: the Rerun writer gets their last batches
+            for c in wave:
+                _signal_group(c.proc, signal.SIGTERM)
+            _wait_all(wave, t_end - 1.5 - budget * (len(services) - 1 - k) / len(services))
         if router is not None:
             _signal_group(router.proc, signal.SIGTERM)
             _wait_all([router], t_end - 0.5)
@@ -551,6 +561,18 @@ class Fleet:
             if c.proc.stdout is not None:
                 c.proc.stdout.close()
         return {n: c.proc.returncode for n, c in self.children.items()}
+
+    def _stop_waves(self) -> list[list[Child]]:
+        """The children in the order compose stops them: each wave the ones nothing left running
+        depends on (``depends_on``), the router last; a cycle stops all that is left at once."""
+        left = set(self.children)
+        waves: list[list[Child]] = []
+        while left:
+            needed = {d for n in left for d in self._depends.get(n, ()) if d in left and d != n}
+            wave = sorted(n for n in left if n not in needed) or sorted(left)
+            waves.append([self.children[n] for n in wave])
+            left -= set(wave)
+        return waves
 
     def _ask_for_stacks(self, children: list[Child], timeout: float = 1.5, quiet: float = 0.2) -> None:
         """Before a hung service is killed: have it print where every thread is (STACKS_SIGNAL, see

@@ -10,12 +10,12 @@ the model outputs, errors, voltages and the parameter estimates.
 from __future__ import annotations
 
 import logging
-from typing import Any
 
 import numpy as np
 
 from mechalab.protocol.messages import HeliCommand, HeliState
 from mechalab.protocol.node import ServiceNode
+from mechalab.protocol.recording import archetypes
 from mechalab.protocol.rig_service import RigService, run_rig_service
 from mechalab.services.heli.limits import check_reference
 from mechalab.services.heli.model import DT, HeliPlant
@@ -27,17 +27,6 @@ TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·DT) = 20 co
 RATE_HZ = 1.0 / DT
 
 
-def rerun_blueprint() -> Any:
-    import rerun.blueprint as rrb
-
-    return rrb.Blueprint(rrb.Vertical(
-        rrb.TimeSeriesView(origin="/heli/angles", name="angles vs model"),
-        rrb.TimeSeriesView(origin="/heli/error", name="errors e1, e2"),
-        rrb.TimeSeriesView(origin="/heli/voltage", name="motor voltages"),
-        rrb.TimeSeriesView(origin="/heli/params", name="parameter estimates"),
-    ))
-
-
 RERUN_EVERY = 5  # ticks per Rerun sample (10 Hz, as the robots'): Rerun's cost is the camera's on 2 cores
 
 
@@ -46,7 +35,7 @@ class HeliService(RigService[HeliCommand, HeliState]):
 
     def __init__(self, node: ServiceNode, rig: HeliRig | None = None) -> None:
         super().__init__(node, "heli", HeliCommand, HeliState, TICK_HZ, round(1.0 / (TICK_HZ * DT)), RERUN_EVERY,
-                         rerun_blueprint)
+                         "heli")
         self.rig = rig or HeliRig(HeliPlant())
         if rig is None:  # the rig rests on its stops, motors off, until an experiment asks for it
             self.rig.running = False
@@ -95,7 +84,7 @@ class HeliService(RigService[HeliCommand, HeliState]):
         return self.rig._resting()
 
     def log(self, st: HeliState) -> None:
-        import rerun as rr
+        rr = archetypes(self.rec)
 
         from mechalab.protocol.rerun_log import TIMELINE
 

@@ -32,8 +32,7 @@ from mechalab.protocol.bus import Presence
 from mechalab.protocol.errors import ConfigError, ScenarioError
 from mechalab.protocol.messages import GroundTruth, MissCounter, PoseFrame, RobotPose
 from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
-from mechalab.protocol.recording import start_recording
-from mechalab.protocol.rerun_log import blueprint as rerun_blueprint
+from mechalab.protocol.recording import archetypes, start_recording
 from mechalab.services.localizer.calibration import Calibration, load_or_calibrate
 from mechalab.services.localizer.detect import Detection, Detector
 from mechalab.services.localizer.markers import MAX_ID
@@ -91,7 +90,7 @@ class Localizer:
         self.latency: deque[float] = deque(maxlen=250)
         self.frame = 0
         self.last_capture: float | None = None
-        self.rec = start_recording("localizer", blueprint=rerun_blueprint)
+        self.rec = start_recording("localizer", blueprint="fleet", node=node)
         node.add_stats_hook(self._stats)
 
     def _stats(self) -> dict[str, int]:
@@ -142,7 +141,7 @@ class Localizer:
         return frame
 
     def _log(self, t: float, img: np.ndarray | None, found: list[Detection]) -> None:
-        import rerun as rr
+        rr = archetypes(self.rec)
 
         from mechalab.protocol.rerun_log import TIMELINE
 

@@ -27,7 +27,7 @@ from mechalab.protocol import keys
 from mechalab.protocol.errors import ConfigError, ScenarioError
 from mechalab.protocol.messages import ManipulatorState
 from mechalab.protocol.node import ServiceNode, setup_logging
-from mechalab.protocol.recording import start_recording
+from mechalab.protocol.recording import archetypes, start_recording
 from mechalab.services.manipulator.free import FreeMember, row_step
 from mechalab.services.manipulator.kernel import controls_and_lyapunov
 from mechalab.services.manipulator.law import SwarmLaw
@@ -137,7 +137,7 @@ class ManipulatorAgent:
                                    name="swarm")
         self.pub = node.publisher(keys.manipulator(node.fleet, robot), ManipulatorState)
         self.t0: float | None = None
-        self.rec = start_recording(f"manipulator{robot}")
+        self.rec = start_recording(f"manipulator{robot}", node=node)
         node.add_stats_hook(lambda: {"manip.step": self.member.k, "manip.rk4_steps": self.member.integ.steps,
                                      "manip.rejected": self.member.integ.rejected,
                                      "manip.stalled": int(self.member.stalls.stall is not None)})
@@ -227,7 +227,7 @@ class FreeAgent:
         self.t0: float | None = None
         self.seen: set[int] = set()
         self.ready: set[int] = set()  # peers that said they have heard every member
-        self.rec = start_recording(f"manipulator{robot}")
+        self.rec = start_recording(f"manipulator{robot}", node=node)
         m = self.member
         node.add_stats_hook(lambda: {"manip.step": m.k, "manip.rk4_steps": m.integ.steps,
                                      "manip.rejected": m.integ.rejected, "manip.corrections": m.corrections,
@@ -287,7 +287,7 @@ class FreeAgent:
 
 def _log_member(rec, X: np.ndarray, p, i: int, t: float, L: float) -> None:  # noqa: ANN001
     """One member's bodies, end effector and ghost target in the shared swarm view."""
-    import rerun as rr
+    rr = archetypes(rec)
 
     from mechalab.protocol.rerun_log import TIMELINE
 

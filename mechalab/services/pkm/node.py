@@ -13,13 +13,13 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from typing import Any
 
 import cv2
 import numpy as np
 
 from mechalab.protocol.messages import PkmCommand, PkmState
 from mechalab.protocol.node import ServiceNode
+from mechalab.protocol.recording import archetypes
 from mechalab.protocol.rig_service import RigService, run_rig_service
 from mechalab.services.pkm.ball import BALL_RADIUS, PADDLE_OFFSET, PADDLE_RADIUS, TABLE_X, TABLE_Y, TABLE_Z
 from mechalab.services.pkm.estimator import ESTIMATORS
@@ -31,20 +31,6 @@ log = logging.getLogger("mechalab.pkm")
 TICK_HZ = 50.0  # [Hz] service ticks; each steps the rig 1/(TICK_HZ·JOINT_DT) = 40 joint periods
 RERUN_EVERY = 5  # ticks per Rerun sample of the rig state (10 Hz, as the robots')
 CAMERA_LOG_EVERY = 5  # log every 5th tick's camera frame to Rerun (10 Hz), JPEG, only with a ball in play
-
-
-def rerun_blueprint() -> Any:
-    import rerun.blueprint as rrb
-
-    return rrb.Blueprint(rrb.Horizontal(
-        rrb.Spatial3DView(origin="/pkm/world", name="robot, ball, table (base frame, m)"),
-        rrb.Vertical(
-            rrb.Spatial2DView(origin="/pkm/camera", name="eye-in-hand camera"),
-            rrb.TimeSeriesView(origin="/pkm/error", name="visual error e = p* − p_cb [mm]"),
-            rrb.TimeSeriesView(origin="/pkm/speed", name="end-effector speed [m/s]"),
-            rrb.TimeSeriesView(origin="/pkm/condition", name="condition index"),
-        ),
-    ), collapse_panels=True)
 
 
 def command(rig: PkmRig, c: PkmCommand) -> tuple[bool, str]:
@@ -93,7 +79,7 @@ class PkmService(RigService[PkmCommand, PkmState]):
 
     def __init__(self, node: ServiceNode, rig: PkmRig | None = None) -> None:
         super().__init__(node, "pkm", PkmCommand, PkmState, TICK_HZ, round(1.0 / (TICK_HZ * JOINT_DT)), RERUN_EVERY,
-                         rerun_blueprint)
+                         "pkm")
         self.rig = rig or PkmRig(brake_when_idle=True)
         self.reported = 0
         node.add_stats_hook(lambda: {"cmd.executed": self.executed, "pkm.frames": self.rig.frames,
@@ -131,7 +117,7 @@ class PkmService(RigService[PkmCommand, PkmState]):
         self.reported = len(self.rig.records)
 
     def _log_static(self) -> None:
-        import rerun as rr
+        rr = archetypes(self.rec)
 
         rec = self.rec
         x0, x1 = TABLE_X
@@ -146,7 +132,7 @@ class PkmService(RigService[PkmCommand, PkmState]):
             rec.log(f"pkm/error/{axis}", rr.SeriesLines(names=[f"e_{axis}"]), static=True)
 
     def log(self, st: PkmState) -> None:
-        import rerun as rr
+        rr = archetypes(self.rec)
 
         from mechalab.protocol.rerun_log import TIMELINE
 

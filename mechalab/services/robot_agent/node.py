@@ -38,8 +38,7 @@ from mechalab.protocol.errors import ConfigError, LinkError
 from mechalab.protocol.faults import faults_from_env
 from mechalab.protocol.messages import Ack, Body, GroundTruth, LinkStats, PoseFrame, RobotCommand, Telemetry
 from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals, wait_for_stop
-from mechalab.protocol.recording import SAVE_FLUSH_S, start_recording
-from mechalab.protocol.rerun_log import blueprint as rerun_blueprint
+from mechalab.protocol.recording import SAVE_FLUSH_S, archetypes, start_recording
 from mechalab.protocol.rerun_log import log_scene
 from mechalab.protocol.scenario import Scenario, load_scenario
 from mechalab.services.robot_agent.commands import from_wire, pose_arrays
@@ -172,8 +171,8 @@ class RobotHost:
         self.truth = self.host.publisher(keys.truth(self.host.fleet, host_instance), GroundTruth, express=False)
         self.others = self.host.subscriber(keys.truth(self.host.fleet), GroundTruth, mode="latest_per_key",
                                            name="truth")
-        self.rec = start_recording(f"robots-{host_instance}", blueprint=rerun_blueprint,
-                                   save_flush_s=rerun_flush_s(len(self.ids)))
+        self.rec = start_recording(f"robots-{host_instance}", blueprint="fleet",
+                                   save_flush_s=rerun_flush_s(len(self.ids)), node=self.host)
         if self.rec is not None:
             log_scene(self.rec, list(self.plant.arena), self.plant.obstacles, self.ids)
         self.board_loop = self.host.rate_loop("board", BOARD_HZ)
@@ -443,7 +442,7 @@ class RobotHost:
 
     def _log_rerun(self, t: float) -> None:
         """World view and error plots of the hosted robots, at the telemetry rate (10 Hz)."""
-        import rerun as rr
+        rr = archetypes(self.rec)
 
         from mechalab.protocol.rerun_log import log_fleet_frame
 

@@ -1,0 +1,138 @@
+"""The fleet's Rerun writer: the one process of a live run that imports rerun-sdk.
+
+Every live service logs its recording onto the bus (:class:`mechalab.protocol.rerun_bus.BusRecording`,
+``LAB_RERUN_VIA=bus``); this service replays each service's batches, in the order it sent them,
+into that service's own recording with rerun's archetypes — ``recordings/<run>/<service>.rrd``
+under ``LAB_RERUN=save``, the viewer under ``connect`` / ``spawn`` — one recording id for the run,
+each with the default blueprint it names. rerun-sdk's ~65 MB of RSS is paid once, here, not by
+every service (issue 16: 150 MB a service).
+
+A record that fails its checks (:func:`~mechalab.protocol.rerun_bus.decode_records`) or that rerun
+refuses is counted (``rerun.refused``), logged with its reason, and skipped; the rest of the batch
+is written. On SIGTERM it writes what has arrived and flushes every recording; ``lab up`` stops it
+after the services that log to it (their last batches are in the files).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from typing import Any
+
+from mechalab.protocol import keys
+from mechalab.protocol.bus import Subscriber
+from mechalab.protocol.codec import Envelope
+from mechalab.protocol.errors import ConfigError, ProtocolError
+from mechalab.protocol.messages import RerunBatch
+from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
+from mechalab.protocol.recording import RecordingSettings, start_recording
+from mechalab.protocol.rerun_bus import decode_records
+
+__all__ = ["RerunWriter", "main"]
+
+log = logging.getLogger("mechalab.rerun_writer")
+WAIT_S = 0.5  # [s] the longest the loop waits for a batch before it looks at its stop event
+FLUSH_TIMEOUT_S = 5.0  # [s] for each recording's last flush on the way out
+REPORT_EVERY = 100  # refused records: the first few in the log, then one line per this many
+
+
+class RerunWriter:
+    """Replays the services' batches into their recordings (see the module docstring)."""
+
+    def __init__(self, node: ServiceNode, settings: RecordingSettings) -> None:
+        import rerun
+
+        if settings.via != "direct":
+            raise ConfigError("the Rerun writer writes its recordings itself: LAB_RERUN_VIA=direct")
+        self.rr = rerun
+        self.node = node
+        self.settings = settings
+        self.streams: dict[str, Any] = {}
+        self.records = self.refused = self.batches = 0
+        self.sub: Subscriber[RerunBatch] = node.subscriber(keys.rerun(node.fleet), RerunBatch, mode="queue",
+                                                            order="dedupe", maxlen=4096, name="rerun")
+        node.add_stats_hook(lambda: {"rerun.records": self.records, "rerun.refused": self.refused,
+                                     "rerun.batches": self.batches, "rerun.recordings": len(self.streams)})
+
+    def _refuse(self, service: str, why: str) -> None:
+        self.refused += 1
+        if self.refused <= 10 or self.refused % REPORT_EVERY == 0:
+            log.warning("%s: a record refused (%d so far): %s", service, self.refused, why)
+
+    def _stream(self, b: RerunBatch) -> Any:
+        rec = self.streams.get(b.service)
+        if rec is None:
+            rec = start_recording(b.service, self.settings, blueprint=b.blueprint or None, save_flush_s=b.flush_s)
+            self.streams[b.service] = rec
+            log.info("recording %s (%s)", b.service, self.settings.mode)
+        return rec
+
+    def write(self, env: Envelope[RerunBatch]) -> None:
+        b = env.body
+        try:
+            rec = self._stream(b)
+        except (ConfigError, OSError, ValueError) as exc:
+            self._refuse(b.service, f"its recording cannot start: {exc}")
+            return
+        if rec is None:  # LAB_RERUN=off: nothing is recorded
+            return
+        self.batches += 1
+        rr = self.rr
+        for r in decode_records(b.records):
+            if isinstance(r, ProtocolError):
+                self._refuse(b.service, str(r))
+                continue
+            try:
+                rec.reset_time()
+                for timeline, kind, value in r.times:
+                    rec.set_time(timeline, **{kind: value})
+                cls = getattr(rr, r.logged.archetype)
+                make = cls.from_fields if r.logged.constructor == "from_fields" else cls
+                rec.log(r.entity, make(*r.logged.args, **r.logged.kwargs), static=r.static)
+                self.records += 1
+            except Exception as exc:  # rerun's own checks (a shape, a field): this record, not the rest
+                self._refuse(b.service, f"{r.entity}: {r.logged.archetype}: {type(exc).__name__}: {exc}")
+
+    def run_forever(self) -> None:
+        stop = self.node.stop_event
+        while not stop.is_set():
+            env = self.sub.get(timeout=WAIT_S)
+            if env is not None:
+                self.write(env)
+        for env in self.sub.drain():  # what arrived before the stop
+            self.write(env)
+        for rec in self.streams.values():
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+            rec.disconnect()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m mechalab.services.console.rerun_writer",
+                                     description=__doc__.splitlines()[0])
+    parser.parse_args(argv)
+    setup_logging("rerun")
+    stop = stop_on_signals(StopEvent(), "rerun")
+    try:
+        settings = RecordingSettings.from_env()
+        node = ServiceNode("rerun", stop_event=stop, announce=False)
+    except (ConfigError, OSError) as exc:
+        log.error("%s", exc)
+        return 2
+    with node:
+        try:
+            writer = RerunWriter(node, settings)
+        except ConfigError as exc:
+            log.error("%s", exc)
+            return 2
+        node.announce()  # live = subscribed: what is logged from now on is written
+        node.info.update({"run": settings.run_id, "rerun": settings.mode})
+        t0 = time.monotonic()
+        writer.run_forever()
+    log.info("wrote %d records of %d recordings in %.0f s (%d refused)", writer.records, len(writer.streams),
+             time.monotonic() - t0, writer.refused)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
