@@ -100,7 +100,6 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: robot
       LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
-      LAB_KERNELS: jit  # the swarm's kernel is compiled for the scenario's law (numba's cache)
     depends_on: [router, rerun]
 
   recorder:

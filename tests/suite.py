@@ -45,8 +45,7 @@ def warm_kernels() -> None:
     (~55 s of CPU on the live tests' path); a fleet that starts while a package is still compiling
     waits for its lock. A failure here is the launcher's to report, in the test that meets it."""
     t0 = time.monotonic()
-    res = subprocess.run([sys.executable, "-m", "mechalab.services.console.kernels",
-                          "--swarm", str(REPO / "scenarios" / "manip_x_5.yaml")], cwd=REPO)
+    res = subprocess.run([sys.executable, "-m", "mechalab.services.console.kernels"], cwd=REPO)
     print(f"[suite] kernels warmed in {time.monotonic() - t0:.0f} s (exit {res.returncode})", flush=True)
 
 

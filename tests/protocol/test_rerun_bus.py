@@ -88,6 +88,7 @@ def test_what_a_service_logs_is_what_its_recording_holds(tmp_path: Path) -> None
     writer = _writer(tmp_path)
     for seq, b in enumerate(wire.sent):
         writer.write(_envelope(b, seq))
+    writer.send_all_series()  # the held time series (sent as columns every flush_s; here at once)
     assert writer.refused == 0 and writer.records == rec.records
     for stream in writer.streams.values():
         stream.flush(timeout_sec=5.0)
@@ -95,9 +96,15 @@ def test_what_a_service_logs_is_what_its_recording_holds(tmp_path: Path) -> None
     path = tmp_path / "run-bus" / "robots-1-2.rrd"
     reader = RrdReader(path)
     assert [r.recording_id for r in reader.recordings()] == ["run-bus"] and reader.blueprints()
-    paths = {str(c.entity_path) for c in reader.stream()}
+    chunks = list(reader.stream())
+    paths = {str(c.entity_path) for c in chunks}
     assert {"/world/arena", "/world/obstacles", "/world/robots/truth", "/world/robots/truth/heading",
             "/world/robots/reference", "/plots/position_error/1", "/camera/image", "/mechalab/note"} <= paths, paths
+    # the time series as logged: every value at its lab time
+    rows = [c.to_record_batch() for c in chunks if str(c.entity_path) == "/plots/position_error/1" and not c.is_static]
+    got = sorted((t.total_seconds(), v[0]) for rb in rows for t, v in zip(
+        rb.column("lab_time").to_pylist(), rb.column("Scalars:scalars").to_pylist(), strict=True))
+    assert got == [(pytest.approx(0.1 * k), pytest.approx(errors[k])) for k in range(5)]
 
 
 def test_a_bad_record_is_refused_with_its_reason_and_the_rest_of_its_batch_is_written(tmp_path: Path) -> None:
@@ -122,6 +129,7 @@ def test_a_bad_record_is_refused_with_its_reason_and_the_rest_of_its_batch_is_wr
     assert "Mesh3D" in str(decoded[1]) and "constructor" in str(decoded[2]) and "extension" in str(decoded[7])
     writer = _writer(tmp_path)
     writer.write(_envelope(RerunBatch(service="svc", records=body), 0))
+    writer.send_all_series()
     assert writer.refused == len(bad) and writer.records == 2  # rerun's own refusal too, the rest written
     assert list(decode_records(b"\xc1")) and isinstance(next(iter(decode_records(b"\xc1"))), ProtocolError)
 

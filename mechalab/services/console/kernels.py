@@ -31,10 +31,11 @@ from typing import IO
 
 from mechalab.protocol.compiled import extension_path, kernel_stamp
 
-__all__ = ["KERNEL_WARMERS", "kernel_lock", "kernel_stamp", "warm_packages", "warm_swarm"]  # kernel_stamp: re-exported
+__all__ = ["KERNEL_WARMERS", "kernel_lock", "kernel_stamp", "warm_packages"]  # kernel_stamp: re-exported
 
 SERVICES = Path(__file__).resolve().parents[1]
-KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm"}  # service -> package with a ``warm`` module
+# service -> its package, which has a ``warm`` module (the swarm's: its kernels for any scenario's parameters)
+KERNEL_WARMERS = {"robots": "robot_agent", "pkm": "pkm", "manipulator": "manipulator"}
 
 
 def _stamp_path(pkg: str, services: Path | None = None) -> Path:
@@ -111,26 +112,11 @@ def warm_packages(pkgs: list[str], beside: Callable[[], object] | None = None) -
     return failed, time.monotonic() - t0
 
 
-def warm_swarm(scenario: Path) -> float:
-    """Compile (or load) the swarm's closed loop for a manipulator scenario; returns the seconds."""
-    from mechalab.services.manipulator.kernel import warm
-    from mechalab.services.manipulator.scenario import load_manipulator_scenario
-
-    params = load_manipulator_scenario(scenario).params_()
-    t0 = time.monotonic()
-    with kernel_lock("manipulator"):
-        warm(params)
-    return time.monotonic() - t0
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mechalab.services.console.kernels",
                                  description=__doc__.splitlines()[0])
-    ap.add_argument("--swarm", type=Path, action="append", default=[],
-                    help="a manipulator scenario whose kernel to warm too (here, beside the packages')")
-    args = ap.parse_args(argv)
-    failed, took = warm_packages(list(KERNEL_WARMERS.values()),
-                                 beside=lambda: [warm_swarm(path) for path in args.swarm])
+    ap.parse_args(argv)
+    failed, took = warm_packages(list(KERNEL_WARMERS.values()))
     for f in failed:
         print(f, file=sys.stderr)
     print(f"kernels warm ({took:.0f} s)", flush=True)

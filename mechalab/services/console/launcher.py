@@ -31,7 +31,7 @@ from mechalab.protocol.node import STACKS_HEADER, STACKS_SIGNAL
 from mechalab.protocol.priority import hold_startup, startup_env
 from mechalab.protocol.recording import new_run_id
 from mechalab.services.console.compose import COMPOSE_FILE, ServiceSpec, load_compose, local_command
-from mechalab.services.console.kernels import KERNEL_WARMERS, warm_packages, warm_swarm
+from mechalab.services.console.kernels import KERNEL_WARMERS, warm_packages
 
 if TYPE_CHECKING:
     from mechalab.protocol.scenario import ScenarioKind
@@ -274,7 +274,6 @@ class Fleet:
         self._depends = {s.name: s.depends_on for s in specs}
         self.log_dir.mkdir(parents=True, exist_ok=True)
         prepared = self._ensure_calibration(specs)
-        prepared = self._ensure_swarm_kernel(specs) or prepared
         prepared = self._ensure_kernels(specs) or prepared
         if prepared:  # the lab clock starts with the services, not before
             self._vars = self.variables()
@@ -364,27 +363,15 @@ class Fleet:
         load_or_calibrate(path)
         return True
 
-    def _ensure_swarm_kernel(self, specs: list[ServiceSpec]) -> bool:
-        """Compile the swarm's kernel here, once per checkout (numba caches it beside the module),
-        before a manipulator swarm's agents start: each compiling it itself (~30 s of CPU on a
-        2-core VM, all at once) would outlast the wait for them."""
-        if not any(s.name in self.robot_processes for s in specs) or self._manipulator_ids() is None:
-            return False
-        assert self.opts.scenario is not None
-        took = warm_swarm(self.opts.scenario)
-        if took > 3.0:
-            self.out(f"[lab] compiled the swarm's closed loop in {took:.0f} s (once; numba caches it)")
-        return took > 3.0
-
     def _ensure_kernels(self, specs: list[ServiceSpec]) -> bool:
-        """Compile the robots' and the pkm's numba kernels here and build their ahead-of-time
+        """Compile the robots', the swarm's and the pkm's numba kernels here and build their ahead-of-time
         extensions (what the services run), one process a package and at once, when they may be
         stale (a fresh checkout, changed sources: see :func:`kernel_stamp`) — compiled inside the
         services (~12 s and ~21 s of CPU on a 2-core VM, beside the rest of the fleet starting)
         they outlasted the wait for the services to go live."""
-        names = {ROBOTS if s.name in self.robot_processes else s.name for s in specs}
-        todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names
-                and not (svc == "robots" and self._manipulator_ids() is not None)]  # a swarm: its own kernel
+        names = {s.name for s in specs if s.name not in self.robot_processes}
+        names |= {"manipulator" if pkg == "manipulator" else ROBOTS for pkg, _ in self.robot_processes.values()}
+        todo = [(svc, pkg) for svc, pkg in KERNEL_WARMERS.items() if svc in names]
         failed, took = warm_packages([pkg for _, pkg in todo])
         if failed:
             raise LaunchError("; ".join(failed))

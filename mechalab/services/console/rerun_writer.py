@@ -27,7 +27,7 @@ from mechalab.protocol.errors import ConfigError, ProtocolError
 from mechalab.protocol.messages import RerunBatch
 from mechalab.protocol.node import ServiceNode, StopEvent, setup_logging, stop_on_signals
 from mechalab.protocol.recording import RecordingSettings, start_recording
-from mechalab.protocol.rerun_bus import decode_records
+from mechalab.protocol.rerun_bus import Record, decode_records
 
 __all__ = ["RerunWriter", "main"]
 
@@ -35,6 +35,19 @@ log = logging.getLogger("mechalab.rerun_writer")
 WAIT_S = 0.5  # [s] the longest the loop waits for a batch before it looks at its stop event
 FLUSH_TIMEOUT_S = 5.0  # [s] for each recording's last flush on the way out
 REPORT_EVERY = 100  # refused records: the first few in the log, then one line per this many
+
+
+def _one_scalar(r: Record) -> tuple[str, float, float] | None:
+    """(timeline, t, value) of a record that is one number of a time series on one duration
+    timeline — most of what the services log (the robots' four plots a robot at 10 Hz)."""
+    lg = r.logged
+    if (lg.archetype != "Scalars" or lg.constructor or r.static or lg.kwargs or len(lg.args) != 1
+            or len(r.times) != 1 or r.times[0][1] != "duration"):
+        return None
+    v = lg.args[0]
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        return None
+    return r.times[0][0], float(r.times[0][2]), float(v)
 
 
 class RerunWriter:
@@ -49,6 +62,11 @@ class RerunWriter:
         self.node = node
         self.settings = settings
         self.streams: dict[str, Any] = {}
+        # the time series held per recording and entity, sent as columns every recording's flush_s:
+        # a row a value through rerun's batcher cost the writer 3x the CPU (64 robots: 19 % of a core)
+        self.series: dict[str, dict[str, tuple[str, list[float], list[float]]]] = {}
+        self.due: dict[str, float] = {}
+        self.streams_flush_s: dict[str, float] = {}
         self.records = self.refused = self.batches = 0
         self.sub: Subscriber[RerunBatch] = node.subscriber(keys.rerun(node.fleet), RerunBatch, mode="queue",
                                                             order="dedupe", maxlen=4096, name="rerun")
@@ -65,6 +83,7 @@ class RerunWriter:
         if rec is None:
             rec = start_recording(b.service, self.settings, blueprint=b.blueprint or None, save_flush_s=b.flush_s)
             self.streams[b.service] = rec
+            self.streams_flush_s[b.service] = b.flush_s
             log.info("recording %s (%s)", b.service, self.settings.mode)
         return rec
 
@@ -79,9 +98,24 @@ class RerunWriter:
             return
         self.batches += 1
         rr = self.rr
+        series = self.series.setdefault(b.service, {})
         for r in decode_records(b.records):
             if isinstance(r, ProtocolError):
                 self._refuse(b.service, str(r))
+                continue
+            one = _one_scalar(r)
+            held = series.get(r.entity)
+            if one is not None and (held is None or held[0] == one[0]):
+                timeline, t, value = one
+                if held is None:
+                    held = series[r.entity] = (timeline, [], [])
+                held[1].append(t)
+                held[2].append(value)
+                continue
+            if held is not None:  # the entity's values so far go first: its order is kept
+                self._send_series(b.service, rec, r.entity)
+            if one is not None:
+                series[r.entity] = (one[0], [one[1]], [one[2]])
                 continue
             try:
                 rec.reset_time()
@@ -93,6 +127,33 @@ class RerunWriter:
                 self.records += 1
             except Exception as exc:  # rerun's own checks (a shape, a field): this record, not the rest
                 self._refuse(b.service, f"{r.entity}: {r.logged.archetype}: {type(exc).__name__}: {exc}")
+        self.due.setdefault(b.service, time.monotonic() + b.flush_s)
+        self.flush_due()
+
+    def flush_due(self) -> None:
+        """Send the series of every recording whose ``flush_s`` has passed since it last sent them."""
+        now = time.monotonic()
+        for service, due in list(self.due.items()):
+            if now >= due and self.series.get(service):
+                self.send_all_series(service)
+                self.due[service] = now + self.streams_flush_s.get(service, 1.0)
+
+    def _send_series(self, service: str, rec: Any, entity: str) -> None:
+        """One entity's held values as one column chunk (what rerun's batcher makes of its rows)."""
+        timeline, times, values = self.series[service].pop(entity)
+        rr = self.rr
+        try:
+            rec.send_columns(entity, indexes=[rr.TimeColumn(timeline, duration=times)],
+                             columns=rr.Scalars.columns(scalars=values))
+            self.records += len(values)
+        except Exception as exc:
+            self._refuse(service, f"{entity}: Scalars: {type(exc).__name__}: {exc}")
+
+    def send_all_series(self, service: str | None = None) -> None:
+        for svc in [service] if service is not None else list(self.series):
+            rec = self.streams.get(svc)
+            for entity in list(self.series.get(svc, {})):
+                self._send_series(svc, rec, entity)
 
     def run_forever(self) -> None:
         stop = self.node.stop_event
@@ -100,8 +161,10 @@ class RerunWriter:
             env = self.sub.get(timeout=WAIT_S)
             if env is not None:
                 self.write(env)
+            self.flush_due()  # a service that went quiet: its last values too
         for env in self.sub.drain():  # what arrived before the stop
             self.write(env)
+        self.send_all_series()
         for rec in self.streams.values():
             rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
             rec.disconnect()
