@@ -73,7 +73,7 @@ SAVE_FLUSH_S = 1.0  # [s] how long a saving recording batches its rows into one 
 
 def start_recording(
     service: str, settings: RecordingSettings | None = None, blueprint: str | Callable[[], Any] | None = None,
-    save_flush_s: float = SAVE_FLUSH_S, node: ServiceNode | None = None,
+    save_flush_s: float = SAVE_FLUSH_S, node: ServiceNode | None = None, footer: bool = True,
 ) -> rr.RecordingStream | BusRecording | None:
     """The recording of ``service``: None when ``LAB_RERUN=off``; a
     :class:`~mechalab.protocol.rerun_bus.BusRecording` on ``node``'s bus when ``LAB_RERUN_VIA=bus``
@@ -81,7 +81,9 @@ def start_recording(
     of this process, a saved one batching its rows for ``save_flush_s`` (a service logging many
     entities asks for longer). ``blueprint`` — a name of ``rerun_log.BLUEPRINTS`` or a factory —
     makes the recording's default blueprint, only when there is a recording: a service that
-    records nothing never imports rerun (0.6 s of CPU and ~40 MB at its start)."""
+    records nothing never imports rerun (0.6 s of CPU and ~40 MB at its start). ``footer``: a saved
+    file ends with rerun's manifest of its chunks, which the process holds until then — the live
+    writer, whose recordings last as long as the lab runs, goes without (see rerun_writer)."""
     settings = settings or RecordingSettings.from_env()
     if settings.mode == "off":
         return None
@@ -119,7 +121,7 @@ def start_recording(
     if settings.mode == "save":
         path = settings.path_for(service)
         path.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(path, default_blueprint=bp)
+        rec.save(path, default_blueprint=bp, write_footer=footer)
     elif settings.mode == "connect":
         rec.connect_grpc(settings.url, default_blueprint=bp) if settings.url else rec.connect_grpc(
             default_blueprint=bp

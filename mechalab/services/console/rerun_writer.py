@@ -7,6 +7,11 @@ under ``LAB_RERUN=save``, the viewer under ``connect`` / ``spawn`` — one recor
 each with the default blueprint it names. rerun-sdk's ~65 MB of RSS is paid once, here, not by
 every service (issue 16: 150 MB a service).
 
+Its files have no rerun footer (the manifest of every chunk, held in memory until the file
+closes): with it the writer grew by ~0.07 MB/s for 4 robots and the rigs (+17 MB in 4 minutes,
+~250 MB an hour of a running lab); without, it stays flat, and a viewer reads the file by
+scanning it (``RrdReader.stream()``; ``store()`` and lazy random access need the footer).
+
 A record that fails its checks (:func:`~mechalab.protocol.rerun_bus.decode_records`) or that rerun
 refuses is counted (``rerun.refused``), logged with its reason, and skipped; the rest of the batch
 is written. On SIGTERM it writes what has arrived and flushes every recording; ``lab up`` stops it
@@ -81,7 +86,8 @@ class RerunWriter:
     def _stream(self, b: RerunBatch) -> Any:
         rec = self.streams.get(b.service)
         if rec is None:
-            rec = start_recording(b.service, self.settings, blueprint=b.blueprint or None, save_flush_s=b.flush_s)
+            rec = start_recording(b.service, self.settings, blueprint=b.blueprint or None, save_flush_s=b.flush_s,
+                                  footer=False)
             self.streams[b.service] = rec
             self.streams_flush_s[b.service] = b.flush_s
             log.info("recording %s (%s)", b.service, self.settings.mode)
