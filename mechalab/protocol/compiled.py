@@ -135,16 +135,27 @@ def njit(*args: Any, **options: Any) -> Any:
     return decorate
 
 
-def _one_signature(name: str, sigs: list[Any]) -> Any:
-    """The one signature a kernel is exported with: its only one, or — compiled for arrays that
-    differ only in being read-only (a constant's view) — the one taking them read-only, which a
-    writeable array unboxes into as well."""
+def _exportable(sig: Any) -> bool:
+    """A signature Python can call: no literal argument, no omitted default (those come from a
+    kernel typing a helper it calls, never from Python)."""
+    from numba.core import types
+
+    return not any(isinstance(a, types.Literal | types.Omitted) for a in sig.args)
+
+
+def _one_signature(name: str, sigs: list[Any]) -> Any | None:
+    """The one signature a kernel is exported with: its only one callable from Python, or — compiled
+    for arrays that differ only in being read-only (a constant's view) — the one taking them
+    read-only, which a writeable array unboxes into as well; None for a helper only kernels call."""
     from numba.core import types
     from numba.core.typing import signature
 
     def writeable(t: Any) -> Any:
         return t.copy(readonly=False) if isinstance(t, types.Array) else t
 
+    sigs = [s for s in sigs if _exportable(s)]
+    if not sigs:
+        return None
     first = sigs[0]
     if any(len(s.args) != len(first.args) or s.return_type != first.return_type
            or [writeable(a) for a in s.args] != [writeable(a) for a in first.args] for s in sigs[1:]):
@@ -172,9 +183,9 @@ def build_extension(pkg: str) -> Path:
         for d in vars(mod).values():
             if not isinstance(d, CPUDispatcher) or d.py_func.__module__ != name:
                 continue
-            sigs = d.nopython_signatures
-            if sigs:
-                entries.append((export_name(d.py_func), _one_signature(f"{name}.{d.py_func.__name__}", sigs), d))
+            sig = _one_signature(f"{name}.{d.py_func.__name__}", d.nopython_signatures)
+            if sig is not None:
+                entries.append((export_name(d.py_func), sig, d))
     models = {d.targetoptions.get("error_model", "python") for _, _, d in entries}
     if len(models) > 1:
         raise RuntimeError(f"{pkg}: kernels with different error models {sorted(models)}")
@@ -211,6 +222,7 @@ def build_extension(pkg: str) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     import argparse
+    import subprocess
     import time
 
     ap = argparse.ArgumentParser(prog="python -m mechalab.protocol.compiled", description=__doc__.splitlines()[0])
@@ -218,6 +230,11 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     os.environ["LAB_KERNELS"] = "jit"  # the warm-up compiles what the extension is built from
     t0 = time.monotonic()
+    # first into numba's cache, in a process of its own: a kernel compiled there types the helpers it
+    # calls, and each keeps the signatures its callers gave it (literals, omitted defaults); here
+    # the kernels then load from the cache, and only what Python calls has a signature to export
+    warm = f"import importlib; importlib.import_module('mechalab.services.{args.package}.warm').warm()"
+    subprocess.run([sys.executable, "-c", warm], check=True)
     importlib.import_module(f"mechalab.services.{args.package}.warm").warm()
     t1 = time.monotonic()
     path = build_extension(args.package)

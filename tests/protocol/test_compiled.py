@@ -53,7 +53,7 @@ def test_a_fleet_runs_its_kernels_from_the_extension_without_numba_bit_for_bit(t
     assert [k for k in jit.files if not np.array_equal(jit[k], aot[k], equal_nan=True)] == []
 
 
-def test_a_kernel_is_exported_with_one_signature_read_only_views_merged() -> None:
+def test_a_kernel_is_exported_with_one_signature_read_only_views_merged_helpers_left_out() -> None:
     from numba.core import types
     from numba.core.typing import signature
 
@@ -64,6 +64,12 @@ def test_a_kernel_is_exported_with_one_signature_read_only_views_merged() -> Non
         _one_signature("k", [signature(types.boolean, rw), signature(types.boolean, types.Array(types.int64, 1, "C"))])
     with pytest.raises(RuntimeError, match="2 signatures"):
         _one_signature("k", [signature(types.boolean, rw), signature(types.float64, rw)])
+    # what a kernel typed a helper with (a literal flag, an omitted default) is no entry point:
+    # a fresh clone's cold compile left matvec3 with two such, and the pkm's build refused it
+    flag, omitted = types.literal(True), types.Omitted(False)
+    assert _one_signature("k", [signature(types.none, rw, omitted), signature(types.none, rw, flag)]) is None
+    assert _one_signature("k", [signature(types.none, rw, flag), signature(types.none, rw, types.boolean)]).args == (
+        rw, types.boolean)
 
 
 def test_a_kernel_the_extension_lacks_warns_once_and_runs_as_python(caplog: pytest.LogCaptureFixture) -> None:
