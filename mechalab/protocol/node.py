@@ -36,7 +36,7 @@ from mechalab.protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, cloc
 from mechalab.protocol.faults import FaultSpec, faults_from_env
 from mechalab.protocol.messages import Event, LoopStats, Message, ServiceStats
 from mechalab.protocol.priority import apply_priority, started
-from mechalab.protocol.procstats import cpu_percent, release_freed_heap, rss_mb
+from mechalab.protocol.procstats import cpu_percent, memory_counters, release_freed_heap, rss_mb
 
 __all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
 
@@ -246,6 +246,7 @@ class ServiceNode:
         self.last_cpu_percent = min(cpu_percent(), 1.0e4)
         self.last_rss_mb = rss_mb()
         counters = self.counters.snapshot()
+        counters.update(memory_counters())
         for sub in self._subs:
             counters.update(sub.fault_counts())
         for hook in self._stats_hooks:

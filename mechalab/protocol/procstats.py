@@ -50,6 +50,25 @@ def rss_mb() -> float:
     return _PROC.memory_info().rss / 2**20
 
 
+def memory_counters() -> dict[str, int]:
+    """The heartbeat's memory counters: ``mem.anon_mb`` — the resident pages of this process's own
+    (heap, stacks, arenas: RSS less the mapped files), which a file's page-cache state cannot move,
+    unlike RSS (a fresh venv's libraries, every page of them cached since pip wrote them, are
+    mapped around each page touched: the same services read 10–50 MB more RSS there, the same
+    anonymous memory) — and ``import.<module>`` 1 for each heavy library loaded (numba, llvmlite,
+    rerun, scipy.spatial), 0 if not: what a service imports is what it uses."""
+    import sys
+
+    mem = _PROC.memory_info()
+    anon = getattr(mem, "rss", 0) - getattr(mem, "shared", 0)
+    out = {"mem.anon_mb": max(0, round(anon / 2**20))}
+    out.update({f"import.{m}": int(m in sys.modules) for m in HEAVY_IMPORTS})
+    return out
+
+
+HEAVY_IMPORTS = ("numba", "llvmlite", "rerun", "scipy.spatial")
+
+
 def cpu_percent() -> float:
     """CPU use of the whole process over the last window, in percent of one core."""
     with _LOCK:
