@@ -73,7 +73,9 @@ def test_lab_up_honours_composes_profiles(tmp_path: Path) -> None:
     assert {n for n, s in RAW["services"].items() if "rigs" in s.get("profiles", [])} == {"heli", "pkm"}
     assert names() == ["router", "rerun", "localizer", "robots", "recorder"]
     assert names(profiles=("rigs",)) == ["router", "rerun", "localizer", "robots", "recorder", "heli", "pkm"]
-    assert names(only=("heli",)) == ["router", "heli"]
+    assert names(only=("heli",)) == ["router", "rerun", "heli"]  # as compose: with what it depends on
+    assert names(only=("heli",), rerun="off") == ["router", "heli"]  # nothing to write: no writer
+    assert names(only=("heli",), without=("rerun",)) == ["router", "heli"]
     with pytest.raises(ConfigError,
                        match=r"unknown profile\(s\) \['gpu'\]; compose.yaml has \['rigs', 'swarm', 'sweep'\]"):
         names(profiles=("gpu",))
@@ -90,7 +92,7 @@ def test_the_launcher_runs_the_robots_in_processes_of_its_own(tmp_path: Path) ->
 
     f = fleet(robots=70, only=("robots",), extra_env={"LAB_ROBOTS_PER_PROCESS": "32"})
     specs = {s.name: s for s in f.specs()}
-    assert list(specs) == ["router", "robots-1", "robots-2", "robots-3"]
+    assert list(specs) == ["router", "rerun", "robots-1", "robots-2", "robots-3"]
     assert [specs[f"robots-{k}"].command[-1] for k in (1, 2, 3)] == ["1-32", "33-64", "65-70"]
     assert f.robot_processes["robots-3"] == ("robot_agent", tuple(range(65, 71)))
     one = fleet(robots=4)
@@ -99,7 +101,8 @@ def test_the_launcher_runs_the_robots_in_processes_of_its_own(tmp_path: Path) ->
 
     swarm = fleet(scenario=REPO / "scenarios" / "manip_arrowhead_4.yaml", only=("robots",))
     specs = {s.name: s for s in swarm.specs()}
-    assert list(specs) == ["router", "manipulator-0", "manipulator-1", "manipulator-2", "manipulator-3"]  # A0..A3
+    assert list(specs) == ["router", "rerun", "manipulator-0", "manipulator-1", "manipulator-2",
+                           "manipulator-3"]  # A0..A3
     cmd = specs["manipulator-2"].command
     assert cmd[2:4] == ("mechalab.services.manipulator", "--scenario") and cmd[-2:] == ("--robot", "2")
     assert swarm.robot_processes["manipulator-2"] == ("manipulator", (2,))

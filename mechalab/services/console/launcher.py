@@ -196,9 +196,12 @@ class Fleet:
         def active(s: ServiceSpec) -> bool:  # compose's rule: no profiles, or one of them asked for
             return not s.profiles or any(p in self.opts.profiles for p in s.profiles)
 
-        chosen = [n for n, s in all_specs.items() if n not in agents and (n == ROUTER or (
-            (n in self.opts.only if self.opts.only else active(s)) and n not in self.opts.without))
-            and not (n == RERUN_WRITER and self._vars.get("LAB_RERUN") == "off")]  # nothing to write
+        def wanted(n: str) -> bool:  # a dependency: not left out, and the writer only if there is a recording
+            return n not in agents and n not in self.opts.without and not (
+                n == RERUN_WRITER and self._vars.get("LAB_RERUN") == "off")
+
+        chosen = [n for n, s in all_specs.items() if n == ROUTER or (wanted(n) and (
+            n in self.opts.only if self.opts.only else active(s)))]
         ordered: list[str] = []
 
         def visit(n: str, path: tuple[str, ...]) -> None:
@@ -206,8 +209,8 @@ class Fleet:
                 return
             if n in path:
                 raise ConfigError(f"compose.yaml: dependency cycle {' -> '.join((*path, n))}")
-            for d in all_specs[n].depends_on:
-                if d in all_specs and d in chosen:
+            for d in all_specs[n].depends_on:  # compose's rule: a service's dependencies start with it
+                if d in all_specs and (d in chosen or wanted(d)):
                     visit(d, (*path, n))
             ordered.append(n)
 
