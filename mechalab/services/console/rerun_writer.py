@@ -68,7 +68,7 @@ class RerunWriter:
         self.settings = settings
         self.streams: dict[str, Any] = {}
         # the time series held per recording and entity, sent as columns every recording's flush_s:
-        # a row a value through rerun's batcher cost the writer 3x the CPU (64 robots: 19 % of a core)
+        # a row a value through rerun's batcher cost the writer twice the CPU (64 robots: 21 → 11 % of a core)
         self.series: dict[str, dict[str, tuple[str, list[float], list[float]]]] = {}
         self.due: dict[str, float] = {}
         self.streams_flush_s: dict[str, float] = {}
@@ -111,17 +111,13 @@ class RerunWriter:
                 continue
             one = _one_scalar(r)
             held = series.get(r.entity)
-            if one is not None and (held is None or held[0] == one[0]):
-                timeline, t, value = one
-                if held is None:
-                    held = series[r.entity] = (timeline, [], [])
-                held[1].append(t)
-                held[2].append(value)
-                continue
-            if held is not None:  # the entity's values so far go first: its order is kept
-                self._send_series(b.service, rec, r.entity)
+            if held is not None and (one is None or held[0] != one[0]):
+                self._send_series(b.service, rec, r.entity)  # the entity's values so far go first: its order kept
             if one is not None:
-                series[r.entity] = (one[0], [one[1]], [one[2]])
+                timeline, t, value = one
+                times, values = series.setdefault(r.entity, (timeline, [], []))[1:]
+                times.append(t)
+                values.append(value)
                 continue
             try:
                 rec.reset_time()
@@ -142,7 +138,7 @@ class RerunWriter:
         for service, due in list(self.due.items()):
             if now >= due and self.series.get(service):
                 self.send_all_series(service)
-                self.due[service] = now + self.streams_flush_s.get(service, 1.0)
+                self.due[service] = now + self.streams_flush_s[service]
 
     def _send_series(self, service: str, rec: Any, entity: str) -> None:
         """One entity's held values as one column chunk (what rerun's batcher makes of its rows)."""
