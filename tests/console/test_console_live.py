@@ -379,7 +379,8 @@ def test_database_holds_every_pose_frame_published_and_the_offline_commands_read
     loc.proc.wait(timeout=10)
     with contextlib.suppress(Exception):
         loc.pump.join(timeout=2)  # type: ignore[union-attr]
-    m = re.search(r"published (\d+) pose frames", (fleet.log_dir / "localizer.log").read_text())
+    loc_log = (fleet.log_dir / "localizer.log").read_text()
+    m = re.search(r"published (\d+) pose frames", loc_log)
     assert m, "the localizer reports what it published"
     published = int(m.group(1))
     live.console.close()
@@ -403,7 +404,9 @@ def test_database_holds_every_pose_frame_published_and_the_offline_commands_read
     # three robots in every frame from the first in which the camera saw all three (the first
     # renders of a starting fleet may miss robots whose ground truth has not arrived yet)
     first_full = found.index(3)
-    assert first_full < 25 * 10 and all(f == 3 for f in found[first_full:]), found
+    assert first_full < 25 * 10, found[:first_full + 1]
+    short = [(frames[i], f) for i, f in enumerate(found) if i >= first_full and f != 3]
+    assert not short, (short[:20], [ln for ln in loc_log.splitlines() if "not found" in ln][:10])
     assert n_poses == sum(found)
     assert cmds >= 10 and acks >= 25 and tel > 100
     engine.dispose()

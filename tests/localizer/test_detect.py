@@ -14,7 +14,7 @@ from mechalab.services.localizer.calibration import Calibration
 from mechalab.services.localizer.camera import TRUE_CAMERA
 from mechalab.services.localizer.detect import Detector, DetectorSettings
 from mechalab.services.localizer.markers import leds_world
-from mechalab.services.localizer.node import bodies_at
+from mechalab.services.localizer.node import TruthHistory, bodies_at
 from mechalab.services.localizer.render import Body, Renderer
 
 
@@ -165,6 +165,44 @@ def test_truth_is_moved_to_the_capture_instant() -> None:
     assert b[1].x == pytest.approx(0.5 * np.sin(0.04)) and b[1].y == pytest.approx(0.5 * (1 - np.cos(0.04)))
     assert b[2].y == pytest.approx(0.008)
     assert bodies_at([g], 2.0) == []  # too old: the body is not drawn
+    back = {x.robot: x for x in bodies_at([g], 0.8)}  # a truth newer than the capture: moved back to it
+    assert back[2].y == pytest.approx(-0.04) and back[1].theta == pytest.approx(-0.2)
+    assert bodies_at([g], 0.4) == []
+
+
+def _truth(t: float, x: float) -> GroundTruth:
+    return GroundTruth(t=t, bodies=[TruthBody(robot=1, x=x, y=0.0, theta=0.0, v=0.3, omega=0.0)])
+
+
+def test_a_late_frame_draws_the_truth_sampled_at_its_capture_instant() -> None:
+    """The localizer's tick is due at 1.00 s and renders at 1.12 s, by when the robots' process has
+    sent five more samples (50 Hz): the frame draws the one stamped 1.00 s, where the robot was."""
+    h = TruthHistory()
+    for k in range(8):  # 0.98 … 1.12 s, the robot at 0.3 m/s braking to rest (v stale in each sample)
+        h.add("lab/f/truth/robots-1", _truth(0.98 + 0.02 * k, 0.1 * k - 0.005 * k * k))
+    (g,) = h.nearest(1.0)
+    assert g.t == pytest.approx(1.0) and bodies_at([g], 1.0)[0].x == pytest.approx(0.1 - 0.005)
+    h.add("lab/f/truth/robots-1", _truth(1.05, 9.0))  # an older copy, late: ignored
+    assert all(x.bodies[0].x != 9.0 for x in h.nearest(1.05))
+    h.add("lab/f/truth/robots-1", _truth(2.0, 5.0))  # 0.5 s on: the older samples go
+    assert [x.t for x in h.nearest(1.0)] == [2.0]
+    h.add("lab/f/truth/robots-1", _truth(0.5, 7.0))  # lab time went back: only the new sample
+    assert [x.t for x in h.nearest(2.0)] == [0.5]
+
+
+@given(st.lists(st.floats(0.0, 10.0, allow_nan=False), min_size=1, max_size=40), st.floats(0.0, 10.0))
+def test_history_returns_the_sample_nearest_the_capture(stamps: list[float], t: float) -> None:
+    h = TruthHistory(span=0.5)
+    kept: list[float] = []
+    for s in stamps:
+        h.add("k", _truth(s, s))
+        if not kept or s > kept[-1]:
+            kept.append(s)
+        elif s < kept[-1] - 0.5:
+            kept = [s]
+        kept = [x for x in kept if x >= kept[-1] - 0.5]
+    (g,) = h.nearest(t)
+    assert abs(g.t - t) == min(abs(x - t) for x in kept)
 
 
 @pytest.mark.parametrize("n", [4, 24])

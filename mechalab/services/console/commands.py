@@ -178,7 +178,9 @@ class Console:
         """Robots live now, after waiting up to ``timeout`` for ``ids`` (or, without ids, for every
         robot whose token this console watches) to appear. The liveliness query decides; it is
         asked again until the deadline, since on a loaded machine one answer can miss its 1 s
-        timeout — or come back with only some of the tokens — while the tokens are there."""
+        timeout — or come back with only some of the tokens — while the tokens are there; what it
+        still lacks at the deadline, the tokens this console watches supply (a robot is named not
+        live only when neither the query nor the watch has it)."""
         want = set(ids or [])
 
         def watched() -> set[int]:
@@ -199,6 +201,8 @@ class Console:
             else:  # wake as soon as the watched tokens show
                 self.robots.wait_until(tokens_enough, left)
             live = self.live_robots()
+        if not enough(set(live)):  # the last answer may have missed its timeout: the watched tokens count too
+            live = sorted(set(live) | watched())
         return live
 
     def telemetry_of(self, robot: int, timeout: float = 1.5) -> Telemetry | None:

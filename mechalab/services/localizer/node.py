@@ -50,11 +50,12 @@ JPEG_QUALITY = 80  # recorded camera frames: 15 kB against 328 kB raw (4 robots)
 
 
 def bodies_at(truths: list[GroundTruth], t: float, max_age: float = 0.5) -> list[Body]:
-    """Every body of the latest truth messages, moved to time ``t`` along its v, ω."""
+    """Every body of the truth messages stamped within ``max_age`` of ``t`` (before or after it),
+    moved to time ``t`` along its v, ω."""
     out = []
     for g in truths:
         dt = t - g.t
-        if not -0.1 <= dt <= max_age:
+        if not -max_age <= dt <= max_age:
             continue
         for b in g.bodies:
             th = b.theta + b.omega * dt
@@ -65,6 +66,33 @@ def bodies_at(truths: list[GroundTruth], t: float, max_age: float = 0.5) -> list
                 x, y = b.x + b.v * np.cos(b.theta) * dt, b.y + b.v * np.sin(b.theta) * dt
             out.append(Body(b.robot, float(x), float(y), float(th), b.v, b.omega, b.leds_failed))
     return out
+
+
+class TruthHistory:
+    """The last ``span`` seconds of ground truth from each simulating process, so that a frame
+    captured at ``t`` draws each body from its sample nearest ``t``. A camera captures on its own
+    trigger: a frame whose processing starts late (this process descheduled between the tick and
+    the render) is still the picture of its capture instant, and by then the newest truth can be
+    100 ms past it — the latest sample alone would then be moved back along a circular arc
+    instead of read where it was measured."""
+
+    def __init__(self, span: float = 0.5) -> None:
+        self.span = span
+        self._by_key: dict[str, deque[GroundTruth]] = {}
+
+    def add(self, key: str, truth: GroundTruth) -> None:
+        q = self._by_key.setdefault(key, deque())
+        if q and truth.t <= q[-1].t:
+            if truth.t >= q[-1].t - self.span:
+                return  # a late copy: not newer than what is here
+            q.clear()  # lab time went back (a clock reset): the old samples describe nothing now
+        q.append(truth)
+        while q[0].t < truth.t - self.span:
+            q.popleft()
+
+    def nearest(self, t: float) -> list[GroundTruth]:
+        """Per process, the sample whose stamp is nearest ``t``."""
+        return [min(q, key=lambda g: abs(g.t - t)) for q in self._by_key.values() if q]
 
 
 class Localizer:
@@ -82,7 +110,8 @@ class Localizer:
             self.detector = Detector(calibration.camera)
             self.detector.detect(self.renderer.render([]))  # compile the kernels before keeping time
         fleet = node.fleet
-        self.truth = node.subscriber(keys.truth(fleet), GroundTruth, mode="latest_per_key", name="truth")
+        self.truth = node.subscriber(keys.truth(fleet), GroundTruth, mode="queue", maxlen=1024, name="truth")
+        self.history = TruthHistory()
         self.roster = Presence(node.session, keys.alive(fleet, "robot_agent"))
         self.pub = node.publisher(keys.poses(fleet), PoseFrame, priority=None, cache=POSE_CACHE)
         self.misses: dict[int, int] = {}
@@ -112,7 +141,10 @@ class Localizer:
 
     def step(self, t_capture: float) -> PoseFrame:
         t0 = time.perf_counter()
-        bodies = bodies_at([e.body for e in self.truth.latest_per_key().values()], t_capture)
+        for key, env in self.truth.drain_with_keys():
+            self.history.add(key, env.body)
+        truths = self.history.nearest(t_capture)
+        bodies = bodies_at(truths, t_capture)
         img = None
         if self.detector is None or self.renderer is None:
             found = [Detection(b.robot, b.x, b.y, float(np.angle(np.exp(1j * b.theta))), 0.0, 0, (0.0, 0.0))
@@ -124,6 +156,8 @@ class Localizer:
         expected = self.roster_ids() | set(self.misses)
         for rid in expected:
             self.misses[rid] = 0 if rid in ids else self.misses.get(rid, 0) + 1
+        if expected - ids:
+            self._why_missed(expected - ids, bodies, truths, t_capture)
         period = 1.0 / FRAME_HZ if self.last_capture is None else t_capture - self.last_capture
         self.last_capture = t_capture
         processing = time.perf_counter() - t0
@@ -139,6 +173,26 @@ class Localizer:
             self._log(t_capture, img, found)
         self.frame += 1
         return frame
+
+    def _why_missed(self, missing: set[int], bodies: list[Body], truths: list[GroundTruth], t_capture: float) -> None:
+        """Why a robot the roster expects is not in the frame, counted and logged once an episode: its
+        ground truth too old to draw (the process simulating it is late: the camera cannot know
+        where it is), none heard at all, or drawn and not detected (LEDs failed, occluded, outside
+        the image, or the detector's miss)."""
+        drawn = {b.robot: b for b in bodies}
+        ages = {b.robot: t_capture - g.t for g in truths for b in g.bodies}
+        for rid in sorted(missing):
+            if rid in drawn:
+                why, b = "undetected", drawn[rid]
+                text = (f"drawn at ({b.x:.3f}, {b.y:.3f}) m, {b.theta:.2f} rad, LEDs failed {b.leds_failed:#x}, "
+                        "not detected")
+            elif rid in ages:
+                why, text = "truth_stale", f"its nearest ground truth is {ages[rid]:+.2f} s from the capture, not drawn"
+            else:
+                why, text = "no_truth", "no ground truth heard"
+            self.node.counters.inc(f"miss.{why}")
+            if self.misses[rid] == 1:
+                log.warning("robot %d not found in frame %d: %s", rid, self.frame, text)
 
     def _log(self, t: float, img: np.ndarray | None, found: list[Detection]) -> None:
         rr = archetypes(self.rec)
