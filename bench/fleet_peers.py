@@ -9,12 +9,15 @@ core, one after the other; the figure is simulated seconds per wall second (the 
 factor), the ratio mechalab / IR-SIM, collisions and how many robots reached their goals. Also
 64 robots (mechalab only: its real-time factor, over ``--large-duration``).  Each side runs
 ``--repeat`` times, alternated (the machine's speed drifts by tens of per cent over minutes): the
-figures are the medians, and the ratio also run by run.  Every run is a fresh process;
-mechalab's is timed after a 1 s warm-up run in it (loading the compiled kernels from numba's
+figures are the medians, and the ratio also run by run.  Every run is a fresh process that
+times ``--inner`` runs of the scenario and reports the one of median wall time (the VM also has
+slow spells of a second or two, which a single 1-s run of mechalab's would take whole);
+mechalab's are timed after a 1 s warm-up run in it (loading the compiled kernels from numba's
 cache takes ~1.6 s of a first run), as IR-SIM's clock starts after its environment is built.  The
 last line is JSON.
 
     python bench/fleet_peers.py [--robots 16] [--duration 40] [--large 64] [--large-duration 90] [--repeat 3]
+                                [--inner 3]
 """
 
 from __future__ import annotations
@@ -48,11 +51,12 @@ def ring_radius(n: int) -> float:
     return max(1.3, 2.5 * 2 * RADIUS * n / (2 * math.pi))
 
 
-def mechalab(n: int, duration: float) -> dict[str, float | int]:
-    """One timed run in a process of its own (as IR-SIM's: neither side inherits the other's heap or
-    caches), after a 1 s warm-up run there that loads the compiled kernels from numba's cache."""
-    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", str(n), str(duration)], check=True,
-                         capture_output=True, text=True, cwd=ROOT)
+def mechalab(n: int, duration: float, inner: int = 1) -> dict[str, float | int]:
+    """``inner`` timed runs in a process of its own (as IR-SIM's: neither side inherits the other's
+    heap or caches), after a 1 s warm-up run there that loads the compiled kernels from numba's
+    cache; the figures of the run of median wall time."""
+    out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--one", str(n), str(duration), str(inner)],
+                         check=True, capture_output=True, text=True, cwd=ROOT)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -80,19 +84,23 @@ def mechalab_here(n: int, duration: float) -> dict[str, float | int]:
 
 
 IRSIM_RUN = r'''
-import json, sys, time
+import json, statistics, sys, time
 import numpy as np
 import irsim
-world, duration = sys.argv[1], float(sys.argv[2])
-env = irsim.make(world, display=False, log_level="ERROR")
-steps = round(duration / env.step_time)
-t = time.perf_counter()
-collisions = 0
-for _ in range(steps):
-    env.step()
-    collisions += sum(bool(r.collision) for r in env.robot_list)
-wall = time.perf_counter() - t
-reached = sum(bool(np.linalg.norm(r.state[:2, 0] - r.goal[:2, 0]) <= float(sys.argv[3])) for r in env.robot_list)
+world, duration, inner = sys.argv[1], float(sys.argv[2]), int(sys.argv[4])
+walls = []
+for _ in range(inner):  # the environment made anew each time, its clock started after
+    env = irsim.make(world, display=False, log_level="ERROR")
+    steps = round(duration / env.step_time)
+    t = time.perf_counter()
+    collisions = 0
+    for _ in range(steps):
+        env.step()
+        collisions += sum(bool(r.collision) for r in env.robot_list)
+    walls.append(time.perf_counter() - t)
+    reached = sum(bool(np.linalg.norm(r.state[:2, 0] - r.goal[:2, 0]) <= float(sys.argv[3])) for r in env.robot_list)
+    env.end(0)
+wall = statistics.median(walls)
 print(json.dumps({"rtf": duration / wall, "wall_s": wall, "collisions": collisions, "converged": reached}))
 '''
 
@@ -106,7 +114,7 @@ def ensure_irsim() -> Path:
     return py
 
 
-def irsim(n: int, duration: float) -> dict[str, float | int]:
+def irsim(n: int, duration: float, inner: int = 1) -> dict[str, float | int]:
     py = ensure_irsim()
     r = ring_radius(n)
     starts = ring(n, r)
@@ -122,7 +130,7 @@ def irsim(n: int, duration: float) -> dict[str, float | int]:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "swap.yaml"
         path.write_text(yaml.safe_dump(world))
-        out = subprocess.run([str(py), "-c", IRSIM_RUN, str(path), str(duration), str(REACHED)], check=True,
+        out = subprocess.run([str(py), "-c", IRSIM_RUN, str(path), str(duration), str(REACHED), str(inner)], check=True,
                              capture_output=True, text=True, cwd=tmp)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -142,10 +150,11 @@ def _median_run(runs: list[dict[str, float | int]]) -> dict[str, float | int]:
 
 
 def main() -> None:
-    if len(sys.argv) == 4 and sys.argv[1] == "--one":  # one side's run, in its own process (see mechalab)
-        n, duration = int(sys.argv[2]), float(sys.argv[3])
+    if len(sys.argv) == 5 and sys.argv[1] == "--one":  # one side's runs, in their own process (see mechalab)
+        n, duration, inner = int(sys.argv[2]), float(sys.argv[3]), int(sys.argv[4])
         mechalab_here(n, 1.0)
-        print(json.dumps(mechalab_here(n, duration)))
+        runs = sorted((mechalab_here(n, duration) for _ in range(inner)), key=lambda r: r["wall_s"])
+        print(json.dumps(runs[len(runs) // 2]))
         return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robots", type=int, default=16)
@@ -155,15 +164,18 @@ def main() -> None:
                     help="its run [s] (64 robots at 0.3 m/s need ~90 s to cross a 4.4 m circle through the crowd)")
     ap.add_argument("--peer", choices=["irsim", "none"], default="irsim",
                     help="none: mechalab's side only (the suite's smoke run, where IR-SIM cannot be installed)")
+    ap.add_argument("--inner", type=int, default=3,
+                    help="timed runs inside each side's process, its median wall time counts (a VM's seconds-long "
+                         "slow spells hit mechalab's 1-s runs harder than IR-SIM's 3-s ones)")
     ap.add_argument("--repeat", type=int, default=3,
                     help="runs of each side, alternated (the VM's speed drifts): the medians are compared")
     a = ap.parse_args()
-    if a.repeat < 1:
-        ap.error("--repeat must be at least 1")
+    if a.repeat < 1 or a.inner < 1:
+        ap.error("--repeat and --inner must be at least 1")
     ours_runs, peer_runs = [], []
     for _ in range(a.repeat):  # alternated, so that a slow minute of the machine hits both sides
-        ours_runs.append(mechalab(a.robots, a.duration))
-        peer_runs.append(irsim(a.robots, a.duration) if a.peer == "irsim"
+        ours_runs.append(mechalab(a.robots, a.duration, a.inner))
+        peer_runs.append(irsim(a.robots, a.duration, a.inner) if a.peer == "irsim"
                          else {"rtf": math.nan, "collisions": -1, "converged": -1})
     ours, peer = _median_run(ours_runs), _median_run(peer_runs)
     ratio = ours["rtf"] / peer["rtf"]
@@ -184,7 +196,7 @@ def main() -> None:
            "ratio_paired_median": _num(paired[len(paired) // 2], 3), "repeat": a.repeat,
            "mechalab_rtfs": ours["rtfs"], "irsim_rtfs": [_num(x, 2) for x in peer["rtfs"]]}
     if a.large:
-        big = _median_run([mechalab(a.large, a.large_duration) for _ in range(a.repeat)])
+        big = _median_run([mechalab(a.large, a.large_duration, a.inner) for _ in range(a.repeat)])
         print(f"  mechalab, {a.large} robots, {a.large_duration:.0f} s: {big['rtf']:.1f}x real time {big['rtfs']}, "
               f"{big['collisions']} collisions, "
               f"{big['converged']}/{a.large} at their goals")

@@ -26,7 +26,8 @@ BENCH = REPO / "bench"
 # name -> the smallest arguments that still run every code path of the benchmark
 OFFLINE = {
     "fleet_step": ["--sizes", "1,4", "--repeats", "1"],
-    "fleet_peers": ["--robots", "2", "--duration", "1", "--large", "0", "--peer", "none", "--repeat", "1"],
+    "fleet_peers": ["--robots", "2", "--duration", "1", "--large", "0", "--peer", "none", "--repeat", "1",
+                    "--inner", "1"],
     "heli_ident": ["--guesses", "2", "--seconds", "1", "--workers", "1"],
     "heli_loop": ["--seconds", "0.2", "--repeats", "1"],
     "localizer_frame": ["--frames", "3"],

@@ -111,6 +111,40 @@ def _odo_at(idx: np.ndarray, t: np.ndarray, hist: np.ndarray, odo: np.ndarray, o
 
 
 @njit(cache=True)
+def _take_camera(idx: np.ndarray, tc: np.ndarray, poses: np.ndarray, emax: float, cam: np.ndarray, t_cam: np.ndarray,
+                 odo_at_cam: np.ndarray, used: np.ndarray, ignored: np.ndarray, hist: np.ndarray, odo: np.ndarray,
+                 vel: np.ndarray, t_odo: np.ndarray, newer: np.ndarray) -> None:
+    """PoseEstimator.on_camera in one pass: per robot, a pose newer than the one in use is taken
+    with the odometry pose at its capture (interpolated in the history, or dead-reckoned past the
+    newest sample at the measured wheel speeds, midpoint heading, at most ``emax``: a camera frame
+    can arrive before the report that follows its capture; held at the newest sample, the estimate
+    led the body by v·(t − t_odo) — 0.75 mm on the 0.25 m/s circle when the board's reports fell
+    7 ms after the camera's captures, none when they fell before them)."""
+    one_i = np.empty(1, dtype=np.int64)
+    one_t = np.empty(1)
+    at = np.empty((1, 3))
+    for a in range(idx.size):
+        i = idx[a]
+        newer[a] = tc[a] > t_cam[i]
+        if not newer[a]:
+            ignored[i] += 1
+            continue
+        used[i] += 1
+        cam[i, 0], cam[i, 1], cam[i, 2] = poses[a, 0], poses[a, 1], poses[a, 2]
+        t_cam[i] = tc[a]
+        one_i[0], one_t[0] = i, tc[a]
+        _odo_at(one_i, one_t, hist, odo, at)
+        if tc[a] > t_odo[i]:
+            dt = tc[a] - t_odo[i]
+            dt = min(max(dt if np.isfinite(dt) else 0.0, 0.0), emax)
+            mid = odo[i, 2] + 0.5 * vel[i, 1] * dt
+            ds = vel[i, 0] * dt
+            at[0, 0], at[0, 1] = odo[i, 0] + ds * np.cos(mid), odo[i, 1] + ds * np.sin(mid)
+            at[0, 2] = odo[i, 2] + vel[i, 1] * dt
+        odo_at_cam[i, 0], odo_at_cam[i, 1], odo_at_cam[i, 2] = at[0, 0], at[0, 1], at[0, 2]
+
+
+@njit(cache=True)
 def _pose_now(cam: np.ndarray, odo_at_cam: np.ndarray, odo: np.ndarray, vel: np.ndarray, t_odo: np.ndarray,
               t: float, emax: float, out: np.ndarray) -> None:
     """cam ⊕ (odo_at_cam⁻¹ ⊕ odo(t)) per robot, odo(t) dead-reckoned from the last report (NaN t:
@@ -154,17 +188,20 @@ def _views_update(egos: np.ndarray, t_capture: float, ids: np.ndarray, xy: np.nd
 
 @njit(cache=True)
 def _views_scene(tt: np.ndarray, pos: np.ndarray, vel: np.ndarray, egos: np.ndarray, t: float,
-                 forget: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 forget: float, seen: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """NeighborViews.scene_arrays: the ids some ego knows (seen within ``forget``, not itself),
-    their positions extrapolated to ``t`` and velocities as each ego sees them, and who knows whom."""
-    n, m = tt.shape
+    their positions extrapolated to ``t`` and velocities as each ego sees them, and who knows whom.
+    ``seen``: the ids ever seen, ascending (no other column can be known)."""
+    n = tt.shape[0]
+    m = seen.size
     known = np.zeros((n, m), dtype=np.bool_)
     anyone = np.zeros(m, dtype=np.bool_)
     for i in range(n):
-        for j in range(m):
+        for a in range(m):
+            j = seen[a]
             if t - tt[i, j] < forget and j != egos[i]:
-                known[i, j] = True
-                anyone[j] = True
+                known[i, a] = True
+                anyone[a] = True
     cols = np.flatnonzero(anyone)
     k = cols.size
     p_out = np.empty((n, k, 2))
@@ -172,13 +209,13 @@ def _views_scene(tt: np.ndarray, pos: np.ndarray, vel: np.ndarray, egos: np.ndar
     m_out = np.empty((n, k), dtype=np.bool_)
     for i in range(n):
         for a in range(k):
-            j = cols[a]
+            j = seen[cols[a]]
             dt = t - tt[i, j]
             dt = 0.0 if np.isnan(dt) else min(max(dt, 0.0), forget)  # np.clip, then NaN -> 0
             for c in range(2):
                 v_out[i, a, c] = vel[i, j, c]
                 p_out[i, a, c] = pos[i, j, c] + vel[i, j, c] * dt
-            m_out[i, a] = known[i, j]
+            m_out[i, a] = known[i, cols[a]]
     return p_out, v_out, m_out
 
 
@@ -214,49 +251,22 @@ class PoseEstimator:
         when the board measured (sent) them — the arrival less the frame's wire time — so that the
         odometry at a camera frame's capture instant is taken from the right sample."""
         idx = np.asarray(idx, dtype=np.int64)
-        t = np.full(idx.shape, float(t)) if np.ndim(t) == 0 else np.ascontiguousarray(np.broadcast_to(t, idx.shape),
-                                                                                       dtype=float)
+        if np.isscalar(t) or np.ndim(t) == 0:
+            t = np.full(idx.shape, float(t))  # type: ignore[arg-type]
+        else:
+            t = np.ascontiguousarray(np.broadcast_to(t, idx.shape), dtype=float)
         _odometry(idx, t, np.asarray(enc, dtype=np.int64), np.asarray(gyro, dtype=float),
                   np.asarray(speed, dtype=float), self._wheels, *self._odometry)
-
-    def _odo_at(self, idx: np.ndarray, t: np.ndarray) -> np.ndarray:
-        """Odometry poses of robots ``idx`` at times ``t`` (K,), interpolated in their histories, or
-        dead-reckoned forward from the newest sample where ``t`` is after it (a camera frame can
-        arrive before the report that follows its capture: held at the newest sample, the estimate
-        led the body by v·(t − t_odo) — 0.75 mm on the 0.25 m/s circle when the board's reports fell
-        7 ms after the camera's captures, none when they fell before them)."""
-        idx = np.asarray(idx, dtype=np.int64)
-        t = np.asarray(t, dtype=float)
-        out = np.empty((len(idx), 3))
-        _odo_at(idx, t, self.hist, self.odo, out)
-        ahead = t > self.t_odo[idx]
-        if ahead.any():
-            j = idx[ahead]
-            out[ahead] = self._dead_reckoned(j, t[ahead] - self.t_odo[j])
-        return out
-
-    def _dead_reckoned(self, idx: np.ndarray, dt: np.ndarray) -> np.ndarray:
-        """The odometry poses of robots ``idx`` moved ``dt`` (≤ EXTRAPOLATE_MAX) further at their
-        measured wheel speeds (midpoint heading)."""
-        dt = np.clip(np.where(np.isfinite(dt), dt, 0.0), 0.0, self.EXTRAPOLATE_MAX)
-        odo, vel = self.odo[idx], self.vel[idx]
-        mid = odo[:, 2] + 0.5 * vel[:, 1] * dt
-        ds = vel[:, 0] * dt
-        return np.column_stack([odo[:, 0] + ds * np.cos(mid), odo[:, 1] + ds * np.sin(mid), odo[:, 2] + vel[:, 1] * dt])
 
     def on_camera(self, idx: np.ndarray, t_capture: np.ndarray | float, poses: np.ndarray) -> np.ndarray:
         """Camera poses (K, 3) of robots ``idx``; older than the one in use are ignored.  Returns
         which were taken."""
-        idx = np.asarray(idx)
-        tc = np.broadcast_to(np.asarray(t_capture, float), idx.shape)
-        newer = tc > self.t_cam[idx]
-        self.camera_used[idx[newer]] += 1
-        self.older_ignored[idx[~newer]] += 1
-        if newer.any():
-            j = idx[newer]
-            self.cam[j] = np.asarray(poses, float)[newer]
-            self.t_cam[j] = tc[newer]
-            self.odo_at_cam[j] = self._odo_at(j, tc[newer])
+        idx = np.asarray(idx, dtype=np.int64)
+        tc = np.full(idx.shape, float(t_capture)) if np.isscalar(t_capture) else np.asarray(t_capture, float)
+        newer = np.empty(idx.shape, dtype=np.bool_)
+        _take_camera(idx, tc, np.ascontiguousarray(poses, float), self.EXTRAPOLATE_MAX, self.cam, self.t_cam,
+                     self.odo_at_cam, self.camera_used, self.older_ignored, self.hist, self.odo, self.vel, self.t_odo,
+                     newer)
         return newer
 
     def pose(self, t: float | None = None) -> np.ndarray:
@@ -293,15 +303,21 @@ class NeighborViews:
         self.beta = beta
         self.forget_after = forget_after
         self._ego_ids = np.asarray(self.egos, dtype=np.int64)
+        self._ever = np.zeros(255, dtype=np.bool_)
+        self._seen = np.zeros(0, dtype=np.int64)  # the ids ever seen, ascending (scene_arrays looks at these only)
 
     def update(self, egos: np.ndarray, t_capture: float, ids: np.ndarray, xy: np.ndarray) -> None:
         """Egos ``egos`` (E,) saw robots ``ids`` (K,) at positions ``xy`` (K, 2) captured at ``t_capture``."""
         if ids.size == 0:
             return
+        ids = np.asarray(ids, dtype=np.int64)
+        if not self._ever[ids].all():
+            self._ever[ids] = True
+            self._seen = np.flatnonzero(self._ever)
         _views_update(np.asarray(egos, dtype=np.int64), float(t_capture), np.asarray(ids, dtype=np.int64),
                       np.ascontiguousarray(xy, dtype=float), self.pos, self.vel, self.t, self.beta)
 
     def scene_arrays(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """others (N, K, 2), velocities (N, K, 2) extrapolated to ``t``, mask (N, K): the K robot ids
         some ego knows (seen within ``forget_after``, itself excluded)."""
-        return _views_scene(self.t, self.pos, self.vel, self._ego_ids, float(t), self.forget_after)
+        return _views_scene(self.t, self.pos, self.vel, self._ego_ids, float(t), self.forget_after, self._seen)

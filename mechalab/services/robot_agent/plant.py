@@ -22,7 +22,7 @@ from mechalab.protocol.compiled import njit
 from mechalab.services.robot_agent.dynamics import NX, PHL, PHR, TH, WL, WR
 from mechalab.services.robot_agent.firmware import Firmware, FirmwareParams
 from mechalab.services.robot_agent.params import MTV3, RobotParams
-from mechalab.services.robot_agent.sensors import ir_ranges
+from mechalab.services.robot_agent.sensors import _ir_kernel
 
 __all__ = ["FleetPlant", "SensorBatch"]
 
@@ -88,6 +88,11 @@ class FleetPlant:
         self.compass_offset = self.rng.normal(0.0, p.compass_offset, self.n)
         self._v_prev = np.zeros(self.n)
         self._t_prev = 0.0
+        # sense()'s constants, made once (p and the arena do not change under a plant)
+        self._arena = np.array(self.arena, float)
+        self._ir_angles = np.asarray(p.ir_angles, float)
+        self._noise = np.array([p.ir_noise, p.ir_range, p.gyro_noise, p.accel_noise, p.compass_noise, p.wheel_radius,
+                                p.half_track, p.encoder_counts])
 
     # --- geometry ------------------------------------------------------------------------------
     @property
@@ -134,16 +139,16 @@ class FleetPlant:
         span = max(self._since_sense, 1)
         self._since_sense = 0
         circles, own = self.circles()
-        ir = ir_ranges(self.x[:, :3], circles, self.arena, p, own)
-        n, k = ir.shape
+        n, k = self.n, self._ir_angles.shape[0]
+        ir = np.empty((n, k))
+        _ir_kernel(self.x, circles, own, self._ir_angles, self._arena, p.body_radius, p.ir_range, ir)  # x: pose first
         z = self.rng.standard_normal((n, k + 4))  # one draw: IR, accel x/y, gyro, compass
         enc = np.empty((n, 2), dtype=np.int64)
         gyro, compass = np.empty(n), np.empty(n)
         acc = np.empty((n, 2))
         dt = max(self.t - self._t_prev, self.dt)
         _readings(self.x, z, ir, self._gyro_acc, span, self.gyro_bias, self.compass_offset, self._v_prev, dt,
-                  np.array([p.ir_noise, p.ir_range, p.gyro_noise, p.accel_noise, p.compass_noise, p.wheel_radius,
-                            p.half_track, p.encoder_counts]), enc, gyro, acc, compass)
+                  self._noise, enc, gyro, acc, compass)
         self._t_prev = self.t
         fw = self.fw
         fw.ir[:] = ir

@@ -254,6 +254,34 @@ def kernel_gains(gains: Gains, limits: Gains, n: int) -> np.ndarray:
 
 
 @njit(cache=True)
+def _pack_reference(p_d: np.ndarray, dp_d: np.ndarray, ddp_d: np.ndarray, d3p_d: np.ndarray, offsets: np.ndarray,
+                    rate: np.ndarray, ref: np.ndarray) -> None:
+    """The reference as the robots follow it, (N, N_REF, 2): q_d = p_d + offset and its derivatives
+    at the reference-time rate ds/dt (ḋq = ṗ·r, q̈ = p̈·r², q⃛ = p⃛·r³), the planned velocity ṗ."""
+    for i in range(ref.shape[0]):
+        r1 = rate[i]
+        r2 = r1 * r1
+        r3 = r2 * r1
+        for c in range(2):
+            ref[i, R_Q, c] = p_d[i, c] + offsets[i, c]
+            ref[i, R_DQ, c] = dp_d[i, c] * r1
+            ref[i, R_DDQ, c] = ddp_d[i, c] * r2
+            ref[i, R_D3Q, c] = d3p_d[i, c] * r3
+            ref[i, R_DQ_NOMINAL, c] = dp_d[i, c]
+
+
+@njit(cache=True)
+def _followed(ref: np.ndarray, out: np.ndarray, pose: np.ndarray, followed: np.ndarray, errors: np.ndarray) -> None:
+    """(x_d, y_d, θ_d) of each robot (θ_d from the kernel's ``out``) and its errors |q_d − q|,
+    wrap(θ_d − θ)."""
+    for i in range(ref.shape[0]):
+        th = out[i, O_THETA_D]
+        followed[i, 0], followed[i, 1], followed[i, 2] = ref[i, R_Q, 0], ref[i, R_Q, 1], th
+        errors[i, 0] = np.hypot(ref[i, R_Q, 0] - pose[i, 0], ref[i, R_Q, 1] - pose[i, 1])
+        errors[i, 1] = _wrap(th - pose[i, 2])
+
+
+@njit(cache=True)
 def _wrap(a: float) -> float:
     return np.pi - np.mod(np.pi - a, 2 * np.pi)
 
@@ -469,28 +497,25 @@ class VFOLaw:
         n = inp.pose.shape[0]
         s_ref, rate = advance_reference_time(st, inp.t - task.t0, dt, self.freeze and self.apf, self.tuning)
         p_d, dp_d, ddp_d, d3p_d = task.reference.evaluate(s_ref)
-        q_d = p_d + task.offsets
-        r1 = col(rate)
-        r2 = r1 * r1
-        dq_d, ddq_d, d3q_d = dp_d * r1, ddp_d * r2, d3p_d * (r2 * r1)
         ref = np.empty((n, N_REF, 2))
-        ref[:, R_Q], ref[:, R_DQ], ref[:, R_DDQ], ref[:, R_D3Q], ref[:, R_DQ_NOMINAL] = q_d, dq_d, ddq_d, d3q_d, dp_d
+        f = np.ascontiguousarray
+        _pack_reference(f(p_d, float), f(dp_d, float), f(ddp_d, float), f(d3p_d, float),
+                        f(np.broadcast_to(task.offsets, (n, 2)), float), rate, ref)
         out = np.empty((n, N_OUT))
         flags = np.empty((n, N_FLAGS), dtype=np.bool_)
-        f = np.ascontiguousarray
         vfo_kernel(inp.t, f(inp.pose, float), f(inp.vel, float), ref, f(scene.others, float),
                    f(scene.others_vel, float), f(scene.mask, np.bool_), f(scene.obstacles, float),
                    kernel_gains(gains, limits, n), self.params, self.apf, self.dynamic, st.theta_a,
                    st.saddle_until, st.side, out, flags)
-        wheels, u = out[:, O_WHEEL_L:O_WHEEL_R + 1].copy(), out[:, O_UV:O_UW + 1].copy()
-        u_raw = out[:, O_UV_RAW:O_UW_RAW + 1].copy()
-        inside, saddle, acting, kick = (flags[:, k].copy() for k in (F_INSIDE, F_SADDLE, F_ACTING, F_KICK))
-        theta_d = out[:, O_THETA_D]
-        aux = out[:, O_THETA_A:O_EA + 1].copy()
+        # views: out and flags are this step's own
+        wheels, u, u_raw = out[:, O_WHEEL_L:O_WHEEL_R + 1], out[:, O_UV:O_UW + 1], out[:, O_UV_RAW:O_UW_RAW + 1]
+        inside, saddle, acting, kick = flags[:, F_INSIDE], flags[:, F_SADDLE], flags[:, F_ACTING], flags[:, F_KICK]
+        aux = out[:, O_THETA_A:O_EA + 1]
         self.aux = aux  # θ_a, θ̇_a, θ̈_a, e_a of the last step (tests, diagnostics)
-        st.inside = acting  # what freezes the reference at the next step
-        e = q_d - inp.pose[:, :2]
+        st.inside = acting.copy()  # what freezes the reference at the next step (its kernel takes it whole)
+        followed = np.empty((n, 3))
+        errors = np.empty((n, 2))
+        _followed(ref, out, f(inp.pose, float), followed, errors)
         frozen = (self.apf and self.freeze) & inside & (rate == 0.0)
-        return ControlOutput("torque" if self.dynamic else "velocity", wheels, u, np.column_stack([q_d, theta_d]),
-                             np.hypot(e[:, 0], e[:, 1]), wrap(theta_d - inp.pose[:, 2]), inside, frozen, saddle,
-                             u_raw, kick, aux[:, 3].copy())
+        return ControlOutput("torque" if self.dynamic else "velocity", wheels, u, followed, errors[:, 0],
+                             errors[:, 1], inside, frozen, saddle, u_raw, kick, aux[:, 3])
