@@ -54,7 +54,13 @@ def test_a_one_second_blackout_stops_every_robot_then_they_resume(tmp_path: Path
     assert run.result.t_task < start - 4.0, "the task must be running before the blackout"
     figures = {}
     for r in IDS:
-        t_stale = run.entered(r, "STALE", after=start - 0.5)
+        # before the blackout a robot goes STALE only when the machine held its poses back past the
+        # stale limit (the safe stop working: measured once, a 0.42 s stall of the whole machine
+        # 0.45 s before the blackout, every robot STALE for 20 ms) -- never for another reason
+        assert [e for e in run.unexplained_stale(r, after=run.result.t_task) if e[0] < start] == [], run.transitions()
+        before = [tr for tr in run.transitions() if tr[1] == r and tr[0] < start]
+        stale_at_start = bool(before) and before[-1][3] == "STALE"  # a stall's STALE the blackout prolongs
+        t_stale = before[-1][0] if stale_at_start else run.entered(r, "STALE", after=start)
         assert t_stale is not None, run.transitions()
         t_stop = run.stopped_at(r, after=t_stale)
         t_run = run.entered(r, "RUN", after=t_stale)
@@ -63,7 +69,7 @@ def test_a_one_second_blackout_stops_every_robot_then_they_resume(tmp_path: Path
         # 200 ms of the blackout's start whatever the phase of the camera — plus however long the
         # machine kept the robot's loops from running then (the lag its heartbeats reported)
         lag = run.loop_lag_s("robot_agent", (str(r),), start)
-        assert start <= t_stale <= start + 0.200 + lag, (r, t_stale - start, lag)
+        assert stale_at_start or start <= t_stale <= start + 0.200 + lag, (r, t_stale - start, lag)
         assert t_stop - t_stale < 0.25, (r, t_stop - t_stale)  # the body stands still (ground truth)
         assert start + 1.0 <= t_run <= start + 1.0 + 0.15 + lag, (r, t_run - start - 1.0, lag)  # on the first frames
         figures[r] = {"stale_after_ms": (t_stale - start) * 1e3, "loop_lag_ms": lag * 1e3,
