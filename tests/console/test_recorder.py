@@ -185,6 +185,15 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
         assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 100))]
         assert count(engine, "pose_frames") == 25 and count(engine, "poses") == 25 and rec.skipped_frames == 5
+        # frames the localizer's cache answers after the gap was written (a loaded machine's late
+        # query: seen once in a fresh clone, 148 rows inside a gap): the gap now ends at the first
+        publish(50, 5, 100.0)
+        wait_queued(5)
+        rec.flush()
+        with engine.connect() as conn:
+            gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
+        assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 50))]
+        assert count(engine, "pose_frames") == 30
         assert count(engine, "runs") == 1
     finally:
         recorder_seen.undeclare()

@@ -20,7 +20,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from sqlalchemy import Engine, func, insert, select
+from sqlalchemy import Engine, func, insert, select, update
 
 from mechalab.protocol import keys
 from mechalab.protocol.bus import MISS_HEARTBEAT_S
@@ -143,6 +143,7 @@ class Recorder:
         self._gap_open = self._previous_end()
         self._gap_end: float | None = None  # the earliest row stored since the restart
         self._resumed: float | None = None  # the newest stamp when recording resumed
+        self._written_gap: tuple[float, float] | None = None  # (start, end) of the gap row written last
         # a restarted recorder recovers the frames it missed from the localizer's cache of recent
         # ones — with them, the ones its predecessor stored: those are skipped, not stored twice
         self._stored_frames = self._recent_frames()
@@ -211,11 +212,19 @@ class Recorder:
             for name, rows in to_rows(self.run, table, envs).items():
                 batches.setdefault(name, []).extend(rows)
         gap_written = False
+        stamps = [r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values() for r in rows]
+        gap_shrunk: tuple[float, float] | None = None
+        if self._written_gap is not None:
+            # rows recovered later than GAP_SETTLE_S (a loaded machine's late query answer) fall inside
+            # the gap already written: it then ends at the earliest of them, in the same transaction
+            g0, g1 = self._written_gap
+            inside = [t for t in stamps if g0 < t < g1]
+            if inside:
+                gap_shrunk = (g0, min(inside))
         if self._gap_open is not None and self.last_stamp is not None:
             # the gap ends at the earliest row stored since the restart: the frames recovered from the
             # localizer's cache may arrive a flush or more after the first (a heartbeat, then a query),
             # so the row is written once GAP_SETTLE_S of recorded time has passed, or at the end
-            stamps = [r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values() for r in rows]
             later = [t for t in stamps if t > self._gap_open]
             if later:
                 self._gap_end = min(later) if self._gap_end is None else min(self._gap_end, min(later))
@@ -230,7 +239,13 @@ class Recorder:
                 if rows:
                     conn.execute(insert(db.TABLES[name]), rows)
                     n += len(rows)
+            if gap_shrunk is not None:
+                g = db.gaps
+                conn.execute(update(g).where(g.c.run == self.run, g.c.start == gap_shrunk[0]).values(end=gap_shrunk[1]))
         self._pending.clear()
+        if gap_shrunk is not None:
+            self._written_gap = gap_shrunk
+            log.info("gap from %.3f s now ends at %.3f s: rows recovered after it was written", *gap_shrunk)
         if self.text is not None:
             try:
                 self.text.write(batches)
@@ -240,6 +255,8 @@ class Recorder:
                 self.text.close()
                 self.text = None
         if gap_written:
+            assert self._gap_open is not None and self._gap_end is not None
+            self._written_gap = (self._gap_open, self._gap_end)
             self._gap_open = self._gap_end = self._resumed = None
         with self._lock:
             for name, rows in batches.items():
