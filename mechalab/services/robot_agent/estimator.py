@@ -262,7 +262,7 @@ class PoseEstimator:
         """Camera poses (K, 3) of robots ``idx``; older than the one in use are ignored.  Returns
         which were taken."""
         idx = np.asarray(idx, dtype=np.int64)
-        tc = np.full(idx.shape, float(t_capture)) if np.isscalar(t_capture) else np.asarray(t_capture, float)
+        tc = np.ascontiguousarray(np.broadcast_to(np.asarray(t_capture, float), idx.shape))
         newer = np.empty(idx.shape, dtype=np.bool_)
         _take_camera(idx, tc, np.ascontiguousarray(poses, float), self.EXTRAPOLATE_MAX, self.cam, self.t_cam,
                      self.odo_at_cam, self.camera_used, self.older_ignored, self.hist, self.odo, self.vel, self.t_odo,
@@ -314,8 +314,8 @@ class NeighborViews:
         if not self._ever[ids].all():
             self._ever[ids] = True
             self._seen = np.flatnonzero(self._ever)
-        _views_update(np.asarray(egos, dtype=np.int64), float(t_capture), np.asarray(ids, dtype=np.int64),
-                      np.ascontiguousarray(xy, dtype=float), self.pos, self.vel, self.t, self.beta)
+        _views_update(np.asarray(egos, dtype=np.int64), float(t_capture), ids, np.ascontiguousarray(xy, dtype=float),
+                      self.pos, self.vel, self.t, self.beta)
 
     def scene_arrays(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """others (N, K, 2), velocities (N, K, 2) extrapolated to ``t``, mask (N, K): the K robot ids
