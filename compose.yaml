@@ -49,6 +49,8 @@ services:
     environment:
       <<: *lab-env
       LAB_ROUTER_LISTEN: ${LAB_ROUTER_LISTEN:-tcp/0.0.0.0:7447}
+      LAB_RT_PRIORITY: ${LAB_RT_PRIORITY:-10}  # SCHED_RR once live: the lab's time goes first (priority.py)
+    cap_add: [SYS_NICE]  # for SCHED_RR; without it the service runs at its niceness and says so
     ports:
       - "7447:7447"
 
@@ -73,6 +75,8 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: localizer
       LAB_ZENOH_PASSWORD: ${LAB_PW_LOCALIZER:-localizer-lab-secret}
+      LAB_RT_PRIORITY: ${LAB_RT_PRIORITY:-10}  # SCHED_RR once live: the lab's time goes first (priority.py)
+    cap_add: [SYS_NICE]  # for SCHED_RR; without it the service runs at its niceness and says so
     depends_on: [router, rerun]
 
   robots:
@@ -82,6 +86,8 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: robot
       LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
+      LAB_RT_PRIORITY: ${LAB_RT_PRIORITY:-10}  # SCHED_RR once live: the lab's time goes first (priority.py)
+    cap_add: [SYS_NICE]  # for SCHED_RR; without it the service runs at its niceness and says so
     depends_on: [router, rerun]
 
   # A manipulator swarm (a `kind: manipulator` scenario): one agent process per member, LAB_ROBOT
@@ -100,6 +106,8 @@ services:
       <<: *lab-env
       LAB_ZENOH_USER: robot
       LAB_ZENOH_PASSWORD: ${LAB_PW_ROBOT:-robot-lab-secret}
+      LAB_RT_PRIORITY: ${LAB_RT_PRIORITY:-10}  # SCHED_RR once live: the lab's time goes first (priority.py)
+    cap_add: [SYS_NICE]  # for SCHED_RR; without it the service runs at its niceness and says so
     depends_on: [router, rerun]
 
   recorder:

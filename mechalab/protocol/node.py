@@ -35,7 +35,7 @@ from mechalab.protocol.bus import (
 from mechalab.protocol.clock import CatchUp, LabClock, RateLoop, RateMeter, clock_from_env
 from mechalab.protocol.faults import FaultSpec, faults_from_env
 from mechalab.protocol.messages import Event, LoopStats, Message, ServiceStats
-from mechalab.protocol.priority import apply_priority, started
+from mechalab.protocol.priority import apply_priority, scheduling, started
 from mechalab.protocol.procstats import cpu_percent, memory_counters, release_freed_heap, rss_mb
 
 __all__ = ["ServiceNode", "setup_logging", "stop_on_signals", "sync_clock"]
@@ -181,6 +181,7 @@ class ServiceNode:
         if self._token is None:
             freeze_heap()
             started()  # built: the service's own priority back (it started behind the running fleet)
+            self.info["sched"] = scheduling()  # rr:<priority>, or why it runs at its niceness only
             self._token = declare_token(self.session, keys.alive(self.fleet, self.service, self.instance))
 
     # --- bus helpers -------------------------------------------------------------------------

@@ -12,6 +12,16 @@ of the running loops: a restarted robot agent's start-up pushed a neighbour's po
 takes its own priority back once it is built (:func:`started`, called when it goes live) — only
 where a process may lower its niceness again (``CAP_SYS_NICE``, or an ``RLIMIT_NICE`` that
 allows it); elsewhere a service starts at its own priority, as before.
+
+Niceness is a share, not a precedence: on a loaded 2-core machine (kernel 6.18, EEVDF) the rigs,
+the recorder and a `lab` command's import still delayed the camera's frames past their next slot
+(0.07–1.1 % of them in 5-minute runs, one run entering STALE 17 times). So the services whose
+loops keep the lab's time (``$LAB_RT_PRIORITY`` 1–99: the router, the localizer, the robots)
+go under ``SCHED_RR`` once built (:func:`started`; never while starting, when their imports
+would come out of the running fleet's time). They sleep between ticks, and the kernel's RT
+throttling (``/proc/sys/kernel/sched_rt_runtime_us``) bounds what a runaway loop could take.
+Where the process may not (no ``CAP_SYS_NICE``, an ``RLIMIT_RTPRIO`` below the priority) it stays
+under the normal scheduler at its niceness and says so (:func:`scheduling`).
 """
 
 from __future__ import annotations
@@ -24,12 +34,12 @@ from pathlib import Path
 
 from mechalab.protocol.errors import ConfigError
 
-__all__ = ["STARTUP_NICE", "apply_priority", "can_renice_to", "hold_startup", "niceness_of_threads", "started",
-           "startup_env"]
+__all__ = ["STARTUP_NICE", "apply_priority", "can_renice_to", "can_run_realtime", "hold_startup",
+           "niceness_of_threads", "policy_of_threads", "scheduling", "started", "startup_env"]
 
 STARTUP_NICE = 10  # niceness of a starting service: ~1/10 of a running loop's share when contended
 _CAP_SYS_NICE = 23
-_state = {"niced": False}
+_state: dict[str, bool | str] = {"niced": False, "rt": False, "sched": "other"}
 
 
 def _target(env: Mapping[str, str]) -> int:
@@ -45,15 +55,45 @@ def _target(env: Mapping[str, str]) -> int:
     return n
 
 
+def _rt_target(env: Mapping[str, str]) -> int:
+    raw = env.get("LAB_RT_PRIORITY", "").strip()
+    if not raw:
+        return 0
+    try:
+        n = int(raw)
+    except ValueError:
+        raise ConfigError(f"LAB_RT_PRIORITY={raw!r}: an integer 0-99 (0: the normal scheduler)") from None
+    if not 0 <= n <= 99:
+        raise ConfigError(f"LAB_RT_PRIORITY={n}: must be in [0, 99] (0: the normal scheduler)")
+    return n
+
+
+def _has_cap_sys_nice() -> bool:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("CapEff:"):
+                return bool(int(line.split()[1], 16) >> _CAP_SYS_NICE & 1)
+    except OSError:
+        pass
+    return False
+
+
+def can_run_realtime(priority: int) -> bool:
+    """Whether this process may put its threads under ``SCHED_RR`` at ``priority`` (Linux:
+    CAP_SYS_NICE, or RLIMIT_RTPRIO ≥ priority)."""
+    if not hasattr(os, "SCHED_RR"):
+        return False
+    if _has_cap_sys_nice():
+        return True
+    soft, _hard = resource.getrlimit(resource.RLIMIT_RTPRIO)
+    return soft == resource.RLIM_INFINITY or soft >= priority
+
+
 def can_renice_to(nice: int) -> bool:
     """Whether this process may lower its niceness to ``nice`` (Linux: CAP_SYS_NICE, or
     RLIMIT_NICE ≥ 20 − nice)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("CapEff:") and int(line.split()[1], 16) >> _CAP_SYS_NICE & 1:
-                return True
-    except OSError:
-        pass
+    if _has_cap_sys_nice():
+        return True
     soft, _hard = resource.getrlimit(resource.RLIMIT_NICE)
     return soft == resource.RLIM_INFINITY or soft >= 20 - nice
 
@@ -71,6 +111,28 @@ def _renice_all(nice: int) -> None:
     for tid in _threads():
         with contextlib.suppress(ProcessLookupError):  # a thread that ended since the listing
             os.setpriority(os.PRIO_PROCESS, tid, nice)
+
+
+def _realtime_all(priority: int) -> None:
+    """``SCHED_RR`` is per thread too: every thread now (threads made later inherit it)."""
+    for tid in _threads():
+        with contextlib.suppress(ProcessLookupError):
+            os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(priority))
+
+
+def policy_of_threads(pid: int | None = None) -> dict[int, tuple[int, int]]:
+    """Each thread's (policy, real-time priority), of this process or of ``pid``."""
+    out = {}
+    for tid in _threads("self" if pid is None else pid):
+        with contextlib.suppress(ProcessLookupError):
+            out[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
+    return out
+
+
+def scheduling() -> str:
+    """What this process runs under, for its heartbeat: ``rr:<priority>``, ``other`` or
+    ``other (…why not real time)``."""
+    return str(_state["sched"])
 
 
 def niceness_of_threads(pid: int | None = None) -> dict[int, int]:
@@ -106,6 +168,17 @@ def started(env: Mapping[str, str] | None = None) -> int:
     if "LAB_STARTING" in env and not _state["niced"]:
         _renice_all(min(int(env["LAB_STARTING"]) + _target(env), 19))
         _state["niced"] = True
+    rt = _rt_target(env)
+    if rt and not _state["rt"]:
+        _state["rt"] = True
+        if can_run_realtime(rt):
+            try:
+                _realtime_all(rt)
+                _state["sched"] = f"rr:{rt}"
+            except OSError as e:  # e.g. a cgroup with no real-time budget (cpu.rt_runtime_us 0)
+                _state["sched"] = f"other (SCHED_RR refused: {e.strerror})"
+        else:
+            _state["sched"] = "other (no CAP_SYS_NICE or RLIMIT_RTPRIO for SCHED_RR)"
     return os.nice(0)
 
 
@@ -113,6 +186,7 @@ def apply_priority(env: Mapping[str, str] | None = None) -> int:
     """Lower this process's priority by ``$LAB_NICE`` (0-19), once; returns the niceness now.
     A service the launcher started behind the fleet (``$LAB_STARTING``) gets it from :func:`started`."""
     env = os.environ if env is None else env
+    _rt_target(env)  # a bad value refused at start, not when the service goes live
     n = _target(env)
     if n and not _state["niced"] and "LAB_STARTING" not in env:
         os.nice(n)

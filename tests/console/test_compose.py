@@ -142,7 +142,7 @@ def test_every_variable_compose_uses_is_one_the_launcher_sets() -> None:
     fleet = Fleet(LaunchOptions(port=1))
     set_by_launcher = set(fleet.variables())
     optional = {"LAB_ZENOH_CONFIG", "LAB_FAULTS", "LAB_LOG",  # passed through when the user sets them
-                "LAB_NICE_RIGS", "LAB_NICE_RECORDER",
+                "LAB_NICE_RIGS", "LAB_NICE_RECORDER", "LAB_RT_PRIORITY",
                 "LAB_ROBOT",  # set per swarm member (Fleet._robot_processes)
                 "LAB_SWEEP_HOST", "LAB_SWEEP_PORT", "LAB_SWEEP_SCHEDULER", "LAB_SWEEP_WORKERS"}  # compose only
     assert used - optional <= set_by_launcher, used - optional - set_by_launcher

@@ -13,6 +13,7 @@ from mechalab.protocol import keys
 from mechalab.protocol.bus import BusSettings, Presence, Publisher, Subscriber, close_session, open_session
 from mechalab.protocol.clock import LabClock
 from mechalab.protocol.messages import GroundTruth, PoseFrame, Reference, RobotCommand, ServiceStats, Task
+from mechalab.protocol.priority import can_run_realtime
 from mechalab.services.robot_agent.references import make_reference
 from tests.conftest import Procs, Router
 
@@ -23,7 +24,7 @@ def test_formation_controlled_from_broadcast_poses_only(procs: Procs, router: Ro
                                                        calibration: object) -> None:
     env = router.env(LAB_CALIBRATION_DIR=str(calibration_dir))
     procs.python("-m", "mechalab.services.robot_agent", "--robots", "1-2", env=env)
-    procs.python("-m", "mechalab.services.localizer", env=env)
+    procs.python("-m", "mechalab.services.localizer", env=dict(env, LAB_RT_PRIORITY="10"))
     s = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     try:
         presence = Presence(s, keys.alive(router.fleet))
@@ -71,6 +72,8 @@ def test_formation_controlled_from_broadcast_poses_only(procs: Procs, router: Ro
         assert np.median(periods) == pytest.approx(0.04, abs=2e-3)
         st = stats.latest()
         assert st is not None and float(st.body.info["processing_ms_p50"]) < 40
+        # the camera under SCHED_RR once live, where this machine lets it (else it says why not)
+        assert st.body.info["sched"] == "rr:10" if can_run_realtime(10) else st.body.info["sched"].startswith("other (")
         loop = {lp.name: lp for lp in st.body.loops}["frame"]
         assert loop.achieved_hz == pytest.approx(25, rel=0.05)
     finally:

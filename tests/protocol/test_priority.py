@@ -61,3 +61,45 @@ def test_without_the_launcher_a_service_keeps_its_priority() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
     assert out.stdout.split() == ["0"]
     assert startup_env({"LAB_STARTUP_NICE": "0"}) == {}  # and it can be switched off
+
+
+RT_CHILD = """
+import json, os, sys, threading
+from mechalab.protocol.priority import policy_of_threads, scheduling, started
+stop = threading.Event()
+worker = threading.Thread(target=stop.wait)  # a thread of the start-up (Zenoh's, a loop's)
+worker.start()
+before = sorted(set(policy_of_threads().values()))
+started()
+after = sorted(set(policy_of_threads().values()))
+late = []
+t = threading.Thread(target=lambda: late.extend(set(policy_of_threads().values())))
+t.start(); t.join(); stop.set(); worker.join()
+print(json.dumps({"before": before, "after": after, "late": sorted(late), "sched": scheduling()}))
+"""
+
+
+def test_a_realtime_service_goes_under_sched_rr_on_every_thread_once_built() -> None:
+    """``LAB_RT_PRIORITY``: not while starting, every thread once built, later threads inherit it;
+    where the process may not, it stays under the normal scheduler and says why."""
+    from mechalab.protocol.priority import can_run_realtime
+
+    env = dict(os.environ, LAB_RT_PRIORITY="7")
+    out = subprocess.run([sys.executable, "-c", RT_CHILD], env=env, cwd=REPO, capture_output=True, text=True,
+                         timeout=60, check=True).stdout
+    got = json.loads(out)
+    assert got["before"] == [[os.SCHED_OTHER, 0]]
+    if not can_run_realtime(7):
+        assert got["after"] == [[os.SCHED_OTHER, 0]] and got["sched"].startswith("other (")
+        pytest.skip("this process may not use SCHED_RR (no CAP_SYS_NICE, RLIMIT_RTPRIO)")
+    assert got["after"] == [[os.SCHED_RR, 7]] and got["late"] == [[os.SCHED_RR, 7]]
+    assert got["sched"] == "rr:7"
+
+
+@pytest.mark.parametrize("bad", ["x", "-1", "100"])
+def test_a_bad_realtime_priority_is_refused_at_start(bad: str) -> None:
+    from mechalab.protocol.errors import ConfigError
+    from mechalab.protocol.priority import apply_priority
+
+    with pytest.raises(ConfigError, match="LAB_RT_PRIORITY"):
+        apply_priority({"LAB_RT_PRIORITY": bad})
