@@ -88,9 +88,10 @@ def test_a_realtime_service_goes_under_sched_rr_on_every_thread_once_built() -> 
     out = subprocess.run([sys.executable, "-c", RT_CHILD], env=env, cwd=REPO, capture_output=True, text=True,
                          timeout=60, check=True).stdout
     got = json.loads(out)
-    assert got["before"] == [[os.SCHED_OTHER, 0]]
+    ours = [[os.sched_getscheduler(0), 0]]  # SCHED_OTHER, or SCHED_IDLE in the suite's offline part
+    assert got["before"] == ours
     if not can_run_realtime(7):
-        assert got["after"] == [[os.SCHED_OTHER, 0]] and got["sched"].startswith("other (")
+        assert got["after"] == ours and got["sched"].startswith("other (")
         pytest.skip("this process may not use SCHED_RR (no CAP_SYS_NICE, RLIMIT_RTPRIO)")
     assert got["after"] == [[os.SCHED_RR, 7]] and got["late"] == [[os.SCHED_RR, 7]]
     assert got["sched"] == "rr:7"
