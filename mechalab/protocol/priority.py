@@ -29,8 +29,9 @@ from __future__ import annotations
 import contextlib
 import os
 import resource
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import TypeVar
 
 from mechalab.protocol.errors import ConfigError
 
@@ -39,33 +40,32 @@ __all__ = ["STARTUP_NICE", "apply_priority", "can_renice_to", "can_run_realtime"
 
 STARTUP_NICE = 10  # niceness of a starting service: ~1/10 of a running loop's share when contended
 _CAP_SYS_NICE = 23
-_state: dict[str, bool | str] = {"niced": False, "rt": False, "sched": "other"}
+_state: dict[str, bool | str] = {"niced": False, "sched": "other"}  # "other": SCHED_RR not tried yet
+
+
+T = TypeVar("T")
+
+
+def _env_int(env: Mapping[str, str], name: str, hi: int, note: str = "") -> int:
+    """``$name`` as an integer in [0, hi]; unset or empty is 0."""
+    raw = env.get(name, "").strip()
+    if not raw:
+        return 0
+    try:
+        n = int(raw)
+    except ValueError:
+        raise ConfigError(f"{name}={raw!r}: an integer 0-{hi}{note}") from None
+    if not 0 <= n <= hi:
+        raise ConfigError(f"{name}={n}: must be in [0, {hi}]{note}")
+    return n
 
 
 def _target(env: Mapping[str, str]) -> int:
-    raw = env.get("LAB_NICE", "").strip()
-    if not raw:
-        return 0
-    try:
-        n = int(raw)
-    except ValueError:
-        raise ConfigError(f"LAB_NICE={raw!r}: an integer 0-19") from None
-    if not 0 <= n <= 19:
-        raise ConfigError(f"LAB_NICE={n}: must be in [0, 19]")
-    return n
+    return _env_int(env, "LAB_NICE", 19)
 
 
 def _rt_target(env: Mapping[str, str]) -> int:
-    raw = env.get("LAB_RT_PRIORITY", "").strip()
-    if not raw:
-        return 0
-    try:
-        n = int(raw)
-    except ValueError:
-        raise ConfigError(f"LAB_RT_PRIORITY={raw!r}: an integer 0-99 (0: the normal scheduler)") from None
-    if not 0 <= n <= 99:
-        raise ConfigError(f"LAB_RT_PRIORITY={n}: must be in [0, 99] (0: the normal scheduler)")
-    return n
+    return _env_int(env, "LAB_RT_PRIORITY", 99, " (0: the normal scheduler)")
 
 
 def _has_cap_sys_nice() -> bool:
@@ -105,28 +105,30 @@ def _threads(pid: int | str = "self") -> list[int]:
         return [0] if pid == "self" else []
 
 
+def _per_thread(op: Callable[[int], T], pid: int | str = "self") -> dict[int, T]:
+    """``op(tid)`` on every thread of the process, skipping one that ended since the listing."""
+    out = {}
+    for tid in _threads(pid):
+        with contextlib.suppress(ProcessLookupError):
+            out[tid] = op(tid)
+    return out
+
+
 def _renice_all(nice: int) -> None:
     """Linux niceness is per thread: set it on every thread of the process (threads made later
     inherit it from the one that makes them)."""
-    for tid in _threads():
-        with contextlib.suppress(ProcessLookupError):  # a thread that ended since the listing
-            os.setpriority(os.PRIO_PROCESS, tid, nice)
+    _per_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, nice))
 
 
 def _realtime_all(priority: int) -> None:
     """``SCHED_RR`` is per thread too: every thread now (threads made later inherit it)."""
-    for tid in _threads():
-        with contextlib.suppress(ProcessLookupError):
-            os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(priority))
+    _per_thread(lambda tid: os.sched_setscheduler(tid, os.SCHED_RR, os.sched_param(priority)))
 
 
 def policy_of_threads(pid: int | None = None) -> dict[int, tuple[int, int]]:
     """Each thread's (policy, real-time priority), of this process or of ``pid``."""
-    out = {}
-    for tid in _threads("self" if pid is None else pid):
-        with contextlib.suppress(ProcessLookupError):
-            out[tid] = (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority)
-    return out
+    return _per_thread(lambda tid: (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority),
+                       "self" if pid is None else pid)
 
 
 def scheduling() -> str:
@@ -137,11 +139,7 @@ def scheduling() -> str:
 
 def niceness_of_threads(pid: int | None = None) -> dict[int, int]:
     """Each thread's niceness, of this process or of ``pid`` (tests, diagnostics)."""
-    out = {}
-    for tid in _threads("self" if pid is None else pid):
-        with contextlib.suppress(ProcessLookupError):
-            out[tid] = os.getpriority(os.PRIO_PROCESS, tid)
-    return out
+    return _per_thread(lambda tid: os.getpriority(os.PRIO_PROCESS, tid), "self" if pid is None else pid)
 
 
 def startup_env(env: Mapping[str, str]) -> dict[str, str]:
@@ -169,8 +167,7 @@ def started(env: Mapping[str, str] | None = None) -> int:
         _renice_all(min(int(env["LAB_STARTING"]) + _target(env), 19))
         _state["niced"] = True
     rt = _rt_target(env)
-    if rt and not _state["rt"]:
-        _state["rt"] = True
+    if rt and _state["sched"] == "other":
         if can_run_realtime(rt):
             try:
                 _realtime_all(rt)

@@ -212,7 +212,8 @@ class Recorder:
             for name, rows in to_rows(self.run, table, envs).items():
                 batches.setdefault(name, []).extend(rows)
         gap_written = False
-        stamps = [r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values() for r in rows]
+        stamps = ([r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values() for r in rows]
+                  if self._written_gap is not None or self._gap_open is not None else [])  # no gap: not needed
         gap_shrunk: tuple[float, float] | None = None
         if self._written_gap is not None:
             # rows recovered later than GAP_SETTLE_S (a loaded machine's late query answer) fall inside
