@@ -44,6 +44,7 @@ M = TypeVar("M", bound=Message)
 log = logging.getLogger("mechalab.node")
 STACKS_SIGNAL = signal.SIGUSR1  # a service prints its threads' stacks on it (setup_logging)
 STACKS_HEADER = ("Thread 0x", "Current thread 0x")  # how faulthandler starts each stack
+EVENT_CACHE = 256  # events a node keeps for a subscriber that recovers what the transport lost (the recorder)
 
 
 def setup_logging(service: str, level: str | None = None) -> None:
@@ -163,8 +164,11 @@ class ServiceNode:
         self._stats_pub = self.publisher(keys.stats(self.fleet, self.service, self.instance), ServiceStats)
         # events (state transitions, faults) are what a run must keep: block while the link is
         # congested rather than drop (Zenoh drops after 1 ms of a full queue: a stalled router lost
-        # a robot's RUN -> STALE; they are rare, so the wait is short and seldom)
-        self._event_pub = self.publisher(keys.events(self.fleet, self.service, self.instance), Event, block=True)
+        # a robot's RUN -> STALE; they are rare, so the wait is short and seldom), and keep the last
+        # ones for a recorder that recovers what it missed (a restarted router: the robots under
+        # SCHED_RR were back and out of STALE before the recorder had subscribed again)
+        self._event_pub = self.publisher(keys.events(self.fleet, self.service, self.instance), Event, block=True,
+                                         cache=EVENT_CACHE)
         self._hb: threading.Thread | None = None
         if heartbeat:
             self._hb = threading.Thread(target=self._heartbeat, name=f"hb-{self.sender}", daemon=True)

@@ -188,13 +188,16 @@ def test_the_services_reconnect_to_a_restarted_router(tmp_path: Path) -> None:
     assert run.result.task is not None and run.result.task.ok, run.output[-3000:]
     assert run.result.crashed == {}, run.result.crashed
     # the robots stopped without poses and ran again once the router was back, no restart of theirs.
-    # (the robots are clients of the router: what they published while it was down is lost, the
-    # STALE -> RUN transition after it says where they were)
+    # Both transitions are in the database: the RUN -> STALE published while the router was down, and
+    # the STALE -> RUN published as it came back (the robots, under SCHED_RR, can be out of STALE
+    # before the recorder has subscribed again) — each recovered from the robot's cache of events.
     back: dict[int, float] = {}
     for r in (1, 2, 3):
+        stopped = [t for t, rr, old, new in run.transitions() if rr == r and old == "RUN" and new == "STALE"
+                   and t > marks["kill"]]
         resumed = [t for t, rr, old, new in run.transitions() if rr == r and old == "STALE" and new == "RUN"
                    and t > marks["kill"]]
-        assert resumed, run.transitions()
+        assert stopped and resumed and stopped[0] < resumed[0], run.transitions()
         back[r] = resumed[0] - marks["restart"]
         assert back[r] < 10.0, back
     assert run.result.estop is not None and run.result.estop.ok  # the console's session reconnected too

@@ -128,7 +128,7 @@ class Recorder:
             "acks": node.subscriber(keys.robot_ack(fleet, "*"), Ack, name="rec_acks", **kw),
             "telemetry": node.subscriber(keys.telemetry(fleet, "*"), Telemetry, name="rec_tel", **kw),
             "truth": node.subscriber(keys.truth(fleet), GroundTruth, name="rec_truth", **kw),
-            "events": node.subscriber(keys.events(fleet), Event, name="rec_events", **kw),
+            "events": node.subscriber(keys.events(fleet), Event, name="rec_events", recover=True, **kw),
             "service_stats": node.subscriber(keys.stats(fleet), ServiceStats, name="rec_stats", **kw),
             "rig_states": node.subscriber(keys.rig_state(fleet, "*"), (HeliState, PkmState),  # type: ignore[arg-type]
                                           name="rec_rigs", **kw),
