@@ -119,6 +119,11 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
     engine = db.connect(url)
     settings = BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet)
     clock = LabClock()
+    # the frames' capture times: on the lab clock, an hour ahead of it. The recorder stores the
+    # router's heartbeats too (~1 Hz, stamped on the lab clock), and a gap starts at the newest row
+    # of any table: frames stamped 100 s into lab time once had a heartbeat stored after them, the
+    # gap then began after every later frame and none was written (a fresh clone's run)
+    t0 = clock.now() + 3600.0
     pub_node = ServiceNode("localizer", settings=settings, clock=clock, heartbeat=False)
     node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
     # the recorder's token as the publisher's session sees it: its session declared its
@@ -132,7 +137,7 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         assert recorder_seen.wait_until(bool, 10.0)
         pub = pub_node.publisher(keys.poses(router.fleet), PoseFrame, block=True)
 
-        def publish(first: int, n: int, t0: float) -> None:
+        def publish(first: int, n: int) -> None:
             for k in range(first, first + n):
                 pub.put(PoseFrame(frame=k, capture_time=t0 + 0.04 * k, period=0.04, processing_time=0.004,
                                   poses=[RobotPose(id=1, x=0.0, y=0.0, theta=0.0)]))
@@ -144,8 +149,13 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
                 sub.wait_newer(sub.version, 0.2)
             assert len(sub._queue) >= n, f"{len(sub._queue)} of {n} frames reached the recorder"
 
-        publish(0, 20, 100.0)
+        publish(0, 20)
         wait_queued(20)
+        stats = rec.subs["service_stats"]  # and a router heartbeat with them: the case that once failed
+        deadline = time.monotonic() + 10 * ServiceNode.HEARTBEAT_S
+        while not stats._queue and time.monotonic() < deadline:
+            stats.wait_newer(stats.version, ServiceNode.HEARTBEAT_S)
+        assert stats._queue, "no router heartbeat reached the recorder"
         real_begin = engine.begin
         calls = {"n": 0}
 
@@ -159,7 +169,7 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         monkeypatch.setattr(engine, "begin", real_begin)
         assert calls["n"] == 1 and count(engine, "pose_frames") == 0
         # what the failed transaction held, all of it, once: 20 frames and their 20 poses (the
-        # count per table: once in a full suite a 41st row of another table came in between)
+        # count per table: the router's heartbeats are rows of their own)
         written = rec.flush()
         assert rec.rows["pose_frames"] == 20 and rec.rows["poses"] == 20, (written, dict(rec.rows))
         assert written == sum(rec.rows.values()), (written, dict(rec.rows))
@@ -174,8 +184,8 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         assert recorder_seen.wait_until(bool, 10.0)
         # the localizer's cache sends a restarted recorder recent frames its predecessor stored
         # (seen in a fresh clone: every frame of a kill-and-restart run stored twice): skipped
-        publish(15, 5, 100.0)
-        publish(100, 5, 100.0)
+        publish(15, 5)
+        publish(100, 5)
         wait_queued(10)
         rec.flush()
         with engine.connect() as conn:  # 0.16 s of recording since the restart: frames the cache may
@@ -183,16 +193,16 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         rec.flush(final=True)  # the last flush writes it (a running recorder: GAP_SETTLE_S after resuming)
         with engine.connect() as conn:
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
-        assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 100))]
+        assert gaps == [(pytest.approx(t0 + 0.04 * 19), pytest.approx(t0 + 0.04 * 100))]
         assert count(engine, "pose_frames") == 25 and count(engine, "poses") == 25 and rec.skipped_frames == 5
         # frames the localizer's cache answers after the gap was written (a loaded machine's late
         # query: seen once in a fresh clone, 148 rows inside a gap): the gap now ends at the first
-        publish(50, 5, 100.0)
+        publish(50, 5)
         wait_queued(5)
         rec.flush()
         with engine.connect() as conn:
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
-        assert gaps == [(pytest.approx(100.0 + 0.04 * 19), pytest.approx(100.0 + 0.04 * 50))]
+        assert gaps == [(pytest.approx(t0 + 0.04 * 19), pytest.approx(t0 + 0.04 * 50))]
         assert count(engine, "pose_frames") == 30
         assert count(engine, "runs") == 1
     finally:
