@@ -61,8 +61,11 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path, sync: str) -> Non
         fleet.stop()
     assert k_end * sc.dt >= SWARM_T, {r: max(s, default=0) for r, s in seen.items()}
     common = sorted(set.intersection(*(set(s) for s in seen.values())))
-    print(f"live swarm: {k_end * sc.dt:.2f} s of swarm time in {wall:.1f} s wall "
-          f"({k_end * sc.dt / wall:.2f}x real time)")
+    # the agents start stepping once all are up, and this subscriber may join steps later (on a
+    # loaded machine, 2 s of swarm time later): what it saw runs from common[0] (the real-time
+    # factor, from the steps' completion times, is bench/swarm_live.py's)
+    print(f"live swarm: steps {common[0]}..{k_end} seen ({(k_end - common[0]) * sc.dt:.2f} s of swarm time) "
+          f"in {wall:.1f} s wall")
     # the distributed trajectory is the centralised one
     run = run_swarm(sc, k_end * sc.dt, every=1)
     X_live = np.array([seen[r.id][k_end].state for r in sc.robots])
@@ -71,8 +74,10 @@ def test_swarm_runs_live_as_separate_processes(tmp_path: Path, sync: str) -> Non
     print(f"sync {sync}: stops for a silent peer per agent {stops}")
     if sync == "lockstep" or not any(stops.values()):
         assert diff == 0.0  # the same closed loop, peers exact or predicted exactly: bit for bit
+    # L falls from the swarm's start, lab sim's L at step 0 (the same initial state), not from the
+    # first state this subscriber saw: joined at 2 s, that was L = 639 of 948 already
     Ls = [seen[sc.robots[0].id][k].lyapunov for k in common[1:]]
-    assert Ls[-1] < 0.5 * Ls[0]
+    assert Ls[-1] < 0.5 * float(run.L[0]), (common[0], Ls[0], Ls[-1])
     worst = min(min(domain_margins(terms(np.array([seen[r.id][k].state for r in sc.robots]), p)).values())
                 for k in common[::10])
     assert worst > 0, worst
