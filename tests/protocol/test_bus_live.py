@@ -141,12 +141,16 @@ def test_events_survive_a_stalled_router(router: Router) -> None:
             if k == 2500:  # the stall lasts 0.3 s at least (the fault, not a wait for anything)
                 time.sleep(max(0.0, 0.3 - (time.monotonic() - stopped)))
                 router.proc.send_signal(signal.SIGCONT)
+                stalled = time.monotonic() - stopped
             node.event("info", f"e{k}")
         deadline = time.monotonic() + 10.0
         while got < n and (left := deadline - time.monotonic()) > 0:
             env = sub.get(left)
             got += env is not None
-        assert got == n, f"{got} of {n} events arrived"
+        # past the lease (1 s) the client drops the router's link with what it queued: a lost
+        # router, not a stalled one (a 1.3 s stall lost ~2500 of the 3000) -- said apart here
+        assert stalled < settings.lease_ms / 1000, f"the stall ({stalled:.2f} s) outlasted the lease"
+        assert got == n, f"{got} of {n} events arrived (the router stopped {stalled:.2f} s)"
     finally:
         router.proc.send_signal(signal.SIGCONT)
         close_session(session)
