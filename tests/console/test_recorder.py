@@ -142,20 +142,16 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
                 pub.put(PoseFrame(frame=k, capture_time=t0 + 0.04 * k, period=0.04, processing_time=0.004,
                                   poses=[RobotPose(id=1, x=0.0, y=0.0, theta=0.0)]))
 
-        def wait_queued(n: int) -> None:
-            sub = rec.subs["pose_frames"]
-            deadline = time.monotonic() + 5
+        def wait_queued(n: int, table: str = "pose_frames", timeout: float = 5.0) -> None:
+            sub = rec.subs[table]
+            deadline = time.monotonic() + timeout
             while len(sub._queue) < n and time.monotonic() < deadline:
                 sub.wait_newer(sub.version, 0.2)
-            assert len(sub._queue) >= n, f"{len(sub._queue)} of {n} frames reached the recorder"
+            assert len(sub._queue) >= n, f"{len(sub._queue)} of {n} {table} reached the recorder"
 
         publish(0, 20)
         wait_queued(20)
-        stats = rec.subs["service_stats"]  # and a router heartbeat with them: the case that once failed
-        deadline = time.monotonic() + 10 * ServiceNode.HEARTBEAT_S
-        while not stats._queue and time.monotonic() < deadline:
-            stats.wait_newer(stats.version, ServiceNode.HEARTBEAT_S)
-        assert stats._queue, "no router heartbeat reached the recorder"
+        wait_queued(1, "service_stats", 10 * ServiceNode.HEARTBEAT_S)  # a router heartbeat: the case that once failed
         real_begin = engine.begin
         calls = {"n": 0}
 
