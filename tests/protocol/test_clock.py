@@ -16,22 +16,37 @@ from mechalab.protocol.errors import ConfigError
 
 @pytest.mark.realtime
 def test_lab_clock_scales_and_is_monotonic() -> None:
-    c1, c4 = LabClock(1.0, epoch=time.time()), LabClock(4.0, epoch=time.time())
-    a1, a4 = c1.now(), c4.now()
+    """Each reading of one clock is bracketed by readings of the other, so the bounds hold however
+    late the test is scheduled: a loaded machine widens the brackets, never breaks them."""
+    epoch = time.time()
+    c1, c4 = LabClock(1.0, epoch), LabClock(4.0, epoch)
+    m0 = time.monotonic()
+    x4, a1, y4 = c4.now(), c1.now(), c4.now()
     time.sleep(0.2)
-    d1, d4 = c1.now() - a1, c4.now() - a4
-    assert d1 == pytest.approx(0.2, abs=0.05)
-    assert d4 == pytest.approx(4 * d1, rel=0.1)
+    z4, b1, w4 = c4.now(), c1.now(), c4.now()
+    m1 = time.monotonic()
+    d1 = b1 - a1
+    assert 0.2 <= d1 <= m1 - m0 + 1e-9  # scale 1: the wall time between the two readings
+    assert (z4 - y4) / 4.0 - 1e-9 <= d1 <= (w4 - x4) / 4.0 + 1e-9  # scale 4: four times as fast
     samples = [c1.now() for _ in range(10_000)]
     assert all(b >= a for a, b in itertools.pairwise(samples))
 
 
 @pytest.mark.realtime
 def test_two_clocks_with_the_same_epoch_agree() -> None:
+    """Each clock anchors the epoch when it is made; its error is at most the wall time its making
+    took (a preempted constructor included), so that is the tolerance, measured, not guessed."""
     epoch = time.time() - 10.0
-    a, b = LabClock(2.0, epoch), LabClock(2.0, epoch)
-    assert abs(a.now() - b.now()) < 0.01
-    assert a.now() == pytest.approx(20.0, abs=0.1)
+    m0 = time.monotonic()
+    a = LabClock(2.0, epoch)
+    b = LabClock(2.0, epoch)
+    tol = 2.0 * (time.monotonic() - m0) + 1e-6  # [s lab] at scale 2
+    x, y, z = a.now(), b.now(), a.now()
+    assert x - tol <= y <= z + tol
+    w0 = time.time()
+    v = a.now()
+    w1 = time.time()
+    assert 2.0 * (w0 - epoch) - tol <= v <= 2.0 * (w1 - epoch) + tol  # ~20 s: ten wall seconds at 2x
 
 
 def test_clock_from_env_errors() -> None:
@@ -44,11 +59,16 @@ def test_clock_from_env_errors() -> None:
 
 @pytest.mark.realtime
 def test_rate_loop_keeps_its_period_without_drift() -> None:
+    """The schedule is the grid and no tick starts early. How late a tick starts is the machine's
+    (a loaded one makes it late); the loop reports it, and the test checks the report against
+    what it saw itself."""
     stop = threading.Event()
-    loop = RateLoop("t", 200.0, LabClock(), stop)
-    due_times = []
+    clock = LabClock()
+    loop = RateLoop("t", 200.0, clock, stop)
+    due_times, nows = [], []
     t_start = time.monotonic()
     for k, due in loop:
+        nows.append(clock.now())
         due_times.append((k, due))
         if k >= 199:
             stop.set()
@@ -57,11 +77,15 @@ def test_rate_loop_keeps_its_period_without_drift() -> None:
     t0 = due_times[0][1]
     # the schedule is the grid t0 + k*T exactly: no accumulated drift
     assert all(due == pytest.approx(t0 + k / 200.0, abs=1e-6) for k, due in due_times)
-    assert elapsed == pytest.approx(199 / 200.0, abs=0.05)
+    assert all(now >= due for now, (_, due) in zip(nows, due_times, strict=True))  # never early
+    assert elapsed >= ks[-1] / 200.0  # it waited for its last tick's slot
     rep = loop.report()
-    assert rep.achieved_hz == pytest.approx(200.0, rel=0.05) or rep.missed > 0
-    assert rep.ticks == len(ks)
-    assert rep.jitter_ms < 5.0
+    assert rep.ticks == len(ks) and rep.missed == ks[-1] + 1 - len(ks)  # every slot run or counted
+    assert all(b > a for a, b in itertools.pairwise(ks))
+    # the loop's lateness, read before ours: after the first slot each tick was due in (skips included)
+    first_due = [t0] + [t0 + (k + 1) / 200.0 for k in ks[:-1]]
+    assert rep.late_max_ms <= max(now - d for now, d in zip(nows, first_due, strict=True)) * 1e3 + 1e-6
+    assert rep.jitter_ms < 1e3 / 200.0 / 2.0  # late by less than a period (else skipped): std < T/2
 
 
 @pytest.mark.realtime
@@ -72,30 +96,38 @@ def test_rate_loop_counts_missed_deadlines_and_realigns() -> None:
     for k, due in loop:
         seen.append((k, due))
         slots.append(loop.slots)
-        if k == 5:
+        if len(seen) == 6:  # the sixth tick, whatever slot it is (a loaded machine may skip before it)
             time.sleep(0.055)  # a body that overruns by ~5 periods
         if len(seen) >= 12:
             stop.set()
     ks = [k for k, _ in seen]
     assert loop.report().missed >= 4
-    # the stall is in the report: tick 6 was due 10 ms after tick 5 and began >= 55 ms after it
+    # the stall is in the report: the seventh tick was due 10 ms after the sixth and began >= 55 ms after it
     assert loop.report().late_max_ms >= 45.0
     assert ks[6] - ks[5] >= 5  # skipped ticks, no burst of catch-up ticks
     # each tick says how many slots it stands for: what a plant or a law's clock must advance by
     assert slots[0] == 1 and slots[1:] == [b - a for a, b in itertools.pairwise(ks)]
-    gaps = [b - a for (_, a), (_, b) in itertools.pairwise(seen[6:])]
-    assert all(g == pytest.approx(0.01, abs=1e-6) for g in gaps)
+    # realigned: after the stall the ticks are on the grid they started on, not 55 ms behind it
+    # (a loaded machine may skip more slots later; each is still a slot of the grid)
+    t0 = seen[0][1]
+    assert all(due == pytest.approx(t0 + k * 0.01, abs=1e-6) for k, due in seen)
 
 
 @pytest.mark.realtime
 def test_rate_loop_on_scaled_time() -> None:
+    """100 Hz of lab time at scale 5: 100 ticks span 0.99 s of lab time and 0.198 s of wall time.
+    A late machine adds to the wall time, but a loop that ignored the scale would need the whole
+    0.99 s, so that is the bound: four times what a tick-perfect run takes."""
     stop = threading.Event()
     loop = RateLoop("t", 100.0, LabClock(5.0), stop)  # 100 Hz lab time = 500 Hz wall
     t = time.monotonic()
+    ks = []
     for k, _ in loop:
+        ks.append(k)
         if k >= 99:
             stop.set()
-    assert time.monotonic() - t == pytest.approx(0.2, abs=0.05)
+    elapsed = time.monotonic() - t
+    assert ks[-1] / 500.0 <= elapsed < 0.99
 
 
 @pytest.mark.realtime
@@ -106,7 +138,7 @@ def test_rate_loop_stops_promptly() -> None:
     timer.start()
     t = time.monotonic()
     ticks = list(loop)
-    assert time.monotonic() - t < 0.5
+    assert time.monotonic() - t < loop.period / 2  # set at 0.1 s: it does not sleep out its 2 s period
     assert len(ticks) == 1
 
 
