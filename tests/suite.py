@@ -3,8 +3,9 @@
 The live tests are bound by real time (a fleet runs its scenario for its seconds) and use about
 one of two cores; the offline tests are bound by CPU. Run one after the other, the suite took
 ~25 min on CI. Here the live suite runs as before (one test at a time, normal priority) and the
-offline suite runs at the same time on both cores under ``SCHED_IDLE``: the kernel gives its
-processes only CPU no other task wants, and a waking fleet process preempts them at once, so the
+offline suite runs at the same time on both cores under ``SCHED_IDLE``, in a session whose
+scheduling group is at niceness 19 (:func:`_idle`): the kernel gives its processes only CPU no
+other task wants, and a waking fleet process preempts them at once, so the
 live tests see the machine they would see alone (``sched(7)``). The offline output is written to
 a log and printed when the live suite has finished; the exit code is the worse of the two.
 
@@ -30,12 +31,22 @@ LIVE = ["-m", "(live or realtime) and not soak"]
 
 
 def _idle() -> None:
-    """In the offline pytest before exec: its workers and their threads inherit the policy. Where
-    the policy is refused (a sandbox's seccomp), the lowest niceness is the next best thing."""
+    """In the offline pytest before exec (after its ``setsid``): its workers and their threads
+    inherit the policy. Where the policy is refused (a sandbox's seccomp), the lowest niceness is
+    the next best thing.
+
+    The policy alone is not enough where the kernel groups tasks by session (``autogroup``,
+    ``sched(7)``; on here and on CI): a new session is a new group, and groups share the CPU at
+    their own niceness, whatever their tasks' policies. The offline run's group at niceness 0 took
+    half the machine from the live suite and the kernels' warm-up (each python at ~50 % of a core
+    beside three compilers at ~31 %; the warm-up 161 s, not 85 s alone). Its group at niceness 19
+    (weight 15 against 1024) leaves the live side the CPU it asks for."""
     try:
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     except OSError:
         os.nice(19)
+    with contextlib.suppress(OSError):  # no autogroups in this kernel: the policy is the whole story
+        Path("/proc/self/autogroup").write_text("19")
 
 
 def warm_kernels() -> None:
