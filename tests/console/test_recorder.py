@@ -137,6 +137,9 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         assert recorder_seen.wait_until(bool, 10.0)
         pub = pub_node.publisher(keys.poses(router.fleet), PoseFrame, block=True)
 
+        def at(k: int) -> object:  # frame k's capture time, as stored (approx's default rel=1e-6 of
+            return pytest.approx(t0 + 0.04 * k, abs=1e-9)  # an epoch-sized t0 would be half an hour)
+
         def publish(first: int, n: int) -> None:
             for k in range(first, first + n):
                 pub.put(PoseFrame(frame=k, capture_time=t0 + 0.04 * k, period=0.04, processing_time=0.004,
@@ -189,7 +192,7 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         rec.flush(final=True)  # the last flush writes it (a running recorder: GAP_SETTLE_S after resuming)
         with engine.connect() as conn:
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
-        assert gaps == [(pytest.approx(t0 + 0.04 * 19), pytest.approx(t0 + 0.04 * 100))]
+        assert gaps == [(at(19), at(100))]
         assert count(engine, "pose_frames") == 25 and count(engine, "poses") == 25 and rec.skipped_frames == 5
         # frames the localizer's cache answers after the gap was written (a loaded machine's late
         # query: seen once in a fresh clone, 148 rows inside a gap): the gap now ends at the first
@@ -198,8 +201,27 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         rec.flush()
         with engine.connect() as conn:
             gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
-        assert gaps == [(pytest.approx(t0 + 0.04 * 19), pytest.approx(t0 + 0.04 * 50))]
+        assert gaps == [(at(19), at(50))]
         assert count(engine, "pose_frames") == 30
+        node.close()
+        assert recorder_seen.wait_until(lambda alive: not alive, 10.0)
+
+        # a third recorder, handed frames its predecessor was down for (it went live after they were
+        # captured and was killed before the cache answered it: a fresh clone's run, 144 rows inside
+        # a gap): the predecessor's gap ends at the first of them, and this one's own gap is written
+        node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
+        rec = Recorder(node, engine, "rg")
+        node.announce()
+        assert recorder_seen.wait_until(bool, 10.0)
+        publish(30, 5)
+        publish(120, 5)
+        wait_queued(10)
+        rec.flush(final=True)
+        with engine.connect() as conn:
+            gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end).order_by(db.gaps.c.start)).all()
+        assert gaps == [(at(19), at(30)),
+                        (at(104), at(120))]
+        assert count(engine, "pose_frames") == 40 and rec.skipped_frames == 0
         assert count(engine, "runs") == 1
     finally:
         recorder_seen.undeclare()

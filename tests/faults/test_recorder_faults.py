@@ -14,6 +14,7 @@ import pytest
 
 from mechalab.services.console import db
 from mechalab.services.console.demo import Action, LiveContext
+from mechalab.services.console.recorder import FLUSH_S, GAP_SETTLE_S
 from tests.faults.harness import chaos, report
 
 pytestmark = [pytest.mark.live, pytest.mark.timeout(180)]
@@ -36,13 +37,15 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
     killed: list[float] = []
 
     def kill(ctx: LiveContext) -> None:
-        # a restarted recorder writes the gap it was down for with its first batch: wait for that
-        # row before killing it again (restarting takes 1-3 s of a loaded machine: it starts behind
-        # the fleet, at niceness 10; a kill before the first flush would merge two outages into one gap)
+        # a restarted recorder writes the gap it was down for once GAP_SETTLE_S of recording has
+        # passed: wait for that row before killing it again (restarting takes 1-4 s of a loaded
+        # machine: it starts behind the fleet, at niceness 10; a kill before the row would leave
+        # the outages to one gap). Bound: the settling time and a flush, with 5 s for the load
         db_file = ctx.fleet.run_dir / "lab.db"
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + GAP_SETTLE_S + FLUSH_S + 5.0
         while killed and _gap_rows(db_file) < len(killed) and time.monotonic() < deadline:
             ctx.console.telemetry.wait_newer(ctx.console.telemetry.version, 0.25)  # wakes on the fleet's next sample
+        assert _gap_rows(db_file) == len(killed), (f"restart {len(killed)}: no gap row", killed, live)
         killed.append(ctx.console.clock.now())
         ctx.fleet.kill("recorder", signal.SIGKILL)
 
@@ -95,7 +98,7 @@ def test_recorder_killed_and_restarted_keeps_a_consistent_database_and_records_i
         # (the localizer's cache of recent frames, which its advanced subscriber queries; a
         # publisher's cache of telemetry): nothing is stored inside a gap, and it is no longer
         assert start <= t_kill + 0.3, (start, t_kill)
-        assert end == first and n_inside == 0, (start, end, t_kill, first, n_inside)
+        assert end == first and n_inside == 0, (start, end, t_kill, first, n_inside, gaps, killed, live)
         # and ends with the new recorder's first message: a frame period (40 ms) after it went live,
         # plus the launcher's poll of the token (0.1 s) and 0.25 s of a loaded machine's scheduling
         assert end <= t_live + 0.04 + 0.1 + 0.25, (start, end, t_live)

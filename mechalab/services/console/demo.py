@@ -246,25 +246,28 @@ class LiveRun:
     def watch(self, duration: float, on_tick: Callable[[float], float | None] | None = None) -> None:
         """``duration`` s of the run: the live table (twice a second), a service that exits is the
         end of the run; ``on_tick(elapsed)`` (a :class:`Schedule`) is called every turn and says how
-        soon it wants the next."""
+        soon it wants the next. The run lasts until every action of the schedule was done, past
+        ``duration`` where one came late (a restart that waits for its process to go live takes
+        seconds of a loaded machine): an action never done would be a fault never injected."""
         assert self.monitor is not None, "start() first"
         t_start = time.monotonic()
         t_end = t_start + duration
         with Live(console=self.out, refresh_per_second=2, transient=False, auto_refresh=False,
                   redirect_stdout=False) as live:
-            while (remaining := t_end - time.monotonic()) > 0:
+            while True:
                 due = on_tick(time.monotonic() - t_start) if on_tick is not None else None
+                remaining = t_end - time.monotonic()
+                if remaining <= 0 and due is None:
+                    break
                 if self.fleet.check():  # a service exited that no action stopped
                     raise LaunchError("a service exited during the run")
                 st = self.monitor.snapshot()
                 if self.opts.live:
                     rate = "-" if st.pose_rate is None else f"{st.pose_rate:.1f}"
-                    live.update(Group(f"run {self.fleet.run_id} — {remaining:4.0f} s left — camera {rate} Hz",
+                    live.update(Group(f"run {self.fleet.run_id} — {max(0.0, remaining):4.0f} s left — camera {rate} Hz",
                                       *fit([robots_table(st), services_table(st.services)], self.out.width)),
                                 refresh=True)
-                step = min(0.5, max(0.0, t_end - time.monotonic()))
-                if due is not None:
-                    step = min(step, max(0.0, due))
+                step = min(0.5, max(0.0, t_end - time.monotonic()) if due is None else max(0.0, due))
                 time.sleep(step)  # the table's refresh period, or until the next action is due
 
     def estop(self) -> None:

@@ -143,7 +143,9 @@ class Recorder:
         self._gap_open = self._previous_end()
         self._gap_end: float | None = None  # the earliest row stored since the restart
         self._resumed: float | None = None  # the newest stamp when recording resumed
-        self._written_gap: tuple[float, float] | None = None  # (start, end) of the gap row written last
+        # start -> end of every gap row of the run, its predecessors' too: rows recovered late fall
+        # inside one (see flush)
+        self._gaps = self._recorded_gaps()
         # a restarted recorder recovers the frames it missed from the localizer's cache of recent
         # ones — with them, the ones its predecessor stored: those are skipped, not stored twice
         self._stored_frames = self._recent_frames()
@@ -166,6 +168,11 @@ class Recorder:
                     for name, col in db.STAMPS.items()]
         ends = [e for e in ends if e is not None]
         return max(ends) if ends else None
+
+    def _recorded_gaps(self) -> dict[float, float]:
+        g = db.gaps
+        with self.engine.begin() as conn:
+            return {float(a): float(b) for a, b in conn.execute(select(g.c.start, g.c.end).where(g.c.run == self.run))}
 
     def _recent_frames(self, window: float = RECENT_FRAMES_S) -> set[tuple[int, float]]:
         """(frame, capture time) of the pose frames this run stored in its last ``window`` seconds
@@ -213,15 +220,17 @@ class Recorder:
                 batches.setdefault(name, []).extend(rows)
         gap_written = False
         stamps = ([r.get("capture_time", r.get("stamp", self.last_stamp)) for rows in batches.values() for r in rows]
-                  if self._written_gap is not None or self._gap_open is not None else [])  # no gap: not needed
-        gap_shrunk: tuple[float, float] | None = None
-        if self._written_gap is not None:
-            # rows recovered later than GAP_SETTLE_S (a loaded machine's late query answer) fall inside
-            # the gap already written: it then ends at the earliest of them, in the same transaction
-            g0, g1 = self._written_gap
+                  if self._gaps or self._gap_open is not None else [])  # no gap: not needed
+        # rows recovered inside a gap already written end it at the earliest of them, in the same
+        # transaction: frames this recorder's query found later than GAP_SETTLE_S (a loaded machine's
+        # late answer), or frames a predecessor was not running for (it went live after they were
+        # captured, and was killed before anyone recovered them: the localizer's cache still holds
+        # them when this one asks)
+        gap_shrunk: list[tuple[float, float]] = []
+        for g0, g1 in self._gaps.items():
             inside = [t for t in stamps if g0 < t < g1]
             if inside:
-                gap_shrunk = (g0, min(inside))
+                gap_shrunk.append((g0, min(inside)))
         if self._gap_open is not None and self.last_stamp is not None:
             # the gap ends at the earliest row stored since the restart: the frames recovered from the
             # localizer's cache may arrive a flush or more after the first (a heartbeat, then a query),
@@ -240,13 +249,13 @@ class Recorder:
                 if rows:
                     conn.execute(insert(db.TABLES[name]), rows)
                     n += len(rows)
-            if gap_shrunk is not None:
-                g = db.gaps
-                conn.execute(update(g).where(g.c.run == self.run, g.c.start == gap_shrunk[0]).values(end=gap_shrunk[1]))
+            g = db.gaps
+            for g0, g1 in gap_shrunk:
+                conn.execute(update(g).where(g.c.run == self.run, g.c.start == g0).values(end=g1))
         self._pending.clear()
-        if gap_shrunk is not None:
-            self._written_gap = gap_shrunk
-            log.info("gap from %.3f s now ends at %.3f s: rows recovered after it was written", *gap_shrunk)
+        for g0, g1 in gap_shrunk:
+            self._gaps[g0] = g1
+            log.info("gap from %.3f s now ends at %.3f s: rows recovered after it was written", g0, g1)
         if self.text is not None:
             try:
                 self.text.write(batches)
@@ -257,7 +266,7 @@ class Recorder:
                 self.text = None
         if gap_written:
             assert self._gap_open is not None and self._gap_end is not None
-            self._written_gap = (self._gap_open, self._gap_end)
+            self._gaps[self._gap_open] = self._gap_end
             self._gap_open = self._gap_end = self._resumed = None
         with self._lock:
             for name, rows in batches.items():
