@@ -6,14 +6,20 @@ STAMP  := $(VENV)/.installed-stamp
 
 .PHONY: demo test lint soak bench clean compose-check constraints
 
+# bytecode: pip's own compile of site-packages is one core's ~70 s; compileall on both cores and
+# without the packages' own test suites, ~20 s. The project's own before each run: where
+# PYTHONDONTWRITEBYTECODE is set (as on the machine this was measured on) every service of every
+# fleet would otherwise compile its modules again at its start.
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "mechalab needs Python >= 3.11 (rerun-sdk does)"'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[dev]'
+	$(BIN)/python -m compileall -q -j 0 -x '/tests?/' $(VENV)/lib
 	@touch $(STAMP)
 
 demo: $(STAMP)
+	$(BIN)/python -m compileall -q -j 0 mechalab
 	$(BIN)/lab demo
 
 # the live tests (processes over Zenoh, timing asserted) run one at a time at normal priority;
@@ -21,6 +27,7 @@ demo: $(STAMP)
 # SCHED_IDLE, in the CPU the fleets leave (tests/suite.py)
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/python -m compileall -q -j 0 mechalab tests
 	$(BIN)/python -m tests.suite
 
 lint: $(STAMP)

@@ -31,6 +31,38 @@ settings.register_profile("gate", derandomize=True, database=None, **_UNTIMED)
 settings.load_profile(os.environ.get("LAB_HYPOTHESIS", "explore"))
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    # SIGTERM (a CI's timeout, ``kill``) stops the run as Ctrl-C does: the fixtures' teardowns run
+    # and stop the fleets, whose services (sessions of their own) would otherwise outlive it
+    signal.signal(signal.SIGTERM, _interrupt)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The live tests that run no compiled kernel first (marked ``kernel_free``): ``tests/suite.py``
+    compiles the kernels beside them."""
+    items.sort(key=lambda item: item.get_closest_marker("kernel_free") is None)  # stable: file order kept
+
+
+_kernels_warm = False
+
+
+@pytest.hookimpl(hookwrapper=True, tryfirst=True)  # outside pytest-timeout's: waiting is not the test's time
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
+    """A live test that may run compiled kernels starts once they are warm: it waits for the warm-up
+    beside it (the kernels' locks), or warms them itself (``pytest -m live`` on a fresh checkout)."""
+    global _kernels_warm
+    if not _kernels_warm and item.get_closest_marker("live") and not item.get_closest_marker("kernel_free"):
+        from mechalab.services.console.kernels import KERNEL_WARMERS, warm_packages
+
+        failed, _ = warm_packages(list(KERNEL_WARMERS.values()))
+        _kernels_warm = not failed  # a failure is the launcher's to report, in the test that meets it
+    yield
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -7,7 +7,9 @@ offline suite runs at the same time on both cores under ``SCHED_IDLE``, in a ses
 scheduling group is at niceness 19 (:func:`_idle`): the kernel gives its processes only CPU no
 other task wants, and a waking fleet process preempts them at once, so the
 live tests see the machine they would see alone (``sched(7)``). The offline output is written to
-a log and printed when the live suite has finished; the exit code is the worse of the two.
+a log and printed when the live suite has finished; the exit code is the worse of the two. The
+services' compiled kernels are built beside the first live tests, the ones that run none
+(:func:`warm_kernels_beside`).
 
 Usage: ``python -m tests.suite [--offline-log FILE]`` (extra arguments go to both pytest runs).
 """
@@ -20,8 +22,11 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from pathlib import Path
+from typing import IO
 
 REPO = Path(__file__).resolve().parents[1]
 # the tests that assert on the wall clock (``realtime``: a rate loop's period, a pty's baud rate)
@@ -49,15 +54,37 @@ def _idle() -> None:
         Path("/proc/self/autogroup").write_text("19")
 
 
-def warm_kernels() -> None:
-    """The services' numba kernels compiled before the first fleet starts, in parallel on both cores
-    (``mechalab.services.console.kernels``: 40–52 s at a fresh clone's start, 1 s once warm). Left to the
-    fleets, each package compiled inside the first live test that starts it, one after the other
-    (~55 s of CPU on the live tests' path); a fleet that starts while a package is still compiling
-    waits for its lock. A failure here is the launcher's to report, in the test that meets it."""
+def _behind() -> None:
+    """In the kernels' warm-up before exec (after its ``setsid``): its session's group at niceness 10
+    (weight 110: behind every service of a fleet, 1024 each, and the live pytest's group; well
+    ahead of the offline run's, 15), so that it compiles in the CPU the first live tests leave."""
+    os.nice(10)
+    with contextlib.suppress(OSError):
+        Path("/proc/self/autogroup").write_text("10")
+
+
+def warm_kernels_beside(log: IO[bytes]) -> tuple[subprocess.Popen[bytes], threading.Thread, list[float]]:
+    """The services' numba kernels compiled (``mechalab.services.console.kernels``: 70–80 s of a
+    fresh clone's 2 cores, ~124 s of CPU) while the live tests that run none go first (marked
+    ``kernel_free``; ``tests/conftest.py`` orders them first and holds every other live test until
+    the kernels are warm). Waiting for the warm-up before the first live test put those 70–80 s on
+    the suite's critical path. Returns the process, a thread that notes when it ended, and that
+    note (monotonic seconds since its start)."""
     t0 = time.monotonic()
-    res = subprocess.run([sys.executable, "-m", "mechalab.services.console.kernels"], cwd=REPO)
-    print(f"[suite] kernels warmed in {time.monotonic() - t0:.0f} s (exit {res.returncode})", flush=True)
+    proc = subprocess.Popen([sys.executable, "-m", "mechalab.services.console.kernels"], cwd=REPO, stdout=log,
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_behind,
+                            start_new_session=True)
+    took: list[float] = []
+    watcher = threading.Thread(target=lambda: (proc.wait(), took.append(time.monotonic() - t0)), daemon=True)
+    watcher.start()
+    return proc, watcher, took
+
+
+def _stop_group(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:  # interrupted: stop it and its children
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,18 +93,23 @@ def main(argv: list[str] | None = None) -> int:
     args, extra = ap.parse_known_args(argv)
     pytest = [sys.executable, "-m", "pytest"]
     print(f"[suite] offline tests beside the live ones at SCHED_IDLE; their output: {args.offline_log}", flush=True)
-    with args.offline_log.open("w") as log:
+    with args.offline_log.open("w") as log, tempfile.TemporaryFile() as klog:
         offline = subprocess.Popen([*pytest, *OFFLINE, *extra], cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, preexec_fn=_idle, start_new_session=True)
+        kernels, watcher, took = warm_kernels_beside(klog)
         try:
-            warm_kernels()
             live = subprocess.run([*pytest, *LIVE, *extra], cwd=REPO).returncode
             off = offline.wait()
+            kernels.wait()
+            watcher.join()
         finally:
-            if offline.poll() is None:  # interrupted: stop the offline run and its workers
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(offline.pid, signal.SIGTERM)
-                offline.wait()
+            _stop_group(offline)
+            _stop_group(kernels)
+        klog.seek(0)
+        out = klog.read().decode(errors="replace").strip()
+    # a failed warm-up is the launcher's to report, in the test that meets it: here, its output
+    print(f"[suite] kernels warmed beside the first live tests in {took[0]:.0f} s (exit {kernels.returncode})"
+          + (f": {out[-2000:]}" if kernels.returncode else ""), flush=True)
     print(f"\n[suite] offline tests (exit {off}):", flush=True)
     sys.stdout.write(args.offline_log.read_text())
     print(f"[suite] live tests exit {live}, offline tests exit {off}", flush=True)

@@ -31,7 +31,7 @@ from mechalab.services.console import db
 from mechalab.services.console.recorder import FLUSH_S, Recorder
 from tests.conftest import Procs, Router
 
-pytestmark = pytest.mark.live
+pytestmark = [pytest.mark.live, pytest.mark.kernel_free]
 
 N = 16
 

@@ -20,7 +20,7 @@ from mechalab.services.heli.node import TICK_HZ
 from tests.helpers.stall import rig_lag, stall
 from tests.helpers.stats import heartbeat
 
-pytestmark = [pytest.mark.live, pytest.mark.timeout(120)]
+pytestmark = [pytest.mark.live, pytest.mark.kernel_free, pytest.mark.timeout(120)]
 runner = CliRunner()
 
 

@@ -16,7 +16,7 @@ from mechalab.protocol.messages import Event, ServiceStats
 from mechalab.protocol.node import ServiceNode
 from tests.conftest import Procs, Router, start_router
 
-pytestmark = pytest.mark.live
+pytestmark = [pytest.mark.live, pytest.mark.kernel_free]
 
 
 def _exchange(procs: Procs, router: Router, kind: str, count: int, period: float, **env: str) -> dict:

@@ -16,7 +16,7 @@ import pytest
 from tests.conftest import Procs
 from tests.helpers.netns import HostPair, provisioned
 
-pytestmark = [pytest.mark.live, pytest.mark.netns]
+pytestmark = [pytest.mark.live, pytest.mark.netns, pytest.mark.kernel_free]
 
 
 @pytest.fixture
