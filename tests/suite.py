@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -54,6 +55,14 @@ def _idle() -> None:
         Path("/proc/self/autogroup").write_text("19")
 
 
+# the kernels, and the camera's calibration beside them (14 s of a core, once per $HOME: the first
+# rendered-camera fleet's launcher computed it in its test, a fresh CI machine's every time)
+_PY = shlex.quote(sys.executable)
+WARM_UP = (f"{_PY} -m mechalab.services.console.kernels & k=$!; "
+           f"{_PY} -c 'from mechalab.services.localizer.calibration import load_or_calibrate as c; c()'"
+           "; c=$?; wait $k && exit $c")
+
+
 def _behind() -> None:
     """In the kernels' warm-up before exec (after its ``setsid``): its session's group at niceness 10
     (weight 110: behind every service of a fleet, 1024 each, and the live pytest's group; well
@@ -65,15 +74,14 @@ def _behind() -> None:
 
 def warm_kernels_beside(log: IO[bytes]) -> tuple[subprocess.Popen[bytes], threading.Thread, list[float]]:
     """The services' numba kernels compiled (``mechalab.services.console.kernels``: 70–80 s of a
-    fresh clone's 2 cores, ~124 s of CPU) while the live tests that run none go first (marked
-    ``kernel_free``; ``tests/conftest.py`` orders them first and holds every other live test until
-    the kernels are warm). Waiting for the warm-up before the first live test put those 70–80 s on
+    fresh clone's 2 cores, ~124 s of CPU) and the camera calibrated while the live tests that run
+    none go first (marked ``kernel_free``; ``tests/conftest.py`` orders them first and holds every
+    other live test until the kernels are warm). Waiting for the warm-up before the first live test put those 70–80 s on
     the suite's critical path. Returns the process, a thread that notes when it ended, and that
     note (monotonic seconds since its start)."""
     t0 = time.monotonic()
-    proc = subprocess.Popen([sys.executable, "-m", "mechalab.services.console.kernels"], cwd=REPO, stdout=log,
-                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, preexec_fn=_behind,
-                            start_new_session=True)
+    proc = subprocess.Popen(["/bin/sh", "-c", WARM_UP], cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, preexec_fn=_behind, start_new_session=True)
     took: list[float] = []
     watcher = threading.Thread(target=lambda: (proc.wait(), took.append(time.monotonic() - t0)), daemon=True)
     watcher.start()

@@ -199,7 +199,8 @@ def load_or_calibrate(path: str | Path | None = None, camera: CameraModel = TRUE
     cal = calibrate(camera)
     log.info("calibration: %d views, RMS %.3f px (extrinsic %.3f px)", cal.views, cal.rms_px, cal.extrinsic_rms_px)
     p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_suffix(".tmp")
+    tmp = p.with_name(f"{p.name}.{os.getpid()}.tmp")  # two calibrating at once (a test suite's warm-up
+    # and a launcher) each replace the file whole with its own: never one half-written by the other
     tmp.write_text(json.dumps(cal.to_json(), indent=1))
     tmp.replace(p)
     return cal
