@@ -47,19 +47,27 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     items.sort(key=lambda item: item.get_closest_marker("kernel_free") is None)  # stable: file order kept
 
 
-_kernels_warm = False
+_kernels_warm: set[str] = set()
+# the live tests that run the pkm's or the swarm's kernels outside a launcher (which waits for the
+# kernels a fleet needs by itself: their locks): in-process, the benchmarks' and the examples'
+_EVERY_KERNEL = ("tests/pkm/", "tests/manipulator/", "tests/test_benches.py", "tests/test_examples.py",
+                 "tests/faults/test_swarm_faults.py")
 
 
 @pytest.hookimpl(hookwrapper=True, tryfirst=True)  # outside pytest-timeout's: waiting is not the test's time
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> Iterator[None]:
     """A live test that may run compiled kernels starts once they are warm: it waits for the warm-up
-    beside it (the kernels' locks), or warms them itself (``pytest -m live`` on a fresh checkout)."""
-    global _kernels_warm
-    if not _kernels_warm and item.get_closest_marker("live") and not item.get_closest_marker("kernel_free"):
+    beside it (the kernels' locks: the robots', and every package's for the tests above), or warms
+    them itself (``pytest -m live`` on a fresh checkout)."""
+    if item.get_closest_marker("live") and not item.get_closest_marker("kernel_free"):
         from mechalab.services.console.kernels import KERNEL_WARMERS, warm_packages
 
-        failed, _ = warm_packages(list(KERNEL_WARMERS.values()))
-        _kernels_warm = not failed  # a failure is the launcher's to report, in the test that meets it
+        path = Path(str(item.path)).resolve().relative_to(REPO).as_posix()
+        need = set(KERNEL_WARMERS.values()) if path.startswith(_EVERY_KERNEL) else {"robot_agent"}
+        if need - _kernels_warm:
+            failed, _ = warm_packages(sorted(need - _kernels_warm))
+            if not failed:  # a failure is the launcher's to report, in the test that meets it
+                _kernels_warm.update(need)
     yield
 
 

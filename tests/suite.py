@@ -55,12 +55,14 @@ def _idle() -> None:
         Path("/proc/self/autogroup").write_text("19")
 
 
-# the kernels, and the camera's calibration beside them (14 s of a core, once per $HOME: the first
-# rendered-camera fleet's launcher computed it in its test, a fresh CI machine's every time)
+# the robots' kernels first (most live tests wait for them only), the pkm's and the swarm's five
+# nicenesses behind, and the camera's calibration beside them (10-14 s of a core, once per $HOME:
+# the first rendered-camera fleet's launcher computed it in its test, a fresh CI machine's every time)
 _PY = shlex.quote(sys.executable)
-WARM_UP = (f"{_PY} -m mechalab.services.console.kernels & k=$!; "
-           f"{_PY} -c 'from mechalab.services.localizer.calibration import load_or_calibrate as c; c()'"
-           "; c=$?; wait $k && exit $c")
+WARM_UP = (f"{_PY} -m mechalab.services.console.kernels robot_agent & a=$!; "
+           f"nice -n 5 {_PY} -m mechalab.services.console.kernels pkm manipulator & b=$!; "
+           f"{_PY} -c 'from mechalab.services.localizer.calibration import load_or_calibrate as c; c()'; c=$?; "
+           "wait $a; a=$?; wait $b; b=$?; exit $((a | b | c))")
 
 
 def _behind() -> None:

@@ -115,8 +115,12 @@ def warm_packages(pkgs: list[str], beside: Callable[[], object] | None = None) -
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m mechalab.services.console.kernels",
                                  description=__doc__.splitlines()[0])
-    ap.parse_args(argv)
-    failed, took = warm_packages(list(KERNEL_WARMERS.values()))
+    names = ", ".join(KERNEL_WARMERS.values())
+    ap.add_argument("packages", nargs="*", metavar="PACKAGE", help=f"of {names} (default: all)")
+    args = ap.parse_args(argv)
+    if unknown := sorted(set(args.packages) - set(KERNEL_WARMERS.values())):
+        ap.error(f"no kernels in {', '.join(unknown)} (choose from {names})")
+    failed, took = warm_packages(args.packages or list(KERNEL_WARMERS.values()))
     for f in failed:
         print(f, file=sys.stderr)
     print(f"kernels warm ({took:.0f} s)", flush=True)
