@@ -65,9 +65,14 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         path = Path(str(item.path)).resolve().relative_to(REPO).as_posix()
         need = set(KERNEL_WARMERS.values()) if path.startswith(_EVERY_KERNEL) else {"robot_agent"}
         if need - _kernels_warm:
+            t0 = time.monotonic()
             failed, _ = warm_packages(sorted(need - _kernels_warm))
             if not failed:  # a failure is the launcher's to report, in the test that meets it
                 _kernels_warm.update(need)
+            if (waited := time.monotonic() - t0) > 1.0:  # in the log: what the warm-up beside still cost
+                reporter = item.config.pluginmanager.get_plugin("terminalreporter")
+                if reporter is not None:
+                    reporter.write_line(f"[kernels] {item.nodeid} waited {waited:.0f} s for {', '.join(sorted(need))}")
     yield
 
 
