@@ -6,9 +6,10 @@ STAMP  := $(VENV)/.installed-stamp
 
 .PHONY: demo test lint soak bench clean compose-check constraints
 
-# bytecode: pip's own compile of site-packages is one core's ~70 s; compileall on both cores and
-# without the packages' own test suites, ~20 s. The project's own before each run: where
-# PYTHONDONTWRITEBYTECODE is set (as on the machine this was measured on) every service of every
+# bytecode: compileall on both cores, without the packages' own test suites (2155 of 8178 modules);
+# pip compiles every module on one core (on a 2-core VM: the same 54 s idle; beside a running fleet,
+# pip's step 41 + 19 s against 110 s). The project's own
+# before each run: where PYTHONDONTWRITEBYTECODE is set (as on that VM) every service of every
 # fleet would otherwise compile its modules again at its start.
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "mechalab needs Python >= 3.11 (rerun-sdk does)"'
