@@ -8,6 +8,7 @@ import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 from sqlalchemy import func, select
@@ -131,11 +132,27 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
     # the router routes this session's frames to them (published earlier, they may go nowhere:
     # once, the restarted recorder's 5 frames never came and the gap ended at another row's time)
     recorder_seen = Presence(pub_node.session, keys.alive(router.fleet, "recorder"))
-    try:
-        rec = Recorder(node, engine, "rg")
-        node.announce()
+
+    def recording(on: ServiceNode) -> Recorder:  # a recorder into run "rg" on node ``on``, seen live
+        r = Recorder(on, engine, "rg")
+        on.announce()
         assert recorder_seen.wait_until(bool, 10.0)
+        return r
+
+    try:
+        rec = recording(node)
         pub = pub_node.publisher(keys.poses(router.fleet), PoseFrame, block=True)
+
+        def restart() -> None:  # the recorder stopped and seen gone, then a new one into the same run
+            nonlocal node, rec
+            node.close()
+            assert recorder_seen.wait_until(lambda alive: not alive, 10.0)
+            node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
+            rec = recording(node)
+
+        def gaps() -> list[Any]:
+            with engine.connect() as conn:
+                return conn.execute(select(db.gaps.c.start, db.gaps.c.end).order_by(db.gaps.c.start)).all()
 
         def at(k: int) -> object:  # frame k's capture time, as stored (approx's default rel=1e-6 of
             return pytest.approx(t0 + 0.04 * k, abs=1e-9)  # an epoch-sized t0 would be half an hour)
@@ -173,54 +190,36 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
         assert rec.rows["pose_frames"] == 20 and rec.rows["poses"] == 20, (written, dict(rec.rows))
         assert written == sum(rec.rows.values()), (written, dict(rec.rows))
         assert count(engine, "pose_frames") == 20
-        node.close()
-        assert recorder_seen.wait_until(lambda alive: not alive, 10.0)
 
-        # a new recorder into the same run: the time between is a gap
-        node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
-        rec = Recorder(node, engine, "rg")
-        node.announce()
-        assert recorder_seen.wait_until(bool, 10.0)
+        restart()  # a new recorder into the same run: the time between is a gap
         # the localizer's cache sends a restarted recorder recent frames its predecessor stored
         # (seen in a fresh clone: every frame of a kill-and-restart run stored twice): skipped
         publish(15, 5)
         publish(100, 5)
         wait_queued(10)
         rec.flush()
-        with engine.connect() as conn:  # 0.16 s of recording since the restart: frames the cache may
-            assert conn.execute(select(db.gaps)).all() == []  # still send would fall in it: not yet written
+        # 0.16 s of recording since the restart: frames the cache may still send would fall in it
+        assert gaps() == []  # not yet written
         rec.flush(final=True)  # the last flush writes it (a running recorder: GAP_SETTLE_S after resuming)
-        with engine.connect() as conn:
-            gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
-        assert gaps == [(at(19), at(100))]
+        assert gaps() == [(at(19), at(100))]
         assert count(engine, "pose_frames") == 25 and count(engine, "poses") == 25 and rec.skipped_frames == 5
         # frames the localizer's cache answers after the gap was written (a loaded machine's late
         # query: seen once in a fresh clone, 148 rows inside a gap): the gap now ends at the first
         publish(50, 5)
         wait_queued(5)
         rec.flush()
-        with engine.connect() as conn:
-            gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end)).all()
-        assert gaps == [(at(19), at(50))]
+        assert gaps() == [(at(19), at(50))]
         assert count(engine, "pose_frames") == 30
-        node.close()
-        assert recorder_seen.wait_until(lambda alive: not alive, 10.0)
 
         # a third recorder, handed frames its predecessor was down for (it went live after they were
         # captured and was killed before the cache answered it: a fresh clone's run, 144 rows inside
         # a gap): the predecessor's gap ends at the first of them, and this one's own gap is written
-        node = ServiceNode("recorder", settings=settings, clock=clock, heartbeat=False, announce=False)
-        rec = Recorder(node, engine, "rg")
-        node.announce()
-        assert recorder_seen.wait_until(bool, 10.0)
+        restart()
         publish(30, 5)
         publish(120, 5)
         wait_queued(10)
         rec.flush(final=True)
-        with engine.connect() as conn:
-            gaps = conn.execute(select(db.gaps.c.start, db.gaps.c.end).order_by(db.gaps.c.start)).all()
-        assert gaps == [(at(19), at(30)),
-                        (at(104), at(120))]
+        assert gaps() == [(at(19), at(30)), (at(104), at(120))]
         assert count(engine, "pose_frames") == 40 and rec.skipped_frames == 0
         assert count(engine, "runs") == 1
     finally:
