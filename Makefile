@@ -8,9 +8,9 @@ STAMP  := $(VENV)/.installed-stamp
 
 # bytecode: compileall on both cores, without the packages' own test suites (2155 of 8178 modules);
 # pip compiles every module on one core (on a 2-core VM: the same 54 s idle; beside a running fleet,
-# pip's step 41 + 19 s against 110 s). The project's own
-# before each run: where PYTHONDONTWRITEBYTECODE is set (as on that VM) every service of every
-# fleet would otherwise compile its modules again at its start.
+# pip's step 41 + 19 s against 110 s). The project's own is compiled before each run: where
+# PYTHONDONTWRITEBYTECODE is set (as on that VM) every service of every fleet would otherwise
+# compile its modules again at its start.
 $(STAMP): pyproject.toml
 	@$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "mechalab needs Python >= 3.11 (rerun-sdk does)"'
 	$(PYTHON) -m venv $(VENV)

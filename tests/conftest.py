@@ -62,7 +62,7 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if item.get_closest_marker("live") and not item.get_closest_marker("kernel_free"):
         from mechalab.services.console.kernels import KERNEL_WARMERS, warm_packages
 
-        path = Path(str(item.path)).resolve().relative_to(REPO).as_posix()
+        path = item.path.resolve().relative_to(REPO).as_posix()
         need = set(KERNEL_WARMERS.values()) if path.startswith(_EVERY_KERNEL) else {"robot_agent"}
         if need - _kernels_warm:
             t0 = time.monotonic()

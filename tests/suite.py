@@ -78,8 +78,8 @@ def warm_kernels_beside(log: IO[bytes]) -> tuple[subprocess.Popen[bytes], thread
     """The services' numba kernels compiled (``mechalab.services.console.kernels``: 70–80 s of a
     fresh clone's 2 cores, ~124 s of CPU) and the camera calibrated while the live tests that run
     none go first (marked ``kernel_free``; ``tests/conftest.py`` orders them first and holds every
-    other live test until the kernels are warm). Waiting for the warm-up before the first live test put those 70–80 s on
-    the suite's critical path. Returns the process, a thread that notes when it ended, and that
+    other live test until the kernels are warm). Waiting for the warm-up before the first live test
+    put those 70–80 s on the suite's critical path. Returns the process, a thread that notes when it ended, and that
     note (monotonic seconds since its start)."""
     t0 = time.monotonic()
     proc = subprocess.Popen(["/bin/sh", "-c", WARM_UP], cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
@@ -110,8 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             live = subprocess.run([*pytest, *LIVE, *extra], cwd=REPO).returncode
             off = offline.wait()
-            kernels.wait()
-            watcher.join()
+            watcher.join()  # it waits for the warm-up
         finally:
             _stop_group(offline)
             _stop_group(kernels)
