@@ -32,7 +32,7 @@ from mechalab.services.console import db
 from mechalab.services.console.recorder import FLUSH_S, Recorder
 from tests.conftest import Procs, Router
 
-pytestmark = [pytest.mark.live, pytest.mark.kernel_free]
+pytestmark = pytest.mark.live
 
 N = 16
 
