@@ -30,7 +30,7 @@ from mechalab.protocol.messages import (
 from mechalab.protocol.node import ServiceNode
 from mechalab.services.console import db
 from mechalab.services.console.recorder import FLUSH_S, Recorder
-from tests.conftest import Procs, Router
+from tests.conftest import Procs, Router, start_router
 
 pytestmark = pytest.mark.live
 
@@ -231,14 +231,23 @@ def test_a_failed_transaction_loses_nothing_and_a_restart_records_the_gap(router
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("cache", [0, 2000], ids=["plain", "cached"])
 def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publishers_cache(
-        procs: Procs, router: Router, tmp_path: Path, cache: int) -> None:
+        procs: Procs, tmp_path: Path, cache: int) -> None:
     """The recorder's process stopped (SIGSTOP: a GC pause or a descheduled process, made long)
     while the localizer publishes: the router's queue to it fills and droppable frames are dropped
     (``plain``: the loss this guards against, shown to happen). With the localizer's cache
     (``cached``: its pose publisher) the recorder asks for what it missed and the database holds
     every frame."""
     url = f"sqlite:///{tmp_path / 'lab.db'}"
-    rec = procs.python("-m", "mechalab.services.console.recorder", env=router.env(LAB_DB=url, LAB_RUN_ID="rs"),
+    # stopped, not gone: a stall past the lease ends the recorder's session (on SIGCONT its Zenoh
+    # finds the router silent for longer than the router's lease and closes, before it reads what
+    # waits in the socket), and it rejoins: the restart tests' case, where a publisher without a
+    # cache (the marker) is lost. Putting the 1000 frames took 1.3-2.2 s beside six busy loops,
+    # past the fleet's 1 s lease (the token went and came back at once). So the router's lease here
+    # is 10 s, and the test asserts the stall stayed under it.
+    lease_ms = 10_000
+    router = start_router(procs, LAB_ZENOH_LEASE_MS=str(lease_ms))
+    rec = procs.python("-m", "mechalab.services.console.recorder",
+                       env=router.env(LAB_DB=url, LAB_RUN_ID="rs", LAB_ZENOH_LEASE_MS=str(lease_ms)),
                        stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     session = open_session(BusSettings(mode="client", connect=(router.endpoint,), fleet=router.fleet))
     clock = LabClock()
@@ -263,33 +272,53 @@ def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publi
             finally:
                 engine.dispose()  # a poll leaves no connection open on the recorder's file
 
-        def wait_rows(table: str, n: int, timeout: float) -> int:
-            deadline = time.monotonic() + timeout
-            while (got := rows(table)) < n and time.monotonic() < deadline:
+        def wait_rows(table: str, n: int, idle_s: float) -> int:
+            """Rows of ``table`` once there are ``n``, or once the recorder stored nothing (in any
+            table) for ``idle_s``: a deadline on its progress, not on its total, which is the
+            recorder's Python working through 1000 frames of 254 robots, 6 s idle and 4x that with
+            six busy loops beside it."""
+            last, since = (-1, -1), time.monotonic()
+            while (got := rows(table)) < n:
+                now = (got, rows("pose_frames") + rows("events"))
+                if now != last:
+                    last, since = now, time.monotonic()
+                elif time.monotonic() - since > idle_s:
+                    break
                 time.sleep(FLUSH_S)  # polling a condition at the recorder's commit period, under a deadline
             return got
 
         pub.put(frame(0))
         assert wait_rows("pose_frames", 1, 10.0) == 1  # the route to the recorder is up
         os.kill(rec.pid, signal.SIGSTOP)
+        t_stop = time.monotonic()
         try:
             for k in range(1, n_stalled + 1):
                 pub.put(frame(k))
         finally:
             os.kill(rec.pid, signal.SIGCONT)
+            stalled = time.monotonic() - t_stop
         marker.put(Event(level="info", text="after the stall"))  # blocking: it gets through
-        assert wait_rows("events", 1, 30.0) >= 1  # the recorder's backlog (1000 frames to decode and write): ~6 s
-        # recovered frames come after the marker (asked for once the gap is seen): a deadline of
-        # 40 heartbeats of the publisher (MISS_HEARTBEAT_S) for them, then the count is final
-        wait_rows("pose_frames", n_stalled + 1, 40 * MISS_HEARTBEAT_S if cache else 0.0)
+        # the marker comes behind the recorder's backlog; recovered frames come after it (asked for
+        # once the gap is seen, answered behind the backlog): 40 of the publisher's heartbeats
+        # (MISS_HEARTBEAT_S) with no row stored, and the count is final
+        idle_s = 40 * MISS_HEARTBEAT_S
+        marked = wait_rows("events", 1, idle_s)
+        if marked:
+            wait_rows("pose_frames", n_stalled + 1, idle_s if cache else 0.0)
+        seen = [(round(t, 2), alive) for t, _k, alive in presence.events]
     finally:
         close_session(session, timeout=1.0)
     os.kill(rec.pid, signal.SIGTERM)
     out, _ = rec.communicate(timeout=20)
-    assert rec.returncode == 0, out.decode()[-2000:]
+    log = out.decode()
+    assert rec.returncode == 0, log[-2000:]
+    assert stalled < lease_ms / 1000, f"the stall ({stalled:.2f} s) outlasted the recorder's lease"
+    assert marked, (f"the recorder stored nothing for {idle_s} s (stopped {stalled:.2f} s; "
+                    f"its token {seen}): {log[-3000:]}")
     got = rows("pose_frames")
     print(f"[stalled recorder, {'cached' if cache else 'plain'}] {got} of {n_stalled + 1} frames recorded")
     if cache:
-        assert got == n_stalled + 1, f"{n_stalled + 1 - got} frames lost with the publisher's cache"
+        said = [ln for ln in out.decode().splitlines() if "lost" in ln or "unrecovered" in ln]
+        assert got == n_stalled + 1, f"{n_stalled + 1 - got} frames lost with the publisher's cache: {said}"
     else:
         assert got < n_stalled + 1, "the stall dropped nothing: the test no longer provokes the loss"

@@ -123,6 +123,22 @@ def test_router_port_in_use_is_a_clear_error(procs: Procs, router: Router) -> No
     assert b"cannot open a Zenoh router session" in err
 
 
+def _matched(node: ServiceNode, sub: Subscriber[Event], timeout: float) -> bool:
+    """Probe events until one arrives. Seeing the node's token is not its publisher knowing of the
+    subscriber: a client's declared publisher filters on its own side until the router's
+    declaration of a matching subscriber reaches it, and drops what it puts before: a burst put
+    right after subscribing lost its first 15-436 of 2000 on an idle machine (5 of 5 trials). The
+    same race, with a narrower window, fits the 2779 and 2588 of 3000 this test once counted in two
+    suite runs (it counted then; it names what it lost now)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        node.event("debug", "probe")
+        if sub.get(0.05) is not None:  # a poll period: the condition is an arrival, not the time
+            sub.drain()
+            return True
+    return False
+
+
 def test_events_survive_a_stalled_router(router: Router) -> None:
     """A burst of a service's events while the router is stopped 0.3 s: every one arrives (with
     Zenoh's default congestion control, dropping, 180–670 of the 3000 were lost this way)."""
@@ -133,7 +149,8 @@ def test_events_survive_a_stalled_router(router: Router) -> None:
         sub = Subscriber(session, keys.events(router.fleet), Event, receiver="t", clock=LabClock(), mode="queue",
                          order="all", maxlen=10_000)
         assert Presence(session, keys.alive(router.fleet, "probe")).wait_until(bool, 10.0)
-        n, got = 3000, 0
+        assert _matched(node, sub, 10.0), "the node's events never reached the subscriber"
+        n, got = 3000, set()
         for k in range(n):
             if k == 500:
                 router.proc.send_signal(signal.SIGSTOP)
@@ -144,13 +161,16 @@ def test_events_survive_a_stalled_router(router: Router) -> None:
                 stalled = time.monotonic() - stopped
             node.event("info", f"e{k}")
         deadline = time.monotonic() + 10.0
-        while got < n and (left := deadline - time.monotonic()) > 0:
+        while len(got) < n and (left := deadline - time.monotonic()) > 0:
             env = sub.get(left)
-            got += env is not None
+            if env is not None and env.body.text.startswith("e"):  # not a late probe of _matched
+                got.add(int(env.body.text[1:]))
         # past the lease (1 s) the client drops the router's link with what it queued: a lost
         # router, not a stalled one (a 1.3 s stall lost ~2500 of the 3000) -- said apart here
         assert stalled < settings.lease_ms / 1000, f"the stall ({stalled:.2f} s) outlasted the lease"
-        assert got == n, f"{got} of {n} events arrived (the router stopped {stalled:.2f} s)"
+        lost = sorted(set(range(n)) - got)
+        assert not lost, (f"{n - len(lost)} of {n} events arrived (the router stopped {stalled:.2f} s); "
+                          f"lost e{lost[0]}..e{lost[-1]}")
     finally:
         router.proc.send_signal(signal.SIGCONT)
         close_session(session)
