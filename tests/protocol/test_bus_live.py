@@ -127,7 +127,7 @@ def _matched(node: ServiceNode, sub: Subscriber[Event], timeout: float) -> bool:
     """Probe events until one arrives. Seeing the node's token is not its publisher knowing of the
     subscriber: a client's declared publisher filters on its own side until the router's
     declaration of a matching subscriber reaches it, and drops what it puts before: a burst put
-    right after subscribing lost its first 15-436 of 2000 on an idle machine (5 of 5 trials). The
+    right after subscribing lost its first 16-437 of 2000 on an idle machine (5 of 5 trials). The
     same race, with a narrower window, fits the 2779 and 2588 of 3000 this test once counted in two
     suite runs (it counted then; it names what it lost now)."""
     deadline = time.monotonic() + timeout
