@@ -273,19 +273,19 @@ def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publi
                 engine.dispose()  # a poll leaves no connection open on the recorder's file
 
         def wait_rows(table: str, n: int, idle_s: float) -> int:
-            """Rows of ``table`` once there are ``n``, or once the recorder stored nothing (in any
-            table) for ``idle_s``: a deadline on its progress, not on its total, which is the
-            recorder's Python working through 1000 frames of 254 robots, 6 s idle and 4x that with
-            six busy loops beside it."""
-            last, since = (-1, -1), time.monotonic()
-            while (got := rows(table)) < n:
-                now = (got, rows("pose_frames") + rows("events"))
+            """Rows of ``table`` (pose frames or events) once there are ``n``, or once the recorder
+            stored nothing in either for ``idle_s``: a deadline on its progress, not on its total,
+            which is the recorder's Python working through 1000 frames of 254 robots (~6 s idle,
+            75 s with its scheduling group at niceness 15 beside two busy loops)."""
+            last: dict[str, int] = {}
+            since = time.monotonic()
+            while (now := {t: rows(t) for t in ("pose_frames", "events")})[table] < n:
                 if now != last:
                     last, since = now, time.monotonic()
                 elif time.monotonic() - since > idle_s:
                     break
                 time.sleep(FLUSH_S)  # polling a condition at the recorder's commit period, under a deadline
-            return got
+            return now[table]
 
         pub.put(frame(0))
         assert wait_rows("pose_frames", 1, 10.0) == 1  # the route to the recorder is up
@@ -318,7 +318,7 @@ def test_frames_the_router_drops_for_a_stalled_recorder_come_back_from_the_publi
     got = rows("pose_frames")
     print(f"[stalled recorder, {'cached' if cache else 'plain'}] {got} of {n_stalled + 1} frames recorded")
     if cache:
-        said = [ln for ln in out.decode().splitlines() if "lost" in ln or "unrecovered" in ln]
+        said = [ln for ln in log.splitlines() if "lost" in ln or "unrecovered" in ln]
         assert got == n_stalled + 1, f"{n_stalled + 1 - got} frames lost with the publisher's cache: {said}"
     else:
         assert got < n_stalled + 1, "the stall dropped nothing: the test no longer provokes the loss"
